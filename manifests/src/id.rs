@@ -100,7 +100,7 @@ mod tests {
     fn ids_are_stable_across_versions() {
         // Pinned: changing the derivation breaks every manifest on disk.
         let id = EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap();
-        assert_eq!(id.as_str().len(), "droid-".len() + 16);
+        assert_eq!(id.as_str(), "droid-a262f0fe2953e9be");
         assert_eq!(id, EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap());
         assert_eq!(id.source(), "droid");
         assert_ne!(id, EpisodeId::derive("droid", "success/2023-07-07/ep_2").unwrap());
