@@ -385,18 +385,33 @@ fn round_trip(
     m.invert(&back).unwrap()
 }
 
-fn assert_close(a: &BTreeMap<String, Vec<f64>>, b: &BTreeMap<String, Vec<Option<f64>>>) {
+/// The round trip passes through the f32 80-D vector, whose precision is relative to the
+/// channel's magnitude (24-bit mantissa, ~6e-8), so the bound is 1e-5 of the larger of 1 and the
+/// largest magnitude the field takes in the sample set (a 2000 mm channel keeps 0.02 mm).
+fn assert_close(
+    a: &BTreeMap<String, Vec<f64>>,
+    b: &BTreeMap<String, Vec<Option<f64>>>,
+    magnitude: &BTreeMap<String, f64>,
+) {
     for (field, values) in a {
         let got = &b[field];
+        let tol = 1e-5 * magnitude[field].max(1.0);
         for (i, v) in values.iter().enumerate() {
             let g = got[i].unwrap_or_else(|| panic!("{field}[{i}] not recovered"));
-            // f32 storage of the 80-D vector: 1e-5 relative, absolute below 1.
-            assert!(
-                (g - v).abs() <= 1e-5 * v.abs().max(1.0),
-                "{field}[{i}]: {v} came back as {g}"
-            );
+            assert!((g - v).abs() <= tol, "{field}[{i}]: {v} came back as {g} (tolerance {tol})");
         }
     }
+}
+
+fn magnitudes(samples: &[BTreeMap<String, Vec<f64>>]) -> BTreeMap<String, f64> {
+    let mut out = BTreeMap::new();
+    for s in samples {
+        for (k, v) in s {
+            let m = out.entry(k.clone()).or_insert(0.0f64);
+            *m = v.iter().fold(*m, |acc, x| acc.max(x.abs()));
+        }
+    }
+    out
 }
 
 fn normalizer_for(m: &Mapping, samples: &[BTreeMap<String, Vec<f64>>], mode: NormMode) -> Normalizer {
@@ -419,8 +434,9 @@ proptest! {
         prop_assume!(samples.len() >= 4);
         let map = build(FULL_MAP);
         let norm = normalizer_for(map.action(), &samples, mode);
+        let mags = magnitudes(&samples);
         for a in &samples {
-            assert_close(a, &round_trip(map.action(), &norm, a));
+            assert_close(a, &round_trip(map.action(), &norm, a), &mags);
         }
     }
 
@@ -430,8 +446,9 @@ proptest! {
         prop_assume!(samples.len() >= 4);
         let map = build(FULL_MAP);
         let norm = normalizer_for(map.state(), &samples, NormMode::Quantile);
+        let mags = magnitudes(&samples);
         for a in &samples {
-            assert_close(a, &round_trip(map.state(), &norm, a));
+            assert_close(a, &round_trip(map.state(), &norm, a), &mags);
         }
     }
 
@@ -441,8 +458,9 @@ proptest! {
         prop_assume!(samples.len() >= 4);
         let map = build(MATRIX_MAP);
         let norm = normalizer_for(map.action(), &samples, NormMode::Quantile);
+        let mags = magnitudes(&samples);
         for a in &samples {
-            assert_close(a, &round_trip(map.action(), &norm, a));
+            assert_close(a, &round_trip(map.action(), &norm, a), &mags);
         }
     }
 }
