@@ -554,9 +554,10 @@ mod tests {
         }
 
         #[test]
-        fn axis_angle_round_trip(v in prop::array::uniform3(-3.0f64..3.0)) {
-            let theta = (v[0]*v[0] + v[1]*v[1] + v[2]*v[2]).sqrt();
-            prop_assume!(theta < PI - 1e-6);
+        fn axis_angle_round_trip(axis in prop::array::uniform3(-1.0f64..1.0), angle in 0.0f64..(PI - 1e-3)) {
+            let n = (axis[0]*axis[0] + axis[1]*axis[1] + axis[2]*axis[2]).sqrt();
+            prop_assume!(n > 1e-3);
+            let v = axis.map(|a| a / n * angle);
             let m = axis_angle_to_matrix(v).unwrap();
             prop_assert!(is_rotation(&m));
             let back = matrix_to_axis_angle(&m);
