@@ -1,1 +1,60 @@
-fn main(){}
+//! The `wamdata` binary: parses the command line, installs logging, sizes the thread pool, runs
+//! one subcommand and maps the outcome to a documented exit code ([`exit`]). Only this crate
+//! draws progress bars, installs the tracing subscriber and chooses exit codes.
+
+mod cli;
+mod commands;
+mod exit;
+mod output;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use tracing_subscriber::EnvFilter;
+
+pub(crate) use cli::GlobalArgs;
+use cli::{Cli, Command};
+
+fn init_logging(global: &GlobalArgs) {
+    let default = if global.quiet {
+        "error"
+    } else {
+        match global.verbose {
+            0 => "warn",
+            1 => "info",
+            _ => "debug",
+        }
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(n) = cli.global.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(usize::from(n))
+            .build_global()?;
+    }
+    match cli.command {
+        Command::Schema(args) => commands::schema::run(args, &cli.global),
+        Command::Demo(args) => commands::demo::run(args, &cli.global),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(&cli.global);
+    match run(cli) {
+        Ok(()) => ExitCode::from(exit::SUCCESS),
+        Err(e) if output::is_broken_pipe(&e) => ExitCode::from(exit::SUCCESS),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::FAILURE)
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! `wamdata demo`: every stage that exists, end to end, on the embedded sample.
+//!
+//! The pipeline is built issue by issue (sample-data → ingest → curate → mix → shard → train →
+//! predict → card). Today the data contract exists: the demo writes it into the output directory
+//! (the action space, the reason vocabulary and the table schemas, as the JSON that `wamdata
+//! schema ... --json` prints) with its artifact manifest, and reports every later stage as not yet
+//! available — it never pretends a stage ran.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use serde::Serialize;
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
+use wamdata_manifests::store::Location;
+
+use crate::GlobalArgs;
+use crate::commands::schema;
+use crate::output;
+
+/// `wamdata demo` arguments.
+#[derive(Debug, Args)]
+pub(crate) struct DemoArgs {
+    /// Output directory (created; existing files of a previous demo are replaced).
+    #[arg(long, default_value = "wamdata-demo")]
+    out: PathBuf,
+}
+
+#[derive(Debug, Serialize)]
+struct StageJson {
+    stage: &'static str,
+    status: &'static str,
+    outputs: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct DemoJson {
+    out: String,
+    stages: Vec<StageJson>,
+}
+
+/// The stages in pipeline order, with the issue that builds each one still missing.
+const PENDING: &[(&str, &str)] = &[
+    ("sample-data", "not yet available"),
+    ("ingest", "not yet available"),
+    ("curate", "not yet available"),
+    ("mix", "not yet available"),
+    ("shard", "not yet available"),
+    ("train", "not yet available"),
+    ("predict", "not yet available"),
+    ("card", "not yet available"),
+];
+
+pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
+    let out_str = args.out.to_string_lossy().to_string();
+    let out = Location::parse(&out_str).with_context(|| format!("demo output '{out_str}'"))?;
+    let contract = out.join("contract")?;
+    let mut manifest = ArtifactManifest::new(
+        ArtifactKind::Demo,
+        "demo",
+        env!("CARGO_PKG_VERSION"),
+        serde_json::json!({}),
+    );
+    let docs: [(&str, Vec<u8>); 3] = [
+        ("action_space.json", to_json(&schema::action_space_json())?),
+        ("reasons.json", to_json(&schema::reasons_json())?),
+        ("tables.json", to_json(&schema::tables_json())?),
+    ];
+    let mut written = Vec::new();
+    for (name, bytes) in docs {
+        let path = format!("contract/{name}");
+        manifest.outputs.push(OutputFile::of(&path, &bytes));
+        contract.join(name)?.write(bytes)?;
+        written.push(path);
+    }
+    manifest.counts.insert("action_slots".into(), 80);
+    manifest.counts.insert(
+        "reason_codes".into(),
+        wamdata_manifests::Reason::ALL.len() as u64,
+    );
+    out.join(wamdata_manifests::artifact::ARTIFACT_FILE)?
+        .write(manifest.to_json_bytes())?;
+    tracing::info!(out = %out, "demo outputs written");
+
+    let mut stages = vec![StageJson {
+        stage: "contract",
+        status: "done",
+        outputs: written,
+    }];
+    stages.extend(PENDING.iter().map(|(stage, status)| StageJson {
+        stage,
+        status,
+        outputs: vec![],
+    }));
+    let doc = DemoJson {
+        out: out.uri().to_string(),
+        stages,
+    };
+    if global.json {
+        return output::print_json(&doc);
+    }
+    let rows: Vec<Vec<String>> = doc
+        .stages
+        .iter()
+        .map(|s| {
+            vec![
+                s.stage.to_string(),
+                s.status.to_string(),
+                s.outputs.join(", "),
+            ]
+        })
+        .collect();
+    let mut text = format!("wamdata demo → {}\n\n", doc.out);
+    text.push_str(&output::table(&["stage", "status", "outputs"], &rows, &[]));
+    output::print(&text)?;
+    Ok(())
+}
+
+fn to_json<T: Serialize>(v: &T) -> anyhow::Result<Vec<u8>> {
+    let mut b = serde_json::to_vec_pretty(v)?;
+    b.push(b'\n');
+    Ok(b)
+}

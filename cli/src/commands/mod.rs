@@ -1,0 +1,4 @@
+//! One module per subcommand.
+
+pub(crate) mod demo;
+pub(crate) mod schema;

@@ -1,0 +1,20 @@
+//! Exit codes — part of the interface (SPEC §8); scripts and schedulers branch on them.
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | success, including batch jobs that rejected some input episodes (they are recorded with reasons in the outputs and the summary) and output cut short by a closed pipe (`wamdata ... \| head`) |
+//! | 1 | fatal error: bad config, unreadable input root, failed write; the message on stderr names the file and field |
+//! | 2 | usage error: unknown flag or subcommand, invalid value (clap) |
+//! | 3 | a check ran and found a problem (`shard verify`: a bad checksum, an epoch order that misses a window) |
+//! | 130 | interrupted by SIGINT (shell convention; outputs written so far are complete files, never partial ones) |
+
+/// Success.
+pub(crate) const SUCCESS: u8 = 0;
+/// Fatal error.
+pub(crate) const FAILURE: u8 = 1;
+/// Usage error (clap's own code).
+#[allow(dead_code)]
+pub(crate) const USAGE: u8 = 2;
+/// A verification found a problem.
+#[allow(dead_code)]
+pub(crate) const CHECK_FAILED: u8 = 3;
