@@ -1,1 +1,101 @@
-//! placeholder
+//! Helpers for the end-to-end tests: locating (and if needed building) the `wamdata` binary and
+//! the project's Python test environment, and running them with clear failures.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// The cargo profile directory the running test binary lives in (`target/debug`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    // target/<profile>/deps/e2e-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| workspace_root().join("target/debug"))
+}
+
+/// The `wamdata` binary of this build, built on first use if the test run did not build it
+/// (`cargo test -p wamdata-tests` builds only this crate's targets).
+pub fn wamdata_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let dir = profile_dir();
+        let bin = dir.join("wamdata");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let target_dir = dir.parent().map(Path::to_path_buf).unwrap_or_default();
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(workspace_root())
+            .args(["build", "-q", "-p", "wamdata-cli", "--bin", "wamdata", "--target-dir"])
+            .arg(&target_dir);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("cannot run cargo to build wamdata");
+        assert!(status.success(), "building the wamdata binary failed");
+        bin
+    })
+    .clone()
+}
+
+/// Runs `wamdata` with `args`, returning its output (never panics on a non-zero exit).
+pub fn wamdata(args: &[&str]) -> Output {
+    Command::new(wamdata_bin())
+        .args(args)
+        .env_remove("RUST_LOG")
+        .env_remove("WAMDATA_THREADS")
+        .output()
+        .expect("cannot start wamdata")
+}
+
+/// Runs `wamdata`, asserting success, and returns its stdout.
+pub fn wamdata_ok(args: &[&str]) -> String {
+    let out = wamdata(args);
+    assert!(
+        out.status.success(),
+        "wamdata {args:?} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("stdout is UTF-8")
+}
+
+/// The project's Python (`.venv`, made by `scripts/setup.sh --deps-only`), or `WAMDATA_PYTHON`.
+pub fn python() -> PathBuf {
+    if let Ok(p) = std::env::var("WAMDATA_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let p = workspace_root().join(".venv/bin/python");
+    assert!(
+        p.exists(),
+        "{} is missing: run scripts/setup.sh --deps-only to create the test environment",
+        p.display()
+    );
+    p
+}
+
+/// Runs a script of `tests/py/` with the project's Python, asserting success; returns stdout.
+pub fn run_python(script: &str, args: &[&str]) -> String {
+    let path = workspace_root().join("tests/py").join(script);
+    let out = Command::new(python())
+        .arg(&path)
+        .args(args)
+        .output()
+        .expect("cannot start python");
+    assert!(
+        out.status.success(),
+        "{} failed ({}):\n{}",
+        path.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("stdout is UTF-8")
+}

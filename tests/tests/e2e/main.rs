@@ -1,1 +1,6 @@
+//! End-to-end tests: one binary, a module per topic. Fixtures the tests need are made by the
+//! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
 
+mod cli;
+mod python_readers;
+mod rotation_scipy;

@@ -1,0 +1,143 @@
+//! The CLI frame: the action-space contract, help, exit codes, broken pipes, the demo.
+
+use std::process::{Command, Stdio};
+
+use serde_json::Value;
+use wamdata_tests::{wamdata, wamdata_bin, wamdata_ok};
+
+#[test]
+fn action_space_json_lists_the_80_slots_of_spec_section_3() {
+    let doc: Value = serde_json::from_str(&wamdata_ok(&["schema", "action-space", "--json"])).unwrap();
+    assert_eq!(doc["dim"], 80);
+    let slots = doc["slots"].as_array().unwrap();
+    assert_eq!(slots.len(), 80);
+    let expect = |range: std::ops::Range<usize>, block: &str, part: &str| {
+        for i in range {
+            let s = &slots[i];
+            assert_eq!(s["index"], i);
+            assert_eq!(s["block"], block, "slot {i}");
+            assert_eq!(s["part"], part, "slot {i}");
+        }
+    };
+    expect(0..3, "left_arm", "position");
+    expect(3..9, "left_arm", "rotation");
+    expect(9..10, "left_arm", "gripper");
+    expect(10..34, "left_arm", "hand");
+    expect(34..37, "right_arm", "position");
+    expect(37..43, "right_arm", "rotation");
+    expect(43..44, "right_arm", "gripper");
+    expect(44..68, "right_arm", "hand");
+    expect(68..80, "reserved", "reserved");
+    assert_eq!(slots[0]["unit"], "m");
+    assert_eq!(slots[3]["name"], "left.rot6.r00");
+    assert_eq!(slots[6]["name"], "left.rot6.r01", "6D is column-major: R00 R10 R20 R01 R11 R21");
+    assert_eq!(slots[43]["name"], "right.gripper");
+    let blocks: Vec<(u64, u64)> = doc["blocks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| (b["start"].as_u64().unwrap(), b["end"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(blocks, vec![(0, 34), (34, 68), (68, 80)]);
+}
+
+#[test]
+fn text_output_is_an_aligned_table() {
+    let text = wamdata_ok(&["schema", "action-space"]);
+    assert!(text.starts_with("wamdata-action-space/1 (80 slots)"));
+    let line = text.lines().find(|l| l.contains("right.gripper")).unwrap();
+    assert!(line.trim_start().starts_with("43"), "{line}");
+    // 2 header lines + header + rule + 80 rows.
+    assert_eq!(text.lines().count(), 84);
+}
+
+#[test]
+fn reasons_and_tables_are_printed() {
+    let doc: Value = serde_json::from_str(&wamdata_ok(&["schema", "reasons", "--json"])).unwrap();
+    let codes: Vec<&str> = doc["reasons"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["code"].as_str().unwrap())
+        .collect();
+    for c in ["vision.black_frames", "signal.untracked_state", "ingest.missing_file"] {
+        assert!(codes.contains(&c), "{c}");
+    }
+    let doc: Value = serde_json::from_str(&wamdata_ok(&["--json", "schema", "tables"])).unwrap();
+    let names: Vec<&str> = doc["tables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, vec!["episodes", "curated", "rejects"]);
+}
+
+#[test]
+fn every_subcommand_has_help_and_usage_errors_exit_2() {
+    for args in [
+        vec!["--help"],
+        vec!["schema", "--help"],
+        vec!["schema", "action-space", "--help"],
+        vec!["demo", "--help"],
+    ] {
+        let out = wamdata(&args);
+        assert!(out.status.success(), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage:"), "{args:?}");
+    }
+    assert_eq!(wamdata(&["no-such-command"]).status.code(), Some(2));
+    assert_eq!(wamdata(&["schema", "action-space", "--no-such-flag"]).status.code(), Some(2));
+    assert_eq!(wamdata(&["--threads", "0", "schema", "reasons"]).status.code(), Some(2));
+}
+
+#[test]
+fn a_closed_pipe_is_not_an_error() {
+    let mut child = Command::new(wamdata_bin())
+        .args(["schema", "tables"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end before the child writes.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn fatal_errors_exit_1_with_the_location_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let blocker = dir.path().join("file");
+    std::fs::write(&blocker, b"x").unwrap();
+    // A demo output below a regular file cannot be created.
+    let out = wamdata(&["demo", "--out", blocker.join("sub").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with("error: ") && err.contains("file/sub"), "{err}");
+}
+
+#[test]
+fn demo_writes_the_contract_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let doc: Value = serde_json::from_str(&wamdata_ok(&[
+        "demo",
+        "--json",
+        "--quiet",
+        "--out",
+        a.to_str().unwrap(),
+    ]))
+    .unwrap();
+    assert_eq!(doc["stages"][0]["stage"], "contract");
+    assert_eq!(doc["stages"][0]["status"], "done");
+    wamdata_ok(&["demo", "--quiet", "--out", b.to_str().unwrap()]);
+    for f in ["wamdata.json", "contract/action_space.json", "contract/reasons.json", "contract/tables.json"] {
+        let (x, y) = (std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap());
+        assert_eq!(x, y, "{f} differs between runs");
+    }
+    let manifest: Value = serde_json::from_slice(&std::fs::read(a.join("wamdata.json")).unwrap()).unwrap();
+    assert_eq!(manifest["format"], "wamdata.artifact");
+    assert_eq!(manifest["kind"], "demo");
+    assert_eq!(manifest["outputs"].as_array().unwrap().len(), 3);
+}
