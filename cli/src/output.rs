@@ -54,7 +54,13 @@ pub(crate) fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> 
     };
     line(headers.to_vec(), &mut out);
     line(
-        widths.iter().map(|w| "─".repeat(*w)).collect::<Vec<_>>().iter().map(String::as_str).collect(),
+        widths
+            .iter()
+            .map(|w| "─".repeat(*w))
+            .collect::<Vec<_>>()
+            .iter()
+            .map(String::as_str)
+            .collect(),
         &mut out,
     );
     for r in rows {

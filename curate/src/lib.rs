@@ -1,1 +1,11 @@
-//! placeholder
+//! # wamdata-curate — episode manifest → curated manifest
+//!
+//! Owns the cleaning rules of SPEC §4 under their SPEC names: the vision level (decoding,
+//! per-frame metrics, `FrozenFrames`, `BlackFrames`, ... `AbruptJump`, `HandsOutOfView`,
+//! `InvalidLanguage`), the signal level (`IntegrityCheck`, `IdleTrim` with its per-robot
+//! calibration, median–MAD outliers, the visual cross-check, episode deletion), and the batch
+//! runner (`wamdata curate`: parallel, resumable, split by
+//! [`wamdata_manifests::EpisodeId::task_index`]). Every removal carries a
+//! [`wamdata_manifests::Reason`]; the output is the curated table of `wamdata-manifests`.
+//!
+//! Status: built by the curation issues; this crate holds no code yet.

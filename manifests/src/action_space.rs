@@ -79,7 +79,7 @@ impl Block {
 
 impl Part {
     /// Number of slots of this part (per arm for arm parts, 12 for reserved).
-    pub fn len(self) -> usize {
+    pub fn slot_count(self) -> usize {
         match self {
             Part::Position => 3,
             Part::Rotation => 6,

@@ -229,13 +229,19 @@ mod tests {
         let a = m.to_json_bytes();
         assert_eq!(a, m.clone().to_json_bytes());
         let text = String::from_utf8(a.clone()).unwrap();
-        assert!(text.find("\"a\"").unwrap() < text.find("\"z\"").unwrap(), "keys sorted");
+        assert!(
+            text.find("\"a\"").unwrap() < text.find("\"z\"").unwrap(),
+            "keys sorted"
+        );
         assert!(text.ends_with("}\n"));
         assert_eq!(ArtifactManifest::from_json_bytes(&a, "x").unwrap(), m);
         let newer = text.replace("\"format_version\": 1", "\"format_version\": 99");
         let err = ArtifactManifest::from_json_bytes(newer.as_bytes(), "dir/wamdata.json")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("dir/wamdata.json") && err.contains("99"), "{err}");
+        assert!(
+            err.contains("dir/wamdata.json") && err.contains("99"),
+            "{err}"
+        );
     }
 }

@@ -19,9 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::episode::{SourceType, string_enum};
 use crate::id::EpisodeId;
 use crate::reason::Reason;
-use crate::table::{
-    self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct,
-};
+use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
 
 /// Identity of the curated table.
 pub const CURATED_TABLE: TableSpec = TableSpec {
@@ -382,10 +380,7 @@ pub fn read_curated(bytes: Bytes, file: &str) -> Result<Vec<CuratedRecord>, Tabl
             let u = |v: i64, what: &str| {
                 u64::try_from(v).map_err(|_| invalid(format!("{what} is negative ({v})")))
             };
-            let reason = |s: &str| {
-                s.parse::<Reason>()
-                    .map_err(|e| invalid(e.to_string()))
-            };
+            let reason = |s: &str| s.parse::<Reason>().map_err(|e| invalid(e.to_string()));
             let mut segments = Vec::new();
             for j in list_range(&segs, row) {
                 segments.push(FrameRange {

@@ -15,9 +15,7 @@ use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::id::EpisodeId;
-use crate::table::{
-    self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct,
-};
+use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
 
 /// Identity of the episode table.
 pub const EPISODES_TABLE: TableSpec = TableSpec {
@@ -184,7 +182,8 @@ pub struct EpisodeRecord {
 impl EpisodeRecord {
     /// Checks the row against the contract (id derivation, rates, counts, camera roles).
     pub fn validate(&self) -> Result<(), String> {
-        let derived = EpisodeId::derive(&self.source, &self.native_id).map_err(|e| e.to_string())?;
+        let derived =
+            EpisodeId::derive(&self.source, &self.native_id).map_err(|e| e.to_string())?;
         if derived != self.episode_id {
             return Err(format!(
                 "episode_id '{}' is not derived from source '{}' and native id '{}' (expected '{}')",
@@ -349,8 +348,14 @@ pub fn episodes_to_batch(records: &[EpisodeRecord], file: &str) -> Result<Record
             table::opt_int64(cams.iter().map(|c| seq(c).map(|s| to_i64(s.3)))),
             table::opt_utf8(cams.iter().map(|c| seq(c).map(|s| s.4))),
             table::utf8(cams.iter().map(|c| c.codec.as_str())),
-            table::int32(cams.iter().map(|c| i32::try_from(c.width).unwrap_or(i32::MAX))),
-            table::int32(cams.iter().map(|c| i32::try_from(c.height).unwrap_or(i32::MAX))),
+            table::int32(
+                cams.iter()
+                    .map(|c| i32::try_from(c.width).unwrap_or(i32::MAX)),
+            ),
+            table::int32(
+                cams.iter()
+                    .map(|c| i32::try_from(c.height).unwrap_or(i32::MAX)),
+            ),
             table::int64(cams.iter().map(|c| to_i64(c.num_frames))),
             table::float64(cams.iter().map(|c| c.start_s)),
             table::float64(cams.iter().map(|c| c.end_s)),
@@ -504,13 +509,15 @@ pub fn read_episodes(bytes: Bytes, file: &str) -> Result<Vec<EpisodeRecord>, Tab
                     )));
                 }
                 cameras.push(CameraRef {
-                    role: CameraRole::parse(role.value(j))
-                        .ok_or_else(|| invalid(format!("unknown camera role '{}'", role.value(j))))?,
+                    role: CameraRole::parse(role.value(j)).ok_or_else(|| {
+                        invalid(format!("unknown camera role '{}'", role.value(j)))
+                    })?,
                     name: name.value(j).to_string(),
                     uri: uri.value(j).to_string(),
                     stream,
                     codec: codec.value(j).to_string(),
-                    width: u32::try_from(w.value(j)).map_err(|_| invalid("negative width".into()))?,
+                    width: u32::try_from(w.value(j))
+                        .map_err(|_| invalid("negative width".into()))?,
                     height: u32::try_from(h.value(j))
                         .map_err(|_| invalid("negative height".into()))?,
                     num_frames: u64_of(cnf.value(j), row, "cameras.num_frames", eid, file)?,

@@ -101,13 +101,22 @@ mod tests {
         // Pinned: changing the derivation breaks every manifest on disk.
         let id = EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap();
         assert_eq!(id.as_str(), "droid-a262f0fe2953e9be");
-        assert_eq!(id, EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap());
+        assert_eq!(
+            id,
+            EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap()
+        );
         assert_eq!(id.source(), "droid");
-        assert_ne!(id, EpisodeId::derive("droid", "success/2023-07-07/ep_2").unwrap());
+        assert_ne!(
+            id,
+            EpisodeId::derive("droid", "success/2023-07-07/ep_2").unwrap()
+        );
         // The source takes part in the hash, not only the prefix.
         let a = EpisodeId::derive("agibot", "x").unwrap();
         let b = EpisodeId::derive("robocoin", "x").unwrap();
-        assert_ne!(a.as_str()[a.as_str().len() - 16..], b.as_str()[b.as_str().len() - 16..]);
+        assert_ne!(
+            a.as_str()[a.as_str().len() - 16..],
+            b.as_str()[b.as_str().len() - 16..]
+        );
     }
 
     #[test]
@@ -135,7 +144,10 @@ mod tests {
             let mean = ids.len() as f64 / f64::from(n);
             for c in counts {
                 // Binomial spread: within 5 standard deviations of the mean.
-                assert!((c as f64 - mean).abs() < 5.0 * mean.sqrt() + 1.0, "{n}: {c}");
+                assert!(
+                    (c as f64 - mean).abs() < 5.0 * mean.sqrt() + 1.0,
+                    "{n}: {c}"
+                );
             }
         }
     }

@@ -75,9 +75,7 @@ impl FromStr for Target {
 }
 
 fn bad_target(s: &str) -> String {
-    format!(
-        "invalid target '{s}': use left|right . position|rotation|gripper|hand, or reserved"
-    )
+    format!("invalid target '{s}': use left|right . position|rotation|gripper|hand, or reserved")
 }
 
 impl fmt::Display for Target {
@@ -849,7 +847,7 @@ fn build_mapping(
             }
             _ => {}
         }
-        let capacity = target.part.len();
+        let capacity = target.part.slot_count();
         if matches!(target.part, Part::Hand | Part::Reserved) {
             if m.offset + n_slots > capacity {
                 return Err(IndexMapErrorKind::OutOfBlock {

@@ -47,10 +47,19 @@ pub struct RejectRecord {
 pub fn rejects_schema() -> SchemaRef {
     Arc::new(table::versioned_schema(
         REJECTS_TABLE,
-        ["episode_id", "source", "sub_dataset", "native_id", "reason", "file", "field", "message"]
-            .into_iter()
-            .map(|n| Field::new(n, DataType::Utf8, false))
-            .collect(),
+        [
+            "episode_id",
+            "source",
+            "sub_dataset",
+            "native_id",
+            "reason",
+            "file",
+            "field",
+            "message",
+        ]
+        .into_iter()
+        .map(|n| Field::new(n, DataType::Utf8, false))
+        .collect(),
     ))
 }
 

@@ -37,7 +37,9 @@ pub enum RotationError {
         norm: f64,
     },
     /// The two columns of a 6D vector are (near) zero or parallel.
-    #[error("6D rotation columns are degenerate (zero or parallel); Gram–Schmidt cannot orthonormalise them")]
+    #[error(
+        "6D rotation columns are degenerate (zero or parallel); Gram–Schmidt cannot orthonormalise them"
+    )]
     DegenerateRot6,
     /// A value was NaN or infinite.
     #[error("rotation input contains a non-finite value")]
@@ -288,10 +290,7 @@ pub fn matrix_to_euler(m: &Mat3, conv: EulerConvention) -> [f64; 3] {
     let sin_b = (s * m[i][k]).clamp(-1.0, 1.0);
     let b = sin_b.asin();
     let (a, c) = if sin_b.abs() < 1.0 - 1e-12 {
-        (
-            (-s * m[j][k]).atan2(m[k][k]),
-            (-s * m[i][j]).atan2(m[i][i]),
-        )
+        ((-s * m[j][k]).atan2(m[k][k]), (-s * m[i][j]).atan2(m[i][i]))
     } else {
         ((s * m[k][j]).atan2(m[j][j]), 0.0)
     };
@@ -420,9 +419,10 @@ mod tests {
         let m2 = quat_to_matrix([h, 0.0, 0.0, h], QuatOrder::Wxyz).unwrap();
         assert!(max_abs_diff(&m2, &want) < 1e-12);
         // 6D takes columns: first column (0,1,0), second (-1,0,0).
-        assert_eq!(matrix_to_rot6(&m).map(|v| (v * 1e9).round() / 1e9), [
-            0.0, 1.0, 0.0, -1.0, 0.0, 0.0
-        ]);
+        assert_eq!(
+            matrix_to_rot6(&m).map(|v| (v * 1e9).round() / 1e9),
+            [0.0, 1.0, 0.0, -1.0, 0.0, 0.0]
+        );
         // Extrinsic xyz = Rz·Ry·Rx; intrinsic XYZ = Rx·Ry·Rz.
         let (a, b, c) = (0.3, -0.2, 1.1);
         let ext = euler_to_matrix([a, b, c], EulerConvention::EXTRINSIC_XYZ).unwrap();

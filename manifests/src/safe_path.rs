@@ -141,7 +141,11 @@ mod tests {
     fn lexical_rules() {
         let dir = tempfile::tempdir().unwrap();
         let root = DatasetRoot::new(dir.path().to_str().unwrap());
-        check(&root, "data/chunk-000/episode_000000.parquet", Ok("data/chunk-000/episode_000000.parquet"));
+        check(
+            &root,
+            "data/chunk-000/episode_000000.parquet",
+            Ok("data/chunk-000/episode_000000.parquet"),
+        );
         check(&root, "./videos/a.mp4", Ok("videos/a.mp4"));
         check(&root, "a/../b.mp4", Ok("b.mp4"));
         check(&root, "../outside.mp4", Err(PathEscapeKind::ParentDir));
@@ -152,7 +156,11 @@ mod tests {
         check(&root, ".", Err(PathEscapeKind::Malformed));
         check(&root, "a\0b", Err(PathEscapeKind::Malformed));
         let url = DatasetRoot::new("s3://bucket/robocoin/");
-        check(&url, "meta/info.json", Ok("s3://bucket/robocoin/meta/info.json"));
+        check(
+            &url,
+            "meta/info.json",
+            Ok("s3://bucket/robocoin/meta/info.json"),
+        );
         check(&url, "../x", Err(PathEscapeKind::ParentDir));
     }
 
@@ -163,16 +171,28 @@ mod tests {
         std::fs::write(outside.path().join("secret.mp4"), b"x").unwrap();
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("videos")).unwrap();
-        std::os::unix::fs::symlink(outside.path().join("secret.mp4"), dir.path().join("videos/a.mp4"))
-            .unwrap();
+        std::os::unix::fs::symlink(
+            outside.path().join("secret.mp4"),
+            dir.path().join("videos/a.mp4"),
+        )
+        .unwrap();
         std::os::unix::fs::symlink(outside.path(), dir.path().join("linkdir")).unwrap();
         std::fs::write(dir.path().join("videos/ok.mp4"), b"x").unwrap();
-        std::os::unix::fs::symlink(dir.path().join("videos/ok.mp4"), dir.path().join("inside.mp4"))
-            .unwrap();
+        std::os::unix::fs::symlink(
+            dir.path().join("videos/ok.mp4"),
+            dir.path().join("inside.mp4"),
+        )
+        .unwrap();
         let root = DatasetRoot::new(dir.path().to_str().unwrap());
-        assert!(matches!(root.resolve("videos/a.mp4").unwrap_err().kind, PathEscapeKind::Symlink(_)));
+        assert!(matches!(
+            root.resolve("videos/a.mp4").unwrap_err().kind,
+            PathEscapeKind::Symlink(_)
+        ));
         // A missing file below a symlinked directory is caught through its ancestor.
-        assert!(matches!(root.resolve("linkdir/missing.mp4").unwrap_err().kind, PathEscapeKind::Symlink(_)));
+        assert!(matches!(
+            root.resolve("linkdir/missing.mp4").unwrap_err().kind,
+            PathEscapeKind::Symlink(_)
+        ));
         // A symlink that stays inside is fine; so is a file that does not exist yet.
         assert!(root.resolve("inside.mp4").is_ok());
         assert!(root.resolve("videos/not_yet.mp4").is_ok());

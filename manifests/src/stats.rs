@@ -175,8 +175,16 @@ impl ChannelAccumulator {
                 )
             }
             _ if self.count > 0 => (
-                self.sketch.quantile(0.01).ok().flatten().unwrap_or(self.min),
-                self.sketch.quantile(0.99).ok().flatten().unwrap_or(self.max),
+                self.sketch
+                    .quantile(0.01)
+                    .ok()
+                    .flatten()
+                    .unwrap_or(self.min),
+                self.sketch
+                    .quantile(0.99)
+                    .ok()
+                    .flatten()
+                    .unwrap_or(self.max),
                 QuantileMethod::Sketch,
             ),
             _ => (0.0, 0.0, QuantileMethod::Exact),
@@ -265,7 +273,10 @@ impl StatsAccumulator {
 
     /// An empty accumulator for channels that scatter to `slots`.
     pub fn new(slots: Vec<usize>, config: StatsConfig) -> Self {
-        let channels = slots.iter().map(|_| ChannelAccumulator::new(&config)).collect();
+        let channels = slots
+            .iter()
+            .map(|_| ChannelAccumulator::new(&config))
+            .collect();
         StatsAccumulator {
             config,
             slots,
@@ -403,7 +414,10 @@ mod tests {
         // numpy: np.quantile([1,2,3,4,5,6,7,8,9,10], [0.01, 0.99]) = [1.09, 9.91]
         let v: Vec<f64> = (1..=10).map(f64::from).collect();
         let s = &acc(&v, StatsConfig::default()).finish()[0];
-        assert!((s.q01 - 1.09).abs() < 1e-12 && (s.q99 - 9.91).abs() < 1e-12, "{s:?}");
+        assert!(
+            (s.q01 - 1.09).abs() < 1e-12 && (s.q99 - 9.91).abs() < 1e-12,
+            "{s:?}"
+        );
         assert_eq!(s.quantiles, QuantileMethod::Exact);
         assert_eq!((s.count, s.min, s.max), (10, 1.0, 10.0));
         assert!((s.mean - 5.5).abs() < 1e-12);
@@ -415,7 +429,10 @@ mod tests {
     #[test]
     fn rejects_non_finite_and_wrong_width() {
         let mut a = StatsAccumulator::new(vec![0, 1], StatsConfig::default());
-        assert!(matches!(a.push(&[1.0, f64::NAN]), Err(StatsError::NonFinite { channel: 1, .. })));
+        assert!(matches!(
+            a.push(&[1.0, f64::NAN]),
+            Err(StatsError::NonFinite { channel: 1, .. })
+        ));
         assert!(matches!(a.push(&[1.0]), Err(StatsError::Width { .. })));
         let b = StatsAccumulator::new(vec![0, 2], StatsConfig::default());
         assert_eq!(a.merge(&b), Err(StatsError::Incompatible));

@@ -38,9 +38,7 @@ pub enum StoreErrorKind {
     #[error("invalid location: {0}")]
     Invalid(String),
     /// A remote scheme without the `remote` feature compiled in.
-    #[error(
-        "'{0}://' needs the remote object-store backends: rebuild with `--features remote`"
-    )]
+    #[error("'{0}://' needs the remote object-store backends: rebuild with `--features remote`")]
     RemoteDisabled(String),
     /// Any other backend error.
     #[error("{0}")]
@@ -109,7 +107,8 @@ impl Location {
         match url_scheme(s) {
             None => Self::local(FsPath::new(s)).map_err(err),
             Some("file") => {
-                let url = url::Url::parse(s).map_err(|e| err(StoreErrorKind::Invalid(e.to_string())))?;
+                let url =
+                    url::Url::parse(s).map_err(|e| err(StoreErrorKind::Invalid(e.to_string())))?;
                 let p = url
                     .to_file_path()
                     .map_err(|()| err(StoreErrorKind::Invalid("not a local file URL".into())))?;
@@ -141,8 +140,8 @@ impl Location {
     #[cfg(feature = "remote")]
     fn remote(s: &str, _scheme: &str) -> Result<Location, StoreErrorKind> {
         let url = url::Url::parse(s).map_err(|e| StoreErrorKind::Invalid(e.to_string()))?;
-        let (store, path) =
-            object_store::parse_url_opts(&url, std::env::vars()).map_err(StoreErrorKind::Backend)?;
+        let (store, path) = object_store::parse_url_opts(&url, std::env::vars())
+            .map_err(StoreErrorKind::Backend)?;
         Ok(Location {
             store: Arc::from(store),
             path,
@@ -188,7 +187,11 @@ impl Location {
         });
         let uri = match &local {
             Some(l) => l.display().to_string(),
-            None => format!("{}/{}", self.uri.trim_end_matches('/'), rel.trim_start_matches("./")),
+            None => format!(
+                "{}/{}",
+                self.uri.trim_end_matches('/'),
+                rel.trim_start_matches("./")
+            ),
         };
         Ok(Location {
             store: self.store.clone(),
@@ -212,7 +215,11 @@ impl Location {
     /// Reads the whole object.
     pub fn read(&self) -> Result<Bytes, StoreError> {
         runtime().block_on(async {
-            let r = self.store.get(&self.path).await.map_err(|e| self.error(e))?;
+            let r = self
+                .store
+                .get(&self.path)
+                .await
+                .map_err(|e| self.error(e))?;
             r.bytes().await.map_err(|e| self.error(e))
         })
     }
@@ -308,7 +315,10 @@ mod tests {
         assert_eq!(f.read().unwrap(), Bytes::from_static(b"hello world"));
         assert_eq!(f.read_range(6..11).unwrap(), Bytes::from_static(b"world"));
         assert_eq!(f.size().unwrap(), Some(11));
-        root.join("a/z.txt").unwrap().write(Bytes::from_static(b"z")).unwrap();
+        root.join("a/z.txt")
+            .unwrap()
+            .write(Bytes::from_static(b"z"))
+            .unwrap();
         assert_eq!(root.list().unwrap(), vec!["a/b/c.bin", "a/z.txt"]);
         // No staging file left behind after an atomic write.
         let names: Vec<_> = std::fs::read_dir(dir.path().join("a/b"))
@@ -328,7 +338,12 @@ mod tests {
         let e = missing.read().unwrap_err();
         assert!(matches!(e.kind, StoreErrorKind::NotFound));
         assert!(e.to_string().contains("nope.parquet"), "{e}");
-        assert!(Location::parse(dir.path().to_str().unwrap()).unwrap().join("../x").is_err());
+        assert!(
+            Location::parse(dir.path().to_str().unwrap())
+                .unwrap()
+                .join("../x")
+                .is_err()
+        );
         #[cfg(not(feature = "remote"))]
         {
             let e = Location::parse("s3://bucket/key").unwrap_err();

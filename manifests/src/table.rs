@@ -17,8 +17,8 @@ use arrow_buffer::OffsetBuffer;
 use arrow_schema::{DataType, Field, FieldRef, Fields, Schema, SchemaRef};
 use bytes::Bytes;
 use parquet::arrow::ArrowWriter;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 
@@ -346,25 +346,53 @@ impl<'a> Columns<'a> {
     }
 
     pub(crate) fn utf8(&self, name: &str) -> Result<StringArray, TableError> {
-        Ok(downcast::<StringArray>(&self.get(name, &DataType::Utf8, false)?))
+        Ok(downcast::<StringArray>(&self.get(
+            name,
+            &DataType::Utf8,
+            false,
+        )?))
     }
     pub(crate) fn opt_utf8(&self, name: &str) -> Result<StringArray, TableError> {
-        Ok(downcast::<StringArray>(&self.get(name, &DataType::Utf8, true)?))
+        Ok(downcast::<StringArray>(&self.get(
+            name,
+            &DataType::Utf8,
+            true,
+        )?))
     }
     pub(crate) fn int64(&self, name: &str) -> Result<Int64Array, TableError> {
-        Ok(downcast::<Int64Array>(&self.get(name, &DataType::Int64, false)?))
+        Ok(downcast::<Int64Array>(&self.get(
+            name,
+            &DataType::Int64,
+            false,
+        )?))
     }
     pub(crate) fn opt_int64(&self, name: &str) -> Result<Int64Array, TableError> {
-        Ok(downcast::<Int64Array>(&self.get(name, &DataType::Int64, true)?))
+        Ok(downcast::<Int64Array>(&self.get(
+            name,
+            &DataType::Int64,
+            true,
+        )?))
     }
     pub(crate) fn int32(&self, name: &str) -> Result<Int32Array, TableError> {
-        Ok(downcast::<Int32Array>(&self.get(name, &DataType::Int32, false)?))
+        Ok(downcast::<Int32Array>(&self.get(
+            name,
+            &DataType::Int32,
+            false,
+        )?))
     }
     pub(crate) fn opt_int32(&self, name: &str) -> Result<Int32Array, TableError> {
-        Ok(downcast::<Int32Array>(&self.get(name, &DataType::Int32, true)?))
+        Ok(downcast::<Int32Array>(&self.get(
+            name,
+            &DataType::Int32,
+            true,
+        )?))
     }
     pub(crate) fn float64(&self, name: &str) -> Result<Float64Array, TableError> {
-        Ok(downcast::<Float64Array>(&self.get(name, &DataType::Float64, false)?))
+        Ok(downcast::<Float64Array>(&self.get(
+            name,
+            &DataType::Float64,
+            false,
+        )?))
     }
     pub(crate) fn list(&self, name: &str, item: &FieldRef) -> Result<ListArray, TableError> {
         Ok(downcast::<ListArray>(&self.get(

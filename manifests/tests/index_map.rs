@@ -112,7 +112,10 @@ fn convert(m: &Mapping, native: &BTreeMap<String, Vec<f64>>) -> Vec<f64> {
 }
 
 fn native(pairs: &[(&str, Vec<f64>)]) -> BTreeMap<String, Vec<f64>> {
-    pairs.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect()
 }
 
 #[test]
@@ -134,7 +137,11 @@ fn known_values_land_in_the_right_slots() {
     let mut u = [0.0f32; ACTION_DIM];
     let mask = a.scatter(&local, &mut u);
     let close = |slot: usize, v: f64| {
-        assert!((f64::from(u[slot]) - v).abs() < 1e-6, "slot {slot}: {} vs {v}", u[slot])
+        assert!(
+            (f64::from(u[slot]) - v).abs() < 1e-6,
+            "slot {slot}: {} vs {v}",
+            u[slot]
+        )
     };
     close(0, 0.1);
     close(1, 0.2);
@@ -169,7 +176,10 @@ fn known_values_land_in_the_right_slots() {
     let s = map.state();
     let st = native(&[
         ("left_quat_wxyz", vec![h, 0.0, 0.0, h]),
-        ("right_axis_angle", vec![0.0, 0.0, std::f64::consts::FRAC_PI_2]),
+        (
+            "right_axis_angle",
+            vec![0.0, 0.0, std::f64::consts::FRAC_PI_2],
+        ),
         ("left_matrix", vec![7.0]),
     ]);
     let local = convert(s, &st);
@@ -209,7 +219,10 @@ fn conversion_errors_name_the_field() {
         .unwrap_err();
     assert_eq!(e.field, "left_pose");
     assert!(e.to_string().contains("zero norm"), "{e}");
-    n.insert("left_pose".into(), vec![0.1, f64::NAN, 0.3, 0.0, 0.0, 0.0, 1.0]);
+    n.insert(
+        "left_pose".into(),
+        vec![0.1, f64::NAN, 0.3, 0.0, 0.0, 0.0, 1.0],
+    );
     let e = a
         .convert(|f| n.get(f).map(Vec::as_slice), &mut out)
         .unwrap_err();
@@ -218,7 +231,11 @@ fn conversion_errors_name_the_field() {
     let e = a
         .convert(|f| n.get(f).map(Vec::as_slice), &mut out)
         .unwrap_err();
-    assert!(e.to_string().contains("component 3 requested but the field has width 3"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("component 3 requested but the field has width 3"),
+        "{e}"
+    );
     n.insert("left_pose".into(), vec![0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0]);
     let e = a
         .convert(|f| n.get(f).map(Vec::as_slice), &mut out)
@@ -237,17 +254,33 @@ fn build_err(text: &str) -> IndexMapErrorKind {
 #[test]
 fn invalid_declarations_are_refused() {
     let head = "id = \"x\"\nframe = \"f\"\n";
-    let cases: Vec<(String, fn(&IndexMapErrorKind) -> bool)> = vec![
+    type Expect = fn(&IndexMapErrorKind) -> bool;
+    let cases: Vec<(String, Expect)> = vec![
         (
-            format!("{head}[[action]]\nfield = \"a\"\nto = \"left.position\"\n[[action]]\nfield = \"b\"\nto = \"left.position\"\n"),
+            format!(
+                "{head}[[action]]\nfield = \"a\"\nto = \"left.position\"\n[[action]]\nfield = \"b\"\nto = \"left.position\"\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::SlotConflict { slot: 0, .. }),
         ),
         (
-            format!("{head}[[action]]\nfield = \"a\"\ncomponents = [0, 1]\nto = \"left.position\"\n"),
-            |k| matches!(k, IndexMapErrorKind::ComponentCount { expected: 3, got: 2, .. }),
+            format!(
+                "{head}[[action]]\nfield = \"a\"\ncomponents = [0, 1]\nto = \"left.position\"\n"
+            ),
+            |k| {
+                matches!(
+                    k,
+                    IndexMapErrorKind::ComponentCount {
+                        expected: 3,
+                        got: 2,
+                        ..
+                    }
+                )
+            },
         ),
         (
-            format!("{head}[[action]]\nfield = \"q\"\nto = \"left.gripper\"\nconvert = {{ kind = \"quaternion\", order = \"xyzw\" }}\n"),
+            format!(
+                "{head}[[action]]\nfield = \"q\"\nto = \"left.gripper\"\nconvert = {{ kind = \"quaternion\", order = \"xyzw\" }}\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::ConversionNotAllowed { .. }),
         ),
         (
@@ -259,7 +292,9 @@ fn invalid_declarations_are_refused() {
             |k| matches!(k, IndexMapErrorKind::Reserved { slot: 0, .. }),
         ),
         (
-            format!("{head}[[action]]\nfield = \"h\"\ncomponents = [0, 1, 2]\nto = \"left.hand\"\noffset = 22\n"),
+            format!(
+                "{head}[[action]]\nfield = \"h\"\ncomponents = [0, 1, 2]\nto = \"left.hand\"\noffset = 22\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::OutOfBlock { capacity: 24, .. }),
         ),
         (
@@ -271,33 +306,49 @@ fn invalid_declarations_are_refused() {
             |k| matches!(k, IndexMapErrorKind::UnexpectedOffset { .. }),
         ),
         (
-            format!("{head}[[action]]\nfield = \"g\"\nto = \"left.gripper\"\nconvert = {{ kind = \"gripper\", min = 1.0, max = 1.0 }}\n"),
+            format!(
+                "{head}[[action]]\nfield = \"g\"\nto = \"left.gripper\"\nconvert = {{ kind = \"gripper\", min = 1.0, max = 1.0 }}\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::NotInvertible { .. }),
         ),
         (
-            format!("{head}[[action]]\nfield = \"p\"\nto = \"left.position\"\nconvert = {{ kind = \"linear\", scale = 0.0 }}\n"),
+            format!(
+                "{head}[[action]]\nfield = \"p\"\nto = \"left.position\"\nconvert = {{ kind = \"linear\", scale = 0.0 }}\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::NotInvertible { .. }),
         ),
         (
-            format!("{head}[[action]]\nfield = \"p\"\ncomponents = [0, 0, 1]\nto = \"left.position\"\n"),
+            format!(
+                "{head}[[action]]\nfield = \"p\"\ncomponents = [0, 0, 1]\nto = \"left.position\"\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::RepeatedComponent { component: 0, .. }),
         ),
         // Unknown keys, unknown targets, unknown conversions and bad Euler strings fail to parse.
-        (format!("{head}colour = 1\n"), |k| matches!(k, IndexMapErrorKind::Parse(_))),
+        (format!("{head}colour = 1\n"), |k| {
+            matches!(k, IndexMapErrorKind::Parse(_))
+        }),
         (
             format!("{head}[[action]]\nfield = \"p\"\nto = \"middle.position\"\n"),
             |k| matches!(k, IndexMapErrorKind::Parse(m) if m.contains("invalid target")),
         ),
         (
-            format!("{head}[[action]]\nfield = \"p\"\nto = \"left.rotation\"\nconvert = {{ kind = \"euler\", convention = \"xyx\" }}\n"),
+            format!(
+                "{head}[[action]]\nfield = \"p\"\nto = \"left.rotation\"\nconvert = {{ kind = \"euler\", convention = \"xyx\" }}\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::Parse(m) if m.contains("Euler")),
         ),
         (
-            format!("{head}[[action]]\nfield = \"p\"\nto = \"left.position\"\nconvert = {{ kind = \"linear\", scal = 2.0 }}\n"),
+            format!(
+                "{head}[[action]]\nfield = \"p\"\nto = \"left.position\"\nconvert = {{ kind = \"linear\", scal = 2.0 }}\n"
+            ),
             |k| matches!(k, IndexMapErrorKind::Parse(_)),
         ),
-        ("frame = \"f\"\n".to_string(), |k| matches!(k, IndexMapErrorKind::Parse(_))),
-        ("id = \"\"\nframe = \"f\"\n".to_string(), |k| matches!(k, IndexMapErrorKind::MissingIdentity)),
+        ("frame = \"f\"\n".to_string(), |k| {
+            matches!(k, IndexMapErrorKind::Parse(_))
+        }),
+        ("id = \"\"\nframe = \"f\"\n".to_string(), |k| {
+            matches!(k, IndexMapErrorKind::MissingIdentity)
+        }),
     ];
     for (text, ok) in cases {
         let kind = build_err(&text);
@@ -398,7 +449,10 @@ fn assert_close(
         let tol = 1e-5 * magnitude[field].max(1.0);
         for (i, v) in values.iter().enumerate() {
             let g = got[i].unwrap_or_else(|| panic!("{field}[{i}] not recovered"));
-            assert!((g - v).abs() <= tol, "{field}[{i}]: {v} came back as {g} (tolerance {tol})");
+            assert!(
+                (g - v).abs() <= tol,
+                "{field}[{i}]: {v} came back as {g} (tolerance {tol})"
+            );
         }
     }
 }
@@ -414,7 +468,11 @@ fn magnitudes(samples: &[BTreeMap<String, Vec<f64>>]) -> BTreeMap<String, f64> {
     out
 }
 
-fn normalizer_for(m: &Mapping, samples: &[BTreeMap<String, Vec<f64>>], mode: NormMode) -> Normalizer {
+fn normalizer_for(
+    m: &Mapping,
+    samples: &[BTreeMap<String, Vec<f64>>],
+    mode: NormMode,
+) -> Normalizer {
     let mut acc = StatsAccumulator::for_mapping(m, StatsConfig::default());
     for s in samples {
         acc.push(&convert(m, s)).unwrap();
@@ -484,7 +542,10 @@ fn euler_slots_equal_the_matrix_route() {
     map.action().scatter(&local, &mut u);
     let m = rotation::mat_mul(
         &rotation::axis_rotation(2, c),
-        &rotation::mat_mul(&rotation::axis_rotation(1, b), &rotation::axis_rotation(0, a)),
+        &rotation::mat_mul(
+            &rotation::axis_rotation(1, b),
+            &rotation::axis_rotation(0, a),
+        ),
     );
     let want = rotation::matrix_to_rot6(&m);
     for i in 0..6 {

@@ -83,8 +83,16 @@ fn episodes() -> Vec<EpisodeRecord> {
                 video(CameraRole::LeftWrist, "observation.images.cam_left_wrist"),
             ],
         ),
-        episode("droid", "success/ep_7", vec![image_seq("exterior_image_1_left")]),
-        episode("robocoin", "chunk-000/episode_000001", vec![video(CameraRole::Head, "cam")]),
+        episode(
+            "droid",
+            "success/ep_7",
+            vec![image_seq("exterior_image_1_left")],
+        ),
+        episode(
+            "robocoin",
+            "chunk-000/episode_000001",
+            vec![video(CameraRole::Head, "cam")],
+        ),
     ]
 }
 
@@ -105,7 +113,13 @@ fn episodes_round_trip_sorted_and_deterministic() {
 #[test]
 fn projection_reads_only_named_columns() {
     let bytes = Bytes::from(write_episodes(&episodes(), "e.parquet").unwrap());
-    let batches = read_parquet(bytes, EPISODES_TABLE, "e.parquet", Some(&["source", "num_frames"])).unwrap();
+    let batches = read_parquet(
+        bytes,
+        EPISODES_TABLE,
+        "e.parquet",
+        Some(&["source", "num_frames"]),
+    )
+    .unwrap();
     let schema = batches[0].schema();
     let names: Vec<_> = schema.fields().iter().map(|f| f.name().as_str()).collect();
     assert_eq!(names, vec!["source", "num_frames"]);
@@ -122,7 +136,10 @@ fn invalid_rows_are_refused_with_the_episode_named() {
     let e = write_episodes(&recs, "out/episodes.parquet").unwrap_err();
     let msg = e.to_string();
     assert!(msg.starts_with("out/episodes.parquet: "), "{msg}");
-    assert!(msg.contains("droid-0000000000000000") && msg.contains("not derived"), "{msg}");
+    assert!(
+        msg.contains("droid-0000000000000000") && msg.contains("not derived"),
+        "{msg}"
+    );
 
     let mut recs = episodes();
     recs.push(recs[0].clone());
@@ -136,7 +153,12 @@ fn invalid_rows_are_refused_with_the_episode_named() {
 
     let mut recs = episodes();
     recs[0].target_fps = 0.0;
-    assert!(write_episodes(&recs, "e.parquet").unwrap_err().to_string().contains("target_fps"));
+    assert!(
+        write_episodes(&recs, "e.parquet")
+            .unwrap_err()
+            .to_string()
+            .contains("target_fps")
+    );
 }
 
 #[test]
@@ -152,7 +174,10 @@ fn wrong_table_newer_version_and_garbage_are_clear_errors() {
     );
     let e = read_episodes(Bytes::from_static(b"PAR1 not really"), "bad.parquet").unwrap_err();
     assert!(matches!(e.kind, TableErrorKind::Parquet(_)), "{e}");
-    assert!(e.to_string().starts_with("bad.parquet: unreadable Parquet"), "{e}");
+    assert!(
+        e.to_string().starts_with("bad.parquet: unreadable Parquet"),
+        "{e}"
+    );
     let e = read_episodes(Bytes::new(), "empty.parquet").unwrap_err();
     assert!(matches!(e.kind, TableErrorKind::Parquet(_)), "{e}");
     // Truncating a valid file anywhere gives an error, never a panic.
@@ -179,28 +204,63 @@ fn curated() -> Vec<CuratedRecord> {
     };
     let kept = base("327/1", Outcome::Kept);
     let mut trimmed = base("327/2", Outcome::Trimmed);
-    trimmed.segments = vec![FrameRange { start: 20, end: 140 }, FrameRange { start: 150, end: 280 }];
+    trimmed.segments = vec![
+        FrameRange {
+            start: 20,
+            end: 140,
+        },
+        FrameRange {
+            start: 150,
+            end: 280,
+        },
+    ];
     trimmed.removed = vec![
-        Removal { range: FrameRange { start: 0, end: 20 }, reason: Reason::IdleHead, camera: None },
         Removal {
-            range: FrameRange { start: 140, end: 150 },
+            range: FrameRange { start: 0, end: 20 },
+            reason: Reason::IdleHead,
+            camera: None,
+        },
+        Removal {
+            range: FrameRange {
+                start: 140,
+                end: 150,
+            },
             reason: Reason::BlackFrames,
             camera: Some("head_color".into()),
         },
         Removal {
-            range: FrameRange { start: 145, end: 150 },
+            range: FrameRange {
+                start: 145,
+                end: 150,
+            },
             reason: Reason::BlurredFrames,
             camera: Some("head_color".into()),
         },
-        Removal { range: FrameRange { start: 280, end: 300 }, reason: Reason::IdleTail, camera: None },
+        Removal {
+            range: FrameRange {
+                start: 280,
+                end: 300,
+            },
+            reason: Reason::IdleTail,
+            camera: None,
+        },
     ];
-    trimmed.evidence = vec![Evidence { name: "idle.threshold".into(), value: 0.0021 }];
+    trimmed.evidence = vec![Evidence {
+        name: "idle.threshold".into(),
+        value: 0.0021,
+    }];
     let mut dropped = base("327/3", Outcome::Dropped);
     dropped.segments.clear();
     dropped.drop_reason = Some(Reason::UntrackedState);
     dropped.evidence = vec![
-        Evidence { name: "integrity.amplitude_ratio.x".into(), value: 4.2 },
-        Evidence { name: "integrity.correlation.x".into(), value: 0.12 },
+        Evidence {
+            name: "integrity.amplitude_ratio.x".into(),
+            value: 4.2,
+        },
+        Evidence {
+            name: "integrity.correlation.x".into(),
+            value: 0.12,
+        },
     ];
     vec![kept, trimmed, dropped]
 }
@@ -213,7 +273,10 @@ fn curated_round_trip_and_accounting() {
     let mut want = recs.clone();
     want.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
     assert_eq!(back, want);
-    assert_eq!(back.iter().map(CuratedRecord::kept_frames).sum::<u64>(), 300 + 250);
+    assert_eq!(
+        back.iter().map(CuratedRecord::kept_frames).sum::<u64>(),
+        300 + 250
+    );
 
     // A frame that is neither kept nor removed breaks the accounting invariant.
     let mut bad = curated();
@@ -222,13 +285,23 @@ fn curated_round_trip_and_accounting() {
     assert!(msg.contains("frame 0 is neither kept nor removed"), "{msg}");
     let mut bad = curated();
     bad[2].drop_reason = None;
-    assert!(write_curated(&bad, "c.parquet").unwrap_err().to_string().contains("drop_reason"));
+    assert!(
+        write_curated(&bad, "c.parquet")
+            .unwrap_err()
+            .to_string()
+            .contains("drop_reason")
+    );
     let mut bad = curated();
     bad[0].segments = vec![FrameRange { start: 0, end: 301 }];
     assert!(write_curated(&bad, "c.parquet").is_err());
     let mut bad = curated();
     bad[1].segments.reverse();
-    assert!(write_curated(&bad, "c.parquet").unwrap_err().to_string().contains("sorted"));
+    assert!(
+        write_curated(&bad, "c.parquet")
+            .unwrap_err()
+            .to_string()
+            .contains("sorted")
+    );
 }
 
 #[test]
@@ -244,5 +317,8 @@ fn rejects_round_trip() {
         message: "listed in meta/episodes.jsonl but absent".into(),
     }];
     let bytes = write_rejects(&recs, "rejects.parquet").unwrap();
-    assert_eq!(read_rejects(Bytes::from(bytes), "rejects.parquet").unwrap(), recs);
+    assert_eq!(
+        read_rejects(Bytes::from(bytes), "rejects.parquet").unwrap(),
+        recs
+    );
 }

@@ -34,7 +34,15 @@ pub fn wamdata_bin() -> PathBuf {
         let target_dir = dir.parent().map(Path::to_path_buf).unwrap_or_default();
         let mut cmd = Command::new(cargo);
         cmd.current_dir(workspace_root())
-            .args(["build", "-q", "-p", "wamdata-cli", "--bin", "wamdata", "--target-dir"])
+            .args([
+                "build",
+                "-q",
+                "-p",
+                "wamdata-cli",
+                "--bin",
+                "wamdata",
+                "--target-dir",
+            ])
             .arg(&target_dir);
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");

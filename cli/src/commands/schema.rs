@@ -127,8 +127,8 @@ pub(crate) struct TablesJson {
 
 /// The manifest table schemas as their JSON document.
 pub(crate) fn tables_json() -> TablesJson {
-    let entry = |spec: table::TableSpec, file: &'static str, schema: arrow_schema::SchemaRef| {
-        TableJson {
+    let entry =
+        |spec: table::TableSpec, file: &'static str, schema: arrow_schema::SchemaRef| TableJson {
             name: spec.name,
             version: spec.version,
             file,
@@ -141,8 +141,7 @@ pub(crate) fn tables_json() -> TablesJson {
                     nullable: f.is_nullable(),
                 })
                 .collect(),
-        }
-    };
+        };
     TablesJson {
         tables: table_schemas()
             .into_iter()
@@ -175,7 +174,12 @@ fn table_schemas() -> Vec<(table::TableSpec, &'static str, arrow_schema::SchemaR
 fn flatten(f: &arrow_schema::Field, prefix: &str, rows: &mut Vec<Vec<String>>) {
     use arrow_schema::DataType;
     let name = format!("{prefix}{}", f.name());
-    let need = if f.is_nullable() { "nullable" } else { "required" }.to_string();
+    let need = if f.is_nullable() {
+        "nullable"
+    } else {
+        "required"
+    }
+    .to_string();
     match f.data_type() {
         DataType::List(item) => match item.data_type() {
             DataType::Struct(children) => {
@@ -217,7 +221,11 @@ pub(crate) fn run(args: SchemaArgs, global: &GlobalArgs) -> anyhow::Result<()> {
                 })
                 .collect();
             let mut text = format!("{} ({} slots)\n\n", doc.version, doc.dim);
-            text.push_str(&output::table(&["index", "block", "name", "unit"], &rows, &[0]));
+            text.push_str(&output::table(
+                &["index", "block", "name", "unit"],
+                &rows,
+                &[0],
+            ));
             output::print(&text)?;
         }
         What::Reasons => {

@@ -7,7 +7,8 @@ use wamdata_tests::{wamdata, wamdata_bin, wamdata_ok};
 
 #[test]
 fn action_space_json_lists_the_80_slots_of_spec_section_3() {
-    let doc: Value = serde_json::from_str(&wamdata_ok(&["schema", "action-space", "--json"])).unwrap();
+    let doc: Value =
+        serde_json::from_str(&wamdata_ok(&["schema", "action-space", "--json"])).unwrap();
     assert_eq!(doc["dim"], 80);
     let slots = doc["slots"].as_array().unwrap();
     assert_eq!(slots.len(), 80);
@@ -30,7 +31,10 @@ fn action_space_json_lists_the_80_slots_of_spec_section_3() {
     expect(68..80, "reserved", "reserved");
     assert_eq!(slots[0]["unit"], "m");
     assert_eq!(slots[3]["name"], "left.rot6.r00");
-    assert_eq!(slots[6]["name"], "left.rot6.r01", "6D is column-major: R00 R10 R20 R01 R11 R21");
+    assert_eq!(
+        slots[6]["name"], "left.rot6.r01",
+        "6D is column-major: R00 R10 R20 R01 R11 R21"
+    );
     assert_eq!(slots[43]["name"], "right.gripper");
     let blocks: Vec<(u64, u64)> = doc["blocks"]
         .as_array()
@@ -60,7 +64,11 @@ fn reasons_and_tables_are_printed() {
         .iter()
         .map(|r| r["code"].as_str().unwrap())
         .collect();
-    for c in ["vision.black_frames", "signal.untracked_state", "ingest.missing_file"] {
+    for c in [
+        "vision.black_frames",
+        "signal.untracked_state",
+        "ingest.missing_file",
+    ] {
         assert!(codes.contains(&c), "{c}");
     }
     let doc: Value = serde_json::from_str(&wamdata_ok(&["--json", "schema", "tables"])).unwrap();
@@ -83,11 +91,24 @@ fn every_subcommand_has_help_and_usage_errors_exit_2() {
     ] {
         let out = wamdata(&args);
         assert!(out.status.success(), "{args:?}");
-        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage:"), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("Usage:"),
+            "{args:?}"
+        );
     }
     assert_eq!(wamdata(&["no-such-command"]).status.code(), Some(2));
-    assert_eq!(wamdata(&["schema", "action-space", "--no-such-flag"]).status.code(), Some(2));
-    assert_eq!(wamdata(&["--threads", "0", "schema", "reasons"]).status.code(), Some(2));
+    assert_eq!(
+        wamdata(&["schema", "action-space", "--no-such-flag"])
+            .status
+            .code(),
+        Some(2)
+    );
+    assert_eq!(
+        wamdata(&["--threads", "0", "schema", "reasons"])
+            .status
+            .code(),
+        Some(2)
+    );
 }
 
 #[test]
@@ -101,8 +122,16 @@ fn a_closed_pipe_is_not_an_error() {
     // Close the read end before the child writes.
     drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -114,7 +143,10 @@ fn fatal_errors_exit_1_with_the_location_named() {
     let out = wamdata(&["demo", "--out", blocker.join("sub").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.starts_with("error: ") && err.contains("file/sub"), "{err}");
+    assert!(
+        err.starts_with("error: ") && err.contains("file/sub"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -132,11 +164,20 @@ fn demo_writes_the_contract_deterministically() {
     assert_eq!(doc["stages"][0]["stage"], "contract");
     assert_eq!(doc["stages"][0]["status"], "done");
     wamdata_ok(&["demo", "--quiet", "--out", b.to_str().unwrap()]);
-    for f in ["wamdata.json", "contract/action_space.json", "contract/reasons.json", "contract/tables.json"] {
-        let (x, y) = (std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap());
+    for f in [
+        "wamdata.json",
+        "contract/action_space.json",
+        "contract/reasons.json",
+        "contract/tables.json",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+        );
         assert_eq!(x, y, "{f} differs between runs");
     }
-    let manifest: Value = serde_json::from_slice(&std::fs::read(a.join("wamdata.json")).unwrap()).unwrap();
+    let manifest: Value =
+        serde_json::from_slice(&std::fs::read(a.join("wamdata.json")).unwrap()).unwrap();
     assert_eq!(manifest["format"], "wamdata.artifact");
     assert_eq!(manifest["kind"], "demo");
     assert_eq!(manifest["outputs"].as_array().unwrap().len(), 3);

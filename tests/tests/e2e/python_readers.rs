@@ -1,7 +1,9 @@
 //! Every manifest table the code writes opens in pyarrow and polars, with the same rows.
 
 use serde_json::Value;
-use wamdata_manifests::curated::{CuratedRecord, Evidence, FrameRange, Outcome, Removal, write_curated};
+use wamdata_manifests::curated::{
+    CuratedRecord, Evidence, FrameRange, Outcome, Removal, write_curated,
+};
 use wamdata_manifests::episode::{
     CameraRef, CameraRole, EpisodeRecord, SourceType, StreamRef, write_episodes,
 };
@@ -110,24 +112,42 @@ fn curated(eps: &[EpisodeRecord]) -> Vec<CuratedRecord> {
         num_frames: e.num_target_frames,
         outcome: Outcome::Kept,
         drop_reason: None,
-        segments: vec![FrameRange { start: 0, end: e.num_target_frames }],
+        segments: vec![FrameRange {
+            start: 0,
+            end: e.num_target_frames,
+        }],
         removed: vec![],
         evidence: vec![],
     };
     let mut ego = row(&eps[0]);
     ego.outcome = Outcome::Trimmed;
-    ego.segments = vec![FrameRange { start: 0, end: 120 }, FrameRange { start: 160, end: 300 }];
+    ego.segments = vec![
+        FrameRange { start: 0, end: 120 },
+        FrameRange {
+            start: 160,
+            end: 300,
+        },
+    ];
     ego.removed = vec![Removal {
-        range: FrameRange { start: 120, end: 160 },
+        range: FrameRange {
+            start: 120,
+            end: 160,
+        },
         reason: Reason::HandsOutOfView,
         camera: Some("3.mp4".into()),
     }];
-    ego.evidence = vec![Evidence { name: "hands.min_confidence".into(), value: 0.003 }];
+    ego.evidence = vec![Evidence {
+        name: "hands.min_confidence".into(),
+        value: 0.003,
+    }];
     let mut droid = row(&eps[1]);
     droid.outcome = Outcome::Dropped;
     droid.segments.clear();
     droid.drop_reason = Some(Reason::Misaligned);
-    droid.evidence = vec![Evidence { name: "integrity.misaligned_fraction".into(), value: 0.025 }];
+    droid.evidence = vec![Evidence {
+        name: "integrity.misaligned_fraction".into(),
+        value: 0.025,
+    }];
     vec![ego, droid]
 }
 
@@ -147,12 +167,24 @@ fn manifest_tables_open_in_pyarrow_and_polars() {
         field: String::new(),
         message: "listed in meta/episodes.jsonl but absent".into(),
     }];
-    root.join("episodes.parquet").unwrap().write(write_episodes(&eps, "episodes.parquet").unwrap()).unwrap();
-    root.join("curated.parquet").unwrap().write(write_curated(&cur, "curated.parquet").unwrap()).unwrap();
-    root.join("rejects.parquet").unwrap().write(write_rejects(&rej, "rejects.parquet").unwrap()).unwrap();
+    root.join("episodes.parquet")
+        .unwrap()
+        .write(write_episodes(&eps, "episodes.parquet").unwrap())
+        .unwrap();
+    root.join("curated.parquet")
+        .unwrap()
+        .write(write_curated(&cur, "curated.parquet").unwrap())
+        .unwrap();
+    root.join("rejects.parquet")
+        .unwrap()
+        .write(write_rejects(&rej, "rejects.parquet").unwrap())
+        .unwrap();
 
-    let seen: Value =
-        serde_json::from_str(&run_python("read_manifests.py", &[dir.path().to_str().unwrap()])).unwrap();
+    let seen: Value = serde_json::from_str(&run_python(
+        "read_manifests.py",
+        &[dir.path().to_str().unwrap()],
+    ))
+    .unwrap();
     for (file, table, rows) in [
         ("episodes.parquet", "episodes", 2),
         ("curated.parquet", "curated", 2),
@@ -162,8 +194,14 @@ fn manifest_tables_open_in_pyarrow_and_polars() {
         assert_eq!(t["rows"], rows, "{file}");
         assert_eq!(t["meta"]["wamdata.table"], table, "{file}");
         assert_eq!(t["meta"]["wamdata.schema_version"], "1", "{file}");
-        assert_eq!(t["columns"], t["polars_columns"], "{file}: polars sees other columns");
-        assert_eq!(t["pyarrow_rows"], t["polars_rows"], "{file}: polars and pyarrow disagree");
+        assert_eq!(
+            t["columns"], t["polars_columns"],
+            "{file}: polars sees other columns"
+        );
+        assert_eq!(
+            t["pyarrow_rows"], t["polars_rows"],
+            "{file}: polars and pyarrow disagree"
+        );
     }
 
     // Values as pyarrow reads them (rows sorted by episode_id: droid-… before egocentric-…).
@@ -179,7 +217,14 @@ fn manifest_tables_open_in_pyarrow_and_polars() {
     assert_eq!(e[1]["native_fields"][1], "confidences/leftHand");
     let types = &seen["episodes.parquet"]["types"];
     assert_eq!(types["num_frames"], "int64");
-    assert!(types["cameras"].as_str().unwrap().starts_with("list<item: struct<role: string"), "{}", types["cameras"]);
+    assert!(
+        types["cameras"]
+            .as_str()
+            .unwrap()
+            .starts_with("list<item: struct<role: string"),
+        "{}",
+        types["cameras"]
+    );
 
     let c = &seen["curated.parquet"]["pyarrow_rows"];
     assert_eq!(c[0]["outcome"], "dropped");

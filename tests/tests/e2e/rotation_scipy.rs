@@ -9,7 +9,12 @@ use wamdata_tests::run_python;
 fn conventions_match_scipy() {
     let mut cases = Vec::new();
     let mut ours: Vec<Mat3> = Vec::new();
-    let angles = [[0.3, -0.2, 1.1], [-2.9, 1.2, 0.4], [1.0, 0.0, -1.5], [0.05, -1.55, 3.0]];
+    let angles = [
+        [0.3, -0.2, 1.1],
+        [-2.9, 1.2, 0.4],
+        [1.0, 0.0, -1.5],
+        [0.05, -1.55, 3.0],
+    ];
     for conv in ["xyz", "zyx", "yzx", "XYZ", "ZYX", "ZXY"] {
         for a in angles {
             cases.push(json!({"kind": "euler", "convention": conv, "values": a}));
@@ -17,7 +22,11 @@ fn conventions_match_scipy() {
             ours.push(rotation::euler_to_matrix(a, c).unwrap());
         }
     }
-    let quats = [[0.1, -0.7, 0.2, 0.6], [0.0, 0.0, -0.167, 0.986], [0.5, 0.5, 0.5, -0.5]];
+    let quats = [
+        [0.1, -0.7, 0.2, 0.6],
+        [0.0, 0.0, -0.167, 0.986],
+        [0.5, 0.5, 0.5, -0.5],
+    ];
     for q in quats {
         cases.push(json!({"kind": "quat_xyzw", "values": q}));
         ours.push(rotation::quat_to_matrix(q, QuatOrder::Xyzw).unwrap());
