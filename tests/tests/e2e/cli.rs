@@ -182,3 +182,19 @@ fn demo_writes_the_contract_deterministically() {
     assert_eq!(manifest["kind"], "demo");
     assert_eq!(manifest["outputs"].as_array().unwrap().len(), 3);
 }
+
+#[test]
+fn the_readme_index_map_example_is_valid() {
+    let readme =
+        std::fs::read_to_string(wamdata_tests::workspace_root().join("README.md")).unwrap();
+    let start = readme.find("```toml\n").expect("README has a TOML example") + "```toml\n".len();
+    let end = start + readme[start..].find("```").unwrap();
+    let config = wamdata_manifests::index_map::IndexMapConfig::from_toml_str(&readme[start..end])
+        .unwrap_or_else(|e| panic!("{e}"));
+    let map = config.build().unwrap_or_else(|e| panic!("{e}"));
+    // Right-arm position, 6D rotation and gripper: slots 34–43.
+    assert_eq!(
+        map.action().mask().indices().collect::<Vec<_>>(),
+        (34..44).collect::<Vec<_>>()
+    );
+}
