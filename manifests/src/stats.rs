@@ -89,7 +89,11 @@ pub struct ChannelAccumulator {
     max: f64,
     /// All values while `count <= exact_limit`; dropped after.
     exact: Option<Vec<f64>>,
-    sketch: DDSketch,
+    /// Created with the first value (an empty DDSketch holds ±inf, which JSON cannot carry, and
+    /// partial statistics are exchanged between tasks as JSON).
+    sketch: Option<DDSketch>,
+    #[serde(skip)]
+    relative_accuracy: f64,
 }
 
 impl std::fmt::Debug for ChannelAccumulator {
@@ -110,14 +114,11 @@ impl ChannelAccumulator {
             count: 0,
             mean: 0.0,
             m2: 0.0,
-            min: f64::INFINITY,
-            max: f64::NEG_INFINITY,
+            min: 0.0,
+            max: 0.0,
             exact: Some(Vec::new()),
-            sketch: DDSketch::new(SketchConfig::new(
-                config.relative_accuracy,
-                SKETCH_BINS,
-                SKETCH_MIN_VALUE,
-            )),
+            sketch: None,
+            relative_accuracy: config.relative_accuracy,
         }
     }
 
@@ -126,9 +127,18 @@ impl ChannelAccumulator {
         let d = x - self.mean;
         self.mean += d / self.count as f64;
         self.m2 += d * (x - self.mean);
-        self.min = self.min.min(x);
-        self.max = self.max.max(x);
-        self.sketch.add(x);
+        if self.count == 1 {
+            (self.min, self.max) = (x, x);
+        } else {
+            self.min = self.min.min(x);
+            self.max = self.max.max(x);
+        }
+        let alpha = self.relative_accuracy;
+        self.sketch
+            .get_or_insert_with(|| {
+                DDSketch::new(SketchConfig::new(alpha, SKETCH_BINS, SKETCH_MIN_VALUE))
+            })
+            .add(x);
         if let Some(v) = &mut self.exact {
             if v.len() < limit {
                 v.push(x);
@@ -142,9 +152,13 @@ impl ChannelAccumulator {
         if o.count == 0 {
             return Ok(());
         }
-        self.sketch
-            .merge(&o.sketch)
-            .map_err(|_| StatsError::Incompatible)?;
+        if self.count == 0 {
+            *self = o.clone();
+            return Ok(());
+        }
+        if let (Some(a), Some(b)) = (self.sketch.as_mut(), o.sketch.as_ref()) {
+            a.merge(b).map_err(|_| StatsError::Incompatible)?;
+        }
         let n = self.count + o.count;
         let d = o.mean - self.mean;
         let (na, nb) = (self.count as f64, o.count as f64);
@@ -174,20 +188,14 @@ impl ChannelAccumulator {
                     QuantileMethod::Exact,
                 )
             }
-            _ if self.count > 0 => (
-                self.sketch
-                    .quantile(0.01)
-                    .ok()
-                    .flatten()
-                    .unwrap_or(self.min),
-                self.sketch
-                    .quantile(0.99)
-                    .ok()
-                    .flatten()
-                    .unwrap_or(self.max),
-                QuantileMethod::Sketch,
-            ),
-            _ => (0.0, 0.0, QuantileMethod::Exact),
+            _ => match &self.sketch {
+                Some(sk) => (
+                    sk.quantile(0.01).ok().flatten().unwrap_or(self.min),
+                    sk.quantile(0.99).ok().flatten().unwrap_or(self.max),
+                    QuantileMethod::Sketch,
+                ),
+                None => (0.0, 0.0, QuantileMethod::Exact),
+            },
         };
         let empty = self.count == 0;
         SlotStats {
@@ -300,6 +308,22 @@ impl StatsAccumulator {
             c.push(x, limit);
         }
         Ok(())
+    }
+
+    /// Reads a partial accumulator written with [`StatsAccumulator::to_json`].
+    pub fn from_json(bytes: &[u8]) -> Result<StatsAccumulator, serde_json::Error> {
+        let mut acc: StatsAccumulator = serde_json::from_slice(bytes)?;
+        let alpha = acc.config.relative_accuracy;
+        for c in &mut acc.channels {
+            c.relative_accuracy = alpha;
+        }
+        Ok(acc)
+    }
+
+    /// The accumulator as JSON, to merge in another process (partial statistics of a job-array
+    /// task).
+    pub fn to_json(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
     }
 
     /// Folds `other` (another worker's part) into `self`.
@@ -444,6 +468,36 @@ mod tests {
         let (lo, hi) = (sorted[h.floor() as usize], sorted[h.ceil() as usize]);
         let tol = 1e-9;
         got >= lo - alpha * lo.abs() - tol && got <= hi + alpha * hi.abs() + tol
+    }
+
+    #[test]
+    fn partial_statistics_survive_json() {
+        let config = StatsConfig {
+            exact_limit: 50,
+            ..StatsConfig::default()
+        };
+        let empty = StatsAccumulator::new(vec![0, 1], config);
+        let back = StatsAccumulator::from_json(&empty.to_json()).unwrap();
+        assert_eq!(back.rows(), 0);
+        let mut a = StatsAccumulator::new(vec![0, 1], config);
+        let mut b = a.clone();
+        for i in 0..80 {
+            let x = f64::from(i) * 0.37 - 9.0;
+            if i % 2 == 0 {
+                a.push(&[x, -x]).unwrap()
+            } else {
+                b.push(&[x, 2.0 * x]).unwrap()
+            }
+        }
+        let mut direct = a.clone();
+        direct.merge(&b).unwrap();
+        let mut via_json = StatsAccumulator::from_json(&a.to_json()).unwrap();
+        via_json
+            .merge(&StatsAccumulator::from_json(&b.to_json()).unwrap())
+            .unwrap();
+        via_json.merge(&back).unwrap();
+        assert_eq!(direct.finish(), via_json.finish());
+        assert_eq!(direct.finish()[0].quantiles, QuantileMethod::Sketch);
     }
 
     proptest! {
