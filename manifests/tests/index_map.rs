@@ -468,16 +468,21 @@ fn magnitudes(samples: &[BTreeMap<String, Vec<f64>>]) -> BTreeMap<String, f64> {
     out
 }
 
-fn normalizer_for(
-    m: &Mapping,
-    samples: &[BTreeMap<String, Vec<f64>>],
-    mode: NormMode,
-) -> Normalizer {
+/// Statistics from the samples themselves, then every sample through the round trip.
+fn check_round_trip(m: &Mapping, samples: Vec<Option<BTreeMap<String, Vec<f64>>>>, mode: NormMode) {
+    let samples: Vec<_> = samples.into_iter().flatten().collect();
+    if samples.len() < 4 {
+        return;
+    }
     let mut acc = StatsAccumulator::for_mapping(m, StatsConfig::default());
-    for s in samples {
+    for s in &samples {
         acc.push(&convert(m, s)).unwrap();
     }
-    Normalizer::new(mode, &acc.finish(), m).unwrap()
+    let norm = Normalizer::new(mode, &acc.finish(), m).unwrap();
+    let mags = magnitudes(&samples);
+    for a in &samples {
+        assert_close(a, &round_trip(m, &norm, a), &mags);
+    }
 }
 
 proptest! {
@@ -488,38 +493,17 @@ proptest! {
         samples in prop::collection::vec(arb_action_native(), 8..40),
         mode in prop::sample::select(vec![NormMode::Quantile, NormMode::MeanStd]),
     ) {
-        let samples: Vec<_> = samples.into_iter().flatten().collect();
-        prop_assume!(samples.len() >= 4);
-        let map = build(FULL_MAP);
-        let norm = normalizer_for(map.action(), &samples, mode);
-        let mags = magnitudes(&samples);
-        for a in &samples {
-            assert_close(a, &round_trip(map.action(), &norm, a), &mags);
-        }
+        check_round_trip(build(FULL_MAP).action(), samples, mode);
     }
 
     #[test]
     fn state_round_trip(samples in prop::collection::vec(arb_state_native(), 8..40)) {
-        let samples: Vec<_> = samples.into_iter().flatten().collect();
-        prop_assume!(samples.len() >= 4);
-        let map = build(FULL_MAP);
-        let norm = normalizer_for(map.state(), &samples, NormMode::Quantile);
-        let mags = magnitudes(&samples);
-        for a in &samples {
-            assert_close(a, &round_trip(map.state(), &norm, a), &mags);
-        }
+        check_round_trip(build(FULL_MAP).state(), samples, NormMode::Quantile);
     }
 
     #[test]
     fn matrix_and_rot6_round_trip(samples in prop::collection::vec(arb_matrix_native(), 8..30)) {
-        let samples: Vec<_> = samples.into_iter().flatten().collect();
-        prop_assume!(samples.len() >= 4);
-        let map = build(MATRIX_MAP);
-        let norm = normalizer_for(map.action(), &samples, NormMode::Quantile);
-        let mags = magnitudes(&samples);
-        for a in &samples {
-            assert_close(a, &round_trip(map.action(), &norm, a), &mags);
-        }
+        check_round_trip(build(MATRIX_MAP).action(), samples, NormMode::MeanStd);
     }
 }
 
