@@ -14,6 +14,11 @@ cargo fmt --all -- --check
 echo "[test] cargo clippy -D warnings" >&2
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
+echo "[test] cargo build (every target, dev profile)" >&2
+# One build of every target, so the e2e tests find the wamdata binary built with the same
+# features as the test binaries (nothing is compiled twice).
+cargo build --workspace --all-targets --locked
+
 echo "[test] cargo nextest run" >&2
 if cargo nextest --version >/dev/null 2>&1; then
   cargo nextest run --workspace --locked --no-fail-fast

@@ -23,13 +23,14 @@ fn profile_dir() -> PathBuf {
         .unwrap_or_else(|| workspace_root().join("target/debug"))
 }
 
-/// The `wamdata` binary of this build, built on first use if the test run did not build it
-/// (`cargo test -p wamdata-tests` builds only this crate's targets).
+/// The `wamdata` binary of this build. Built on first use with the same target selection the test
+/// run used (`--workspace --all-targets`, so cargo resolves the same features and reuses every
+/// artifact; building `-p wamdata-cli` alone would resolve other features and rebuild half the
+/// dependency tree). `scripts/test.sh` builds it before the tests, so this is normally a no-op.
 pub fn wamdata_bin() -> PathBuf {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
         let dir = profile_dir();
-        let bin = dir.join("wamdata");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let target_dir = dir.parent().map(Path::to_path_buf).unwrap_or_default();
         let mut cmd = Command::new(cargo);
@@ -37,10 +38,8 @@ pub fn wamdata_bin() -> PathBuf {
             .args([
                 "build",
                 "-q",
-                "-p",
-                "wamdata-cli",
-                "--bin",
-                "wamdata",
+                "--workspace",
+                "--all-targets",
                 "--target-dir",
             ])
             .arg(&target_dir);
@@ -49,7 +48,7 @@ pub fn wamdata_bin() -> PathBuf {
         }
         let status = cmd.status().expect("cannot run cargo to build wamdata");
         assert!(status.success(), "building the wamdata binary failed");
-        bin
+        dir.join("wamdata")
     })
     .clone()
 }
