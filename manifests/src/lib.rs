@@ -5,6 +5,7 @@
 //! - [`episode`], [`curated`], [`rejects`]: the versioned Parquet tables and their Rust rows;
 //!   [`table`] holds the shared Parquet I/O (identity metadata, deterministic writer settings,
 //!   projected reads, errors naming file, row and column).
+//! - [`plan`]: the mixture plan table and its `plan.json` summary; [`clip`]: the clip geometry.
 //! - [`artifact`]: the `wamdata.json` manifest of every artifact directory.
 //! - [`reason`]: the one reason vocabulary with stable codes (`vision.black_frames`).
 //! - [`id`]: stable episode ids and the hash-based task split of job arrays.
@@ -19,10 +20,12 @@
 
 pub mod action_space;
 pub mod artifact;
+pub mod clip;
 pub mod curated;
 pub mod episode;
 pub mod id;
 pub mod index_map;
+pub mod plan;
 pub mod progress;
 pub mod reason;
 pub mod rejects;

@@ -1,8 +1,16 @@
 //! # wamdata-mixture — curated manifest → mixture plan
 //!
-//! Owns the pure planner of SPEC §5: frame-share targets per source type, per-source hour
-//! budgets, water-filling across sub-datasets, seeded whole-episode subsampling. It does no I/O,
-//! reads no clock and takes its randomness as an explicit seed: the same inputs and seed give a
-//! byte-identical plan.
+//! The pure planner of SPEC §5, [`plan`]: frame-share targets per source type (the OpenWAM-α
+//! recipe by default: human 30%, sim 30%, real 40% split among the real sources in proportion to
+//! their curated valid frames), the total budget, per-source hour budgets, water-filling of each
+//! source's budget across its sub-datasets ([`waterfill`]), and seeded whole-episode subsampling.
 //!
-//! Status: built by the `wamdata mix` issue; this crate holds no code yet.
+//! It does no I/O, reads no clock and takes its randomness as the recipe's explicit seed: the same
+//! curated rows (in any order) and recipe give the same plan, byte for byte once written.
+
+pub mod planner;
+pub mod recipe;
+pub mod waterfill;
+
+pub use planner::{Plan, PlanError, plan};
+pub use recipe::{BudgetConfig, OnInfeasible, Recipe};
