@@ -42,6 +42,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Schema(args) => commands::schema::run(args, &cli.global),
+        Command::Mix(args) => commands::mix::run(args, &cli.global),
         Command::Demo(args) => commands::demo::run(args, &cli.global),
     }
 }

@@ -1,4 +1,5 @@
 //! One module per subcommand.
 
 pub(crate) mod demo;
+pub(crate) mod mix;
 pub(crate) mod schema;

@@ -2,5 +2,6 @@
 //! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
 
 mod cli;
+mod mix;
 mod python_readers;
 mod rotation_scipy;

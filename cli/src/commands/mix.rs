@@ -1,0 +1,180 @@
+//! `wamdata mix`: curated manifest + recipe → mixture plan (`plan.parquet`, `plan.json`,
+//! `wamdata.json`) and the recipe's data table.
+//!
+//! `--json` prints `plan.json` (the `PlanSummary` of `wamdata_manifests::plan`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use wamdata_manifests::artifact::{
+    ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
+};
+use wamdata_manifests::curated::{CURATED_FILE, read_curated};
+use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PLAN_TABLE, PlanSummary, write_plan};
+use wamdata_manifests::store::Location;
+use wamdata_mixture::{Recipe, plan};
+
+use crate::GlobalArgs;
+use crate::output::{self, thousands};
+
+/// `wamdata mix` arguments.
+#[derive(Debug, Args)]
+pub(crate) struct MixArgs {
+    /// The curated manifest directory (holds curated.parquet).
+    #[arg(long = "in", value_name = "DIR")]
+    input: String,
+    /// The recipe (TOML); the built-in OpenWAM-α recipe when omitted.
+    #[arg(long)]
+    recipe: Option<PathBuf>,
+    /// Overrides the recipe's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// The plan directory to write.
+    #[arg(long, value_name = "DIR")]
+    out: String,
+}
+
+pub(crate) fn run(args: MixArgs, global: &GlobalArgs) -> anyhow::Result<()> {
+    let input = Location::parse(&args.input)?.join(CURATED_FILE)?;
+    let curated_bytes = input.read()?;
+    let rows = read_curated(curated_bytes.clone(), input.uri())?;
+    let mut inputs = vec![InputDigest {
+        uri: CURATED_FILE.into(),
+        bytes: curated_bytes.len() as u64,
+        blake3: digest(&curated_bytes),
+    }];
+    let mut recipe = match &args.recipe {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read the recipe {}", path.display()))?;
+            inputs.push(InputDigest {
+                uri: path
+                    .file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into()),
+                bytes: text.len() as u64,
+                blake3: digest(text.as_bytes()),
+            });
+            Recipe::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
+        None => Recipe::default(),
+    };
+    if let Some(seed) = args.seed {
+        recipe.seed = seed;
+    }
+    let p = plan(&rows, &recipe)?;
+    for w in &p.summary.warnings {
+        tracing::warn!("{w}");
+    }
+
+    let out = Location::parse(&args.out)?;
+    let plan_bytes = write_plan(&p.records, PLAN_FILE)?;
+    let mut summary_bytes = serde_json::to_vec_pretty(&p.summary)?;
+    summary_bytes.push(b'\n');
+    let mut manifest = ArtifactManifest::new(
+        ArtifactKind::Plan,
+        "mix",
+        env!("CARGO_PKG_VERSION"),
+        serde_json::to_value(&recipe)?,
+    );
+    manifest.inputs = inputs;
+    manifest.outputs = vec![
+        OutputFile::of(PLAN_FILE, &plan_bytes).table(PLAN_TABLE, p.records.len() as u64),
+        OutputFile::of(PLAN_SUMMARY_FILE, &summary_bytes),
+    ];
+    manifest
+        .counts
+        .insert("curated_episodes".into(), rows.len() as u64);
+    manifest
+        .counts
+        .insert("sampled_episodes".into(), p.summary.sampled_episodes);
+    manifest
+        .counts
+        .insert("sampled_frames".into(), p.summary.sampled_frames);
+    manifest
+        .counts
+        .insert("sampled_windows".into(), p.summary.sampled_windows);
+    out.join(PLAN_FILE)?.write(plan_bytes)?;
+    out.join(PLAN_SUMMARY_FILE)?.write(summary_bytes)?;
+    out.join(wamdata_manifests::artifact::ARTIFACT_FILE)?
+        .write(manifest.to_json_bytes())?;
+
+    if global.json {
+        return output::print_json(&p.summary);
+    }
+    output::print(&render(&p.summary, out.uri()))?;
+    Ok(())
+}
+
+fn render(s: &PlanSummary, out: &str) -> String {
+    let m = |f: u64| format!("{:.2}", f as f64 / 1e6);
+    let h = |x: f64| thousands(x.round() as u64);
+    let mut rows: Vec<Vec<String>> = s
+        .sources
+        .iter()
+        .map(|r| {
+            vec![
+                r.source.clone(),
+                r.source_type.to_string(),
+                r.n_embodiments.to_string(),
+                format!("{}", r.fps),
+                m(r.raw_frames),
+                h(r.raw_hours),
+                m(r.curated_frames),
+                h(r.curated_hours),
+                m(r.sampled_frames),
+                h(r.sampled_hours),
+                format!("{:.1}", r.frame_share_pct),
+                format!("{:.1}", r.window_share_pct),
+            ]
+        })
+        .collect();
+    let sum_u = |f: fn(&wamdata_manifests::plan::SourceSummary) -> u64| {
+        s.sources.iter().map(f).sum::<u64>()
+    };
+    let sum_f = |f: fn(&wamdata_manifests::plan::SourceSummary) -> f64| {
+        s.sources.iter().map(f).sum::<f64>()
+    };
+    rows.push(vec![
+        "total".into(),
+        String::new(),
+        sum_u(|r| r.n_embodiments).to_string(),
+        String::new(),
+        m(sum_u(|r| r.raw_frames)),
+        h(sum_f(|r| r.raw_hours)),
+        m(sum_u(|r| r.curated_frames)),
+        h(sum_f(|r| r.curated_hours)),
+        m(sum_u(|r| r.sampled_frames)),
+        h(sum_f(|r| r.sampled_hours)),
+        "100.0".into(),
+        "100.0".into(),
+    ]);
+    let mut text = format!(
+        "mixture plan → {out}\n{} episodes, {} frames, {} clip windows selected\n\n",
+        thousands(s.sampled_episodes),
+        thousands(s.sampled_frames),
+        thousands(s.sampled_windows)
+    );
+    text.push_str(&output::table(
+        &[
+            "source",
+            "type",
+            "#emb",
+            "fps",
+            "full M",
+            "full h",
+            "curated M",
+            "curated h",
+            "sampled M",
+            "sampled h",
+            "frame %",
+            "sample %",
+        ],
+        &rows,
+        &[2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+    ));
+    for w in &s.warnings {
+        text.push_str(&format!("warning: {w}\n"));
+    }
+    text
+}
