@@ -158,7 +158,7 @@ mod tests {
 
     #[test]
     fn default_is_the_documented_toml() {
-        let doc = crate::recipe::DOC_EXAMPLE;
+        let doc = DOC_EXAMPLE;
         let r = Recipe::from_toml_str(doc).unwrap();
         assert_eq!(r, Recipe::default());
         assert!(Recipe::from_toml_str("name = \"x\"\nseed = 1\ncolour = 2\n").is_err());
@@ -169,20 +169,19 @@ mod tests {
                 .contains("sum to 1")
         );
     }
+
+    /// The recipe of the module docs, as text (kept in sync by a test).
+    const DOC_EXAMPLE: &str = r#"
+    name = "openwam-alpha"
+    seed = 0
+
+    [shares]
+    human = 0.30
+    sim = 0.30
+    real = 0.40
+
+    [budget]
+    kind = "max"
+    on_infeasible = "error"
+    "#;
 }
-
-/// The recipe of the module docs, as text (kept in sync by a test).
-#[cfg(test)]
-pub(crate) const DOC_EXAMPLE: &str = r#"
-name = "openwam-alpha"
-seed = 0
-
-[shares]
-human = 0.30
-sim = 0.30
-real = 0.40
-
-[budget]
-kind = "max"
-on_infeasible = "error"
-"#;

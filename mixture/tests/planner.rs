@@ -389,3 +389,55 @@ fn inconsistent_sources_are_refused() {
     let e = plan(&rows, &Recipe::default()).unwrap_err().to_string();
     assert!(e.contains("source 'droid'") && e.contains("fps"), "{e}");
 }
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    prop_compose! {
+        fn arb_rows()(specs in prop::collection::vec((0usize..4, 0usize..3, 130u64..900), 20..200)) -> Vec<CuratedRecord> {
+            let sources = [
+                ("egocentric", SourceType::Human, 30.0),
+                ("agibot", SourceType::Real, 15.0),
+                ("droid", SourceType::Real, 10.0),
+                ("interndata", SourceType::Sim, 30.0),
+            ];
+            specs.iter().enumerate().map(|(i, &(s, sub, len))| {
+                let (name, t, fps) = sources[s];
+                kept(name, t, fps, &format!("{name}_{sub}"), &format!("e{i}"), len)
+            }).collect()
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn any_row_order_gives_the_same_plan(rows in arb_rows(), perm_seed in any::<u64>(), seed in 0u64..4) {
+            let recipe = Recipe {
+                seed,
+                budget: BudgetConfig::Max { on_infeasible: OnInfeasible::Adjust },
+                ..Recipe::default()
+            };
+            let a = plan(&rows, &recipe).unwrap();
+            let mut shuffled = rows.clone();
+            let mut lcg = Lcg(perm_seed);
+            for i in (1..shuffled.len()).rev() {
+                let j = lcg.next(0, i as u64 + 1) as usize;
+                shuffled.swap(i, j);
+            }
+            let b = plan(&shuffled, &recipe).unwrap();
+            prop_assert_eq!(&a, &b);
+            // Per sub-dataset: never above supply; within half of its longest episode of budget.
+            let longest = rows.iter().map(|r| r.kept_frames()).max().unwrap() as f64;
+            for s in &a.summary.sub_datasets {
+                prop_assert!(s.sampled_hours <= s.supply_hours + 1e-12);
+                if !s.saturated {
+                    let fps = a.summary.sources.iter().find(|x| x.source == s.source).unwrap().fps;
+                    let budget = s.budget_hours * fps * 3600.0;
+                    prop_assert!((s.sampled_frames as f64 - budget).abs() <= longest / 2.0 + 1e-6);
+                }
+            }
+        }
+    }
+}
