@@ -39,12 +39,12 @@ struct DemoJson {
     stages: Vec<StageJson>,
 }
 
-/// The stages in pipeline order, with the issue that builds each one still missing.
+/// The stages after the contract, in pipeline order, with their status.
 const PENDING: &[(&str, &str)] = &[
     ("sample-data", "not yet available"),
     ("ingest", "not yet available"),
     ("curate", "not yet available"),
-    ("mix", "not yet available"),
+    ("mix", "built (`wamdata mix`); runs here once curate exists"),
     ("shard", "not yet available"),
     ("train", "not yet available"),
     ("predict", "not yet available"),

@@ -184,17 +184,34 @@ fn demo_writes_the_contract_deterministically() {
 }
 
 #[test]
-fn the_readme_index_map_example_is_valid() {
+fn the_readme_toml_examples_are_valid() {
     let readme =
         std::fs::read_to_string(wamdata_tests::workspace_root().join("README.md")).unwrap();
-    let start = readme.find("```toml\n").expect("README has a TOML example") + "```toml\n".len();
-    let end = start + readme[start..].find("```").unwrap();
-    let config = wamdata_manifests::index_map::IndexMapConfig::from_toml_str(&readme[start..end])
+    let blocks: Vec<&str> = readme
+        .split("```toml\n")
+        .skip(1)
+        .map(|b| &b[..b.find("```").unwrap()])
+        .collect();
+    let index_map = blocks
+        .iter()
+        .find(|b| b.contains("[[action]]"))
+        .expect("an index-map example");
+    let config = wamdata_manifests::index_map::IndexMapConfig::from_toml_str(index_map)
         .unwrap_or_else(|e| panic!("{e}"));
     let map = config.build().unwrap_or_else(|e| panic!("{e}"));
     // Right-arm position, 6D rotation and gripper: slots 34–43.
     assert_eq!(
         map.action().mask().indices().collect::<Vec<_>>(),
         (34..44).collect::<Vec<_>>()
+    );
+    let recipe = blocks
+        .iter()
+        .find(|b| b.contains("[shares]"))
+        .expect("a recipe example");
+    let recipe = wamdata_mixture::Recipe::from_toml_str(recipe).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        recipe,
+        wamdata_mixture::Recipe::default(),
+        "the README shows the built-in recipe"
     );
 }
