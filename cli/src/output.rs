@@ -29,7 +29,12 @@ pub(crate) fn is_broken_pipe(err: &anyhow::Error) -> bool {
 }
 
 /// Formats rows as an aligned text table; columns listed in `right` are right-aligned (numbers).
+/// Every row has one cell per header.
 pub(crate) fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
+    debug_assert!(
+        rows.iter().all(|r| r.len() == headers.len()),
+        "row width ≠ header width"
+    );
     let mut widths: Vec<usize> = headers.iter().map(|h| h.chars().count()).collect();
     for r in rows {
         for (w, c) in widths.iter_mut().zip(r) {
@@ -40,7 +45,11 @@ pub(crate) fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> 
     let line = |cells: Vec<&str>, out: &mut String| {
         let mut parts = Vec::with_capacity(cells.len());
         for (i, c) in cells.iter().enumerate() {
-            let pad = widths[i].saturating_sub(c.chars().count());
+            let pad = widths
+                .get(i)
+                .copied()
+                .unwrap_or(0)
+                .saturating_sub(c.chars().count());
             if right.contains(&i) {
                 parts.push(format!("{}{c}", " ".repeat(pad)));
             } else if i + 1 == cells.len() {

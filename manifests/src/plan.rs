@@ -76,6 +76,8 @@ pub struct SourceSummary {
     pub source_type: SourceType,
     /// Target-fps grid rate.
     pub fps: f64,
+    /// Task coverage (from the recipe; empty when it names none).
+    pub coverage: String,
     /// Distinct embodiments.
     pub n_embodiments: u64,
     /// Sub-datasets.

@@ -305,6 +305,7 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
             source: (*name).to_string(),
             source_type: acc.source_type.unwrap_or(SourceType::Real),
             fps,
+            coverage: recipe.coverage.get(*name).cloned().unwrap_or_default(),
             n_embodiments: acc.embodiments.len() as u64,
             n_sub_datasets: acc.sub_datasets.len() as u64,
             raw_episodes: acc.raw_episodes,

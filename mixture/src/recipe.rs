@@ -13,7 +13,16 @@
 //! kind = "max"        # "max": the largest total the supply allows under the shares;
 //!                     # "frames" or "hours" with `value`
 //! on_infeasible = "error"   # or "adjust" (documented fallback, reported in plan.json)
+//!
+//! [coverage]          # task coverage per source, for the data table (SPEC §2)
+//! egocentric = "in-the-wild manipulation"
+//! agibot = "bimanual, mobile, dexterous"
+//! robocoin = "bimanual, mobile, dexterous"
+//! droid = "single-arm"
+//! interndata = "single-arm, bimanual"
 //! ```
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::clip::ClipGeometry;
@@ -97,6 +106,9 @@ pub struct Recipe {
     /// Clip geometry for the window counts (SPEC §6 default).
     #[serde(default)]
     pub geometry: ClipGeometry,
+    /// Task coverage per source name, shown in the data table (free text).
+    #[serde(default)]
+    pub coverage: BTreeMap<String, String>,
 }
 
 impl Default for Recipe {
@@ -114,6 +126,16 @@ impl Default for Recipe {
                 on_infeasible: OnInfeasible::Error,
             },
             geometry: ClipGeometry::default(),
+            coverage: [
+                ("egocentric", "in-the-wild manipulation"),
+                ("agibot", "bimanual, mobile, dexterous"),
+                ("robocoin", "bimanual, mobile, dexterous"),
+                ("droid", "single-arm"),
+                ("interndata", "single-arm, bimanual"),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
         }
     }
 }
@@ -183,5 +205,12 @@ mod tests {
     [budget]
     kind = "max"
     on_infeasible = "error"
+
+    [coverage]
+    egocentric = "in-the-wild manipulation"
+    agibot = "bimanual, mobile, dexterous"
+    robocoin = "bimanual, mobile, dexterous"
+    droid = "single-arm"
+    interndata = "single-arm, bimanual"
     "#;
 }

@@ -118,6 +118,7 @@ fn render(s: &PlanSummary, out: &str) -> String {
                 r.source_type.to_string(),
                 r.n_embodiments.to_string(),
                 format!("{}", r.fps),
+                r.coverage.clone(),
                 m(r.raw_frames),
                 h(r.raw_hours),
                 m(r.curated_frames),
@@ -140,6 +141,7 @@ fn render(s: &PlanSummary, out: &str) -> String {
         String::new(),
         sum_u(|r| r.n_embodiments).to_string(),
         String::new(),
+        String::new(),
         m(sum_u(|r| r.raw_frames)),
         h(sum_f(|r| r.raw_hours)),
         m(sum_u(|r| r.curated_frames)),
@@ -161,6 +163,7 @@ fn render(s: &PlanSummary, out: &str) -> String {
             "type",
             "#emb",
             "fps",
+            "coverage",
             "full M",
             "full h",
             "curated M",
@@ -171,7 +174,7 @@ fn render(s: &PlanSummary, out: &str) -> String {
             "sample %",
         ],
         &rows,
-        &[2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+        &[2, 3, 5, 6, 7, 8, 9, 10, 11, 12],
     ));
     for w in &s.warnings {
         text.push_str(&format!("warning: {w}\n"));
