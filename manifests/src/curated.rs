@@ -112,6 +112,35 @@ pub struct CuratedRecord {
 }
 
 impl CuratedRecord {
+    /// A row for an episode kept whole: one segment over all `num_frames` frames, no removal.
+    pub fn kept_whole(
+        episode_id: EpisodeId,
+        source: &str,
+        sub_dataset: &str,
+        embodiment: &str,
+        source_type: SourceType,
+        target_fps: f64,
+        num_frames: u64,
+    ) -> CuratedRecord {
+        CuratedRecord {
+            episode_id,
+            source: source.into(),
+            sub_dataset: sub_dataset.into(),
+            embodiment: embodiment.into(),
+            source_type,
+            target_fps,
+            num_frames,
+            outcome: Outcome::Kept,
+            drop_reason: None,
+            segments: vec![FrameRange {
+                start: 0,
+                end: num_frames,
+            }],
+            removed: vec![],
+            evidence: vec![],
+        }
+    }
+
     /// Frames kept (the sum of the segments).
     pub fn kept_frames(&self) -> u64 {
         self.segments.iter().map(FrameRange::len).sum()

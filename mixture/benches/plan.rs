@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use wamdata_manifests::EpisodeId;
-use wamdata_manifests::curated::{CuratedRecord, FrameRange, Outcome};
+use wamdata_manifests::curated::{CuratedRecord, Outcome};
 use wamdata_manifests::episode::SourceType;
 use wamdata_mixture::{Recipe, plan};
 
@@ -44,20 +44,8 @@ fn main() {
             let len = 200 + (state >> 33) % 931; // mean ≈ 665 frames
             frames += len;
             let sub = format!("{source}_{}", i % subs);
-            let mut r = CuratedRecord {
-                episode_id: EpisodeId::derive(source, &format!("ep{i}")).unwrap(),
-                source: source.into(),
-                sub_dataset: sub.clone(),
-                embodiment: sub,
-                source_type: t,
-                target_fps: fps,
-                num_frames: len,
-                outcome: Outcome::Kept,
-                drop_reason: None,
-                segments: vec![FrameRange { start: 0, end: len }],
-                removed: vec![],
-                evidence: vec![],
-            };
+            let id = EpisodeId::derive(source, &format!("ep{i}")).unwrap();
+            let mut r = CuratedRecord::kept_whole(id, source, &sub, &sub, t, fps, len);
             if i % 10 == 0 {
                 r.outcome = Outcome::Dropped;
                 r.segments.clear();

@@ -2,7 +2,7 @@
 //! recipes.
 
 use wamdata_manifests::EpisodeId;
-use wamdata_manifests::curated::{CuratedRecord, FrameRange, Outcome};
+use wamdata_manifests::curated::{CuratedRecord, Outcome};
 use wamdata_manifests::episode::SourceType;
 use wamdata_mixture::recipe::{BudgetConfig, OnInfeasible, Recipe};
 use wamdata_mixture::{PlanError, plan};
@@ -49,20 +49,8 @@ fn synth(
 }
 
 fn kept(source: &str, t: SourceType, fps: f64, sub: &str, native: &str, n: u64) -> CuratedRecord {
-    CuratedRecord {
-        episode_id: EpisodeId::derive(source, native).unwrap(),
-        source: source.into(),
-        sub_dataset: sub.into(),
-        embodiment: sub.into(),
-        source_type: t,
-        target_fps: fps,
-        num_frames: n,
-        outcome: Outcome::Kept,
-        drop_reason: None,
-        segments: vec![FrameRange { start: 0, end: n }],
-        removed: vec![],
-        evidence: vec![],
-    }
+    let id = EpisodeId::derive(source, native).unwrap();
+    CuratedRecord::kept_whole(id, source, sub, sub, t, fps, n)
 }
 
 /// The recipe's curated+sampled sizes per source (SPEC §2), scaled by 1/200.

@@ -3,7 +3,7 @@
 
 use serde_json::Value;
 use wamdata_manifests::EpisodeId;
-use wamdata_manifests::curated::{CuratedRecord, FrameRange, Outcome, write_curated};
+use wamdata_manifests::curated::{CuratedRecord, write_curated};
 use wamdata_manifests::episode::SourceType;
 use wamdata_tests::{run_python, wamdata, wamdata_ok};
 
@@ -18,20 +18,11 @@ fn curated_dir() -> tempfile::TempDir {
     for (source, t, fps, subs, n) in sources {
         for i in 0..n {
             let len = 200 + (i * 37) % 400;
-            rows.push(CuratedRecord {
-                episode_id: EpisodeId::derive(source, &format!("ep{i}")).unwrap(),
-                source: source.into(),
-                sub_dataset: format!("{source}_{}", i % subs),
-                embodiment: format!("{source}_{}", i % subs),
-                source_type: t,
-                target_fps: fps,
-                num_frames: len,
-                outcome: Outcome::Kept,
-                drop_reason: None,
-                segments: vec![FrameRange { start: 0, end: len }],
-                removed: vec![],
-                evidence: vec![],
-            });
+            let sub = format!("{source}_{}", i % subs);
+            let id = EpisodeId::derive(source, &format!("ep{i}")).unwrap();
+            rows.push(CuratedRecord::kept_whole(
+                id, source, &sub, &sub, t, fps, len,
+            ));
         }
     }
     let dir = tempfile::tempdir().unwrap();
@@ -123,35 +114,29 @@ fn bad_recipes_and_inputs_are_clear_errors() {
     let input = curated_dir();
     let work = tempfile::tempdir().unwrap();
     let recipe = work.path().join("recipe.toml");
-    std::fs::write(&recipe, "name = \"x\"\nseed = 0\nshares = { human = 0.3, sim = 0.3, real = 0.4 }\nbudget = { kind = \"max\" }\ncolour = 1\n").unwrap();
-    let out = wamdata(&[
-        "mix",
-        "--in",
-        input.path().to_str().unwrap(),
-        "--recipe",
-        recipe.to_str().unwrap(),
-        "--out",
-        work.path().join("p").to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let head = "name = \"x\"\nseed = 0\nshares = { human = 0.3, sim = 0.3, real = 0.4 }\n";
+    // Runs `wamdata mix` with a recipe of `body`; returns its stderr after checking exit code 1.
+    let fails_with = |body: &str| -> String {
+        std::fs::write(&recipe, format!("{head}{body}")).unwrap();
+        let out = wamdata(&[
+            "mix",
+            "--in",
+            input.path().to_str().unwrap(),
+            "--recipe",
+            recipe.to_str().unwrap(),
+            "--out",
+            work.path().join("p").to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(1));
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = fails_with("budget = { kind = \"max\" }\ncolour = 1\n");
     assert!(
         err.contains("recipe.toml") && err.contains("colour"),
         "{err}"
     );
-
-    std::fs::write(&recipe, "name = \"x\"\nseed = 0\nshares = { human = 0.3, sim = 0.3, real = 0.4 }\nbudget = { kind = \"frames\", value = 1e12 }\n").unwrap();
-    let out = wamdata(&[
-        "mix",
-        "--in",
-        input.path().to_str().unwrap(),
-        "--recipe",
-        recipe.to_str().unwrap(),
-        "--out",
-        work.path().join("p").to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("infeasible recipe"));
+    let err = fails_with("budget = { kind = \"frames\", value = 1e12 }\n");
+    assert!(err.contains("infeasible recipe"), "{err}");
 
     let out = wamdata(&[
         "mix",
