@@ -275,24 +275,7 @@ fn i64_of(v: u64) -> i64 {
 
 /// Builds the curated table (validated, sorted by id, ids unique).
 pub fn curated_to_batch(records: &[CuratedRecord], file: &str) -> Result<RecordBatch, TableError> {
-    let mut rows: Vec<&CuratedRecord> = records.iter().collect();
-    rows.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
-    for (i, r) in rows.iter().enumerate() {
-        let invalid = |message: String| {
-            TableError::new(
-                file,
-                TableErrorKind::Invalid {
-                    row: i,
-                    episode: r.episode_id.to_string(),
-                    message,
-                },
-            )
-        };
-        r.validate().map_err(invalid)?;
-        if i > 0 && rows[i - 1].episode_id == r.episode_id {
-            return Err(invalid("episode_id appears twice".into()));
-        }
-    }
+    let rows = table::sorted_rows(records, file, |r| &r.episode_id, CuratedRecord::validate)?;
     let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
     let segs: Vec<&FrameRange> = rows.iter().flat_map(|r| &r.segments).collect();
     let rems: Vec<&Removal> = rows.iter().flat_map(|r| &r.removed).collect();

@@ -306,24 +306,7 @@ fn to_i64(v: u64) -> i64 {
 
 /// Builds the episode table (validated, sorted by id, ids unique) as a record batch.
 pub fn episodes_to_batch(records: &[EpisodeRecord], file: &str) -> Result<RecordBatch, TableError> {
-    let mut rows: Vec<&EpisodeRecord> = records.iter().collect();
-    rows.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
-    for (i, r) in rows.iter().enumerate() {
-        let invalid = |message: String| {
-            TableError::new(
-                file,
-                TableErrorKind::Invalid {
-                    row: i,
-                    episode: r.episode_id.to_string(),
-                    message,
-                },
-            )
-        };
-        r.validate().map_err(invalid)?;
-        if i > 0 && rows[i - 1].episode_id == r.episode_id {
-            return Err(invalid("episode_id appears twice".into()));
-        }
-    }
+    let rows = table::sorted_rows(records, file, |r| &r.episode_id, EpisodeRecord::validate)?;
     let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
     let cams: Vec<&CameraRef> = rows.iter().flat_map(|r| &r.cameras).collect();
     let camera_struct = table::struct_of(

@@ -64,6 +64,25 @@ impl PlanRecord {
     pub fn windows(&self) -> u64 {
         self.segments.iter().map(|s| s.windows).sum()
     }
+
+    /// Segments are non-empty, sorted and disjoint, and none claims more windows than frames.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.segments.is_empty() {
+            return Err("a selected episode has at least one segment".into());
+        }
+        for s in &self.segments {
+            if s.end <= s.start || s.windows > s.end - s.start {
+                return Err(format!(
+                    "segment [{}, {}) with {} windows is empty or holds more windows than frames",
+                    s.start, s.end, s.windows
+                ));
+            }
+        }
+        if self.segments.windows(2).any(|w| w[1].start < w[0].end) {
+            return Err("segments are not sorted and disjoint".into());
+        }
+        Ok(())
+    }
 }
 
 /// The recipe's data table row of one source.
@@ -197,21 +216,7 @@ fn i64_of(v: u64) -> i64 {
 
 /// Serialises the plan table (sorted by episode id; ids unique) to Parquet bytes.
 pub fn write_plan(records: &[PlanRecord], file: &str) -> Result<Vec<u8>, TableError> {
-    let mut rows: Vec<&PlanRecord> = records.iter().collect();
-    rows.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
-    if let Some(w) = rows
-        .windows(2)
-        .position(|w| w[0].episode_id == w[1].episode_id)
-    {
-        return Err(TableError::new(
-            file,
-            TableErrorKind::Invalid {
-                row: w + 1,
-                episode: rows[w].episode_id.to_string(),
-                message: "episode_id appears twice".into(),
-            },
-        ));
-    }
+    let rows = table::sorted_rows(records, file, |r| &r.episode_id, PlanRecord::validate)?;
     let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
     let segs: Vec<&PlanSegment> = rows.iter().flat_map(|r| &r.segments).collect();
     let seg_struct = table::struct_of(
@@ -337,5 +342,9 @@ mod tests {
                 .to_string()
                 .contains("twice")
         );
+        let mut bad = recs.clone();
+        bad[0].segments[0].windows = 10_000;
+        let e = write_plan(&bad, "p").unwrap_err().to_string();
+        assert!(e.contains("more windows than frames"), "{e}");
     }
 }

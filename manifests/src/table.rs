@@ -211,6 +211,35 @@ fn check_identity(schema: &SchemaRef, spec: TableSpec, file: &str) -> Result<(),
     }
 }
 
+/// The rows of a table in writing order: sorted by episode id, each checked by `validate`, ids
+/// unique. Errors name the file, the row (in sorted order) and the episode.
+pub(crate) fn sorted_rows<'a, T>(
+    records: &'a [T],
+    file: &str,
+    id: impl Fn(&T) -> &crate::EpisodeId,
+    validate: impl Fn(&T) -> Result<(), String>,
+) -> Result<Vec<&'a T>, TableError> {
+    let mut rows: Vec<&T> = records.iter().collect();
+    rows.sort_by(|a, b| id(a).cmp(id(b)));
+    for (i, r) in rows.iter().enumerate() {
+        let invalid = |message: String| {
+            TableError::new(
+                file,
+                TableErrorKind::Invalid {
+                    row: i,
+                    episode: id(r).to_string(),
+                    message,
+                },
+            )
+        };
+        validate(r).map_err(invalid)?;
+        if i > 0 && id(rows[i - 1]) == id(r) {
+            return Err(invalid("episode_id appears twice".into()));
+        }
+    }
+    Ok(rows)
+}
+
 // ---- building columns ----------------------------------------------------------------------
 
 /// A non-null string column.
