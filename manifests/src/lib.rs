@@ -2,7 +2,8 @@
 //!
 //! Every type that crosses a stage boundary or lands on disk lives here (SPEC.md §1, §3, §8):
 //!
-//! - [`episode`], [`curated`], [`rejects`]: the versioned Parquet tables and their Rust rows;
+//! - [`episode`], [`curated`], [`rejects`], [`signals`]: the versioned Parquet tables and their
+//!   Rust rows;
 //!   [`table`] holds the shared Parquet I/O (identity metadata, deterministic writer settings,
 //!   projected reads, errors naming file, row and column).
 //! - [`plan`]: the mixture plan table and its `plan.json` summary; [`clip`]: the clip geometry.
@@ -31,6 +32,7 @@ pub mod reason;
 pub mod rejects;
 pub mod rotation;
 pub mod safe_path;
+pub mod signals;
 pub mod stats;
 pub mod store;
 pub mod table;

@@ -128,22 +128,32 @@ pub fn versioned_schema(spec: TableSpec, fields: Vec<Field>) -> Schema {
     Schema::new(fields).with_metadata(meta)
 }
 
-fn writer_properties() -> WriterProperties {
+fn writer_properties(dictionary: bool) -> WriterProperties {
     WriterProperties::builder()
+        .set_dictionary_enabled(dictionary)
         .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap_or_default()))
         .set_statistics_enabled(EnabledStatistics::Chunk)
         .set_max_row_group_row_count(Some(256 * 1024))
         .build()
 }
 
-/// Serialises one batch to Parquet bytes with the fixed writer settings.
+/// Serialises one batch to Parquet bytes with the fixed writer settings. Dictionary encoding is
+/// on (manifest tables repeat source, sub-dataset and embodiment names) unless the batch holds
+/// float vectors, where it only costs space (measured in CRATES.md: 393 KB vs 229 KB).
 pub fn write_parquet(batch: &RecordBatch, file: &str) -> Result<Vec<u8>, TableError> {
+    let float_vectors = batch.schema().fields().iter().any(|f| {
+        matches!(f.data_type(), DataType::FixedSizeList(item, _) if item.data_type() == &DataType::Float32)
+    });
     let pq = |e: parquet::errors::ParquetError| {
         TableError::new(file, TableErrorKind::Parquet(e.to_string()))
     };
     let mut buf = Vec::new();
-    let mut w =
-        ArrowWriter::try_new(&mut buf, batch.schema(), Some(writer_properties())).map_err(pq)?;
+    let mut w = ArrowWriter::try_new(
+        &mut buf,
+        batch.schema(),
+        Some(writer_properties(!float_vectors)),
+    )
+    .map_err(pq)?;
     w.write(batch).map_err(pq)?;
     w.close().map_err(pq)?;
     Ok(buf)
@@ -157,11 +167,22 @@ pub fn read_parquet(
     file: &str,
     columns: Option<&[&str]>,
 ) -> Result<Vec<RecordBatch>, TableError> {
+    read_parquet_with_schema(bytes, spec, file, columns).map(|(_, batches)| batches)
+}
+
+/// [`read_parquet`], also returning the file's full Arrow schema with its metadata.
+pub fn read_parquet_with_schema(
+    bytes: Bytes,
+    spec: TableSpec,
+    file: &str,
+    columns: Option<&[&str]>,
+) -> Result<(SchemaRef, Vec<RecordBatch>), TableError> {
     let pq = |e: parquet::errors::ParquetError| {
         TableError::new(file, TableErrorKind::Parquet(e.to_string()))
     };
     let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(pq)?;
     check_identity(builder.schema(), spec, file)?;
+    let full_schema = builder.schema().clone();
     let builder = match columns {
         Some(names) => {
             let schema = builder.schema().clone();
@@ -178,9 +199,10 @@ pub fn read_parquet(
         None => builder,
     };
     let reader = builder.with_batch_size(64 * 1024).build().map_err(pq)?;
-    reader
+    let batches = reader
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| TableError::new(file, TableErrorKind::Arrow(e.to_string())))
+        .map_err(|e| TableError::new(file, TableErrorKind::Arrow(e.to_string())))?;
+    Ok((full_schema, batches))
 }
 
 fn check_identity(schema: &SchemaRef, spec: TableSpec, file: &str) -> Result<(), TableError> {

@@ -12,7 +12,7 @@ use wamdata_manifests::action_space::{
     ACTION_DIM, ACTION_SPACE_VERSION, LEFT_ARM_START, RESERVED_START, RIGHT_ARM_START, Slot, slots,
 };
 use wamdata_manifests::reason::{Reason, Stage};
-use wamdata_manifests::{curated, episode, rejects, table};
+use wamdata_manifests::{curated, episode, plan, rejects, signals, table};
 
 use crate::GlobalArgs;
 use crate::output;
@@ -167,6 +167,15 @@ fn table_schemas() -> Vec<(table::TableSpec, &'static str, arrow_schema::SchemaR
             rejects::REJECTS_FILE,
             rejects::rejects_schema(),
         ),
+        (
+            signals::SIGNALS_TABLE,
+            "signals/<episode_id>.parquet",
+            signals::signals_schema(
+                &wamdata_manifests::EpisodeId::from_stored("<episode_id>"),
+                &[],
+            ),
+        ),
+        (plan::PLAN_TABLE, plan::PLAN_FILE, plan::plan_schema()),
     ]
 }
 
@@ -195,7 +204,12 @@ fn flatten(f: &arrow_schema::Field, prefix: &str, rows: &mut Vec<Vec<String>>) {
 }
 
 fn short(t: &arrow_schema::DataType) -> String {
-    t.to_string().to_lowercase().replace("utf8", "string")
+    match t {
+        arrow_schema::DataType::FixedSizeList(item, n) => {
+            format!("{}[{n}]", short(item.data_type()))
+        }
+        t => t.to_string().to_lowercase().replace("utf8", "string"),
+    }
 }
 
 pub(crate) fn run(args: SchemaArgs, global: &GlobalArgs) -> anyhow::Result<()> {

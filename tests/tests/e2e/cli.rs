@@ -78,7 +78,10 @@ fn reasons_and_tables_are_printed() {
         .iter()
         .map(|t| t["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, vec!["episodes", "curated", "rejects"]);
+    assert_eq!(
+        names,
+        vec!["episodes", "curated", "rejects", "signals", "plan"]
+    );
 }
 
 #[test]

@@ -237,3 +237,67 @@ fn manifest_tables_open_in_pyarrow_and_polars() {
     let r = &seen["rejects.parquet"]["pyarrow_rows"];
     assert_eq!(r[0]["reason"], "ingest.missing_file");
 }
+
+#[test]
+fn signal_tables_open_in_pyarrow_and_polars() {
+    use wamdata_manifests::ACTION_DIM;
+    use wamdata_manifests::signals::{NativeColumn, SignalTable, write_signals};
+    let n = 40;
+    let mut mask = wamdata_manifests::SlotMask::EMPTY;
+    for s in 34..44 {
+        mask.set(s);
+    }
+    let mut action = vec![[0.0f32; ACTION_DIM]; n];
+    for (f, a) in action.iter_mut().enumerate() {
+        for s in 34..44 {
+            a[s] = f as f32 + s as f32 / 100.0;
+        }
+    }
+    let t = SignalTable {
+        episode_id: EpisodeId::derive("droid", "success/2023-07-07/ep_1").unwrap(),
+        timestamps_s: (0..n).map(|i| i as f64 / 10.0).collect(),
+        action,
+        action_mask: vec![mask; n],
+        state: vec![[0.0; ACTION_DIM]; n],
+        state_mask: vec![wamdata_manifests::SlotMask::EMPTY; n],
+        native: vec![NativeColumn {
+            name: "steps/action_dict/gripper_position".into(),
+            width: 1,
+            values: (0..n).map(|i| i as f32 / 40.0).collect(),
+        }],
+    };
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("signals.parquet"),
+        write_signals(&t, "signals.parquet").unwrap(),
+    )
+    .unwrap();
+    let seen: Value = serde_json::from_str(&run_python(
+        "read_manifests.py",
+        &[dir.path().to_str().unwrap()],
+    ))
+    .unwrap();
+    let s = &seen["signals.parquet"];
+    assert_eq!(s["rows"], n);
+    assert_eq!(s["meta"]["wamdata.table"], "signals");
+    assert_eq!(
+        s["types"]["action"],
+        "fixed_size_list<item: float not null>[80]"
+    );
+    assert_eq!(
+        s["types"]["action_mask"],
+        "fixed_size_list<item: bool not null>[80]"
+    );
+    assert_eq!(s["pyarrow_rows"], s["polars_rows"]);
+    let row = &s["pyarrow_rows"][7];
+    assert_eq!(row["frame_index"], 7);
+    assert_eq!(row["action"][35].as_f64().unwrap() as f32, 7.35f32);
+    assert_eq!(row["action_mask"][35], true);
+    assert_eq!(row["action_mask"][0], false);
+    assert_eq!(
+        row["native/steps/action_dict/gripper_position"][0]
+            .as_f64()
+            .unwrap() as f32,
+        7.0 / 40.0
+    );
+}
