@@ -171,7 +171,33 @@ pub fn read_parquet(
 }
 
 /// [`read_parquet`], also returning the file's full Arrow schema with its metadata.
+///
+/// The Parquet reader asserts on some corrupt metadata (parquet 60.2 panics on a negative column
+/// offset, for instance); such a panic is caught here and becomes an error naming the file, so one
+/// corrupt file never takes a batch job down.
 pub fn read_parquet_with_schema(
+    bytes: Bytes,
+    spec: TableSpec,
+    file: &str,
+    columns: Option<&[&str]>,
+) -> Result<(SchemaRef, Vec<RecordBatch>), TableError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        read_parquet_unguarded(bytes, spec, file, columns)
+    }))
+    .unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown cause".into());
+        Err(TableError::new(
+            file,
+            TableErrorKind::Parquet(format!("corrupt file ({what})")),
+        ))
+    })
+}
+
+fn read_parquet_unguarded(
     bytes: Bytes,
     spec: TableSpec,
     file: &str,

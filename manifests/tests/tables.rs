@@ -322,3 +322,73 @@ fn rejects_round_trip() {
         recs
     );
 }
+
+mod corruption {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Flipped bytes anywhere in a table file give a value or an error, never a panic.
+        #[test]
+        fn flipped_bytes_never_panic(flips in prop::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..4)) {
+            let mut bytes = write_episodes(&episodes(), "e.parquet").unwrap();
+            for (i, x) in &flips {
+                let at = i.index(bytes.len());
+                bytes[at] ^= x;
+            }
+            let _ = read_episodes(Bytes::from(bytes.clone()), "e.parquet");
+            let _ = read_curated(Bytes::from(bytes), "e.parquet");
+        }
+
+        #[test]
+        fn flipped_curated_bytes_never_panic(flips in prop::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..4)) {
+            let mut bytes = write_curated(&curated(), "c.parquet").unwrap();
+            for (i, x) in &flips {
+                let at = i.index(bytes.len());
+                bytes[at] ^= x;
+            }
+            let _ = read_curated(Bytes::from(bytes), "c.parquet");
+        }
+
+        #[test]
+        fn flipped_signal_and_plan_bytes_never_panic(flips in prop::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..4)) {
+            use wamdata_manifests::plan::{PlanRecord, PlanSegment, read_plan, write_plan};
+            use wamdata_manifests::signals::{SignalTable, read_signals, write_signals};
+            let n = 20;
+            let signals = SignalTable {
+                episode_id: EpisodeId::derive("droid", "x").unwrap(),
+                timestamps_s: (0..n).map(|i| f64::from(i) / 10.0).collect(),
+                action: vec![[0.0; 80]; n as usize],
+                action_mask: vec![wamdata_manifests::SlotMask::EMPTY; n as usize],
+                state: vec![[0.0; 80]; n as usize],
+                state_mask: vec![wamdata_manifests::SlotMask::EMPTY; n as usize],
+                native: vec![],
+            };
+            let plan = vec![PlanRecord {
+                episode_id: EpisodeId::derive("droid", "x").unwrap(),
+                source: "droid".into(),
+                source_type: SourceType::Real,
+                sub_dataset: "droid".into(),
+                embodiment: "franka".into(),
+                target_fps: 10.0,
+                segments: vec![PlanSegment { start: 0, end: 200, windows: 72 }],
+            }];
+            for (mut bytes, is_plan) in [
+                (write_signals(&signals, "s.parquet").unwrap(), false),
+                (write_plan(&plan, "p.parquet").unwrap(), true),
+            ] {
+                for (i, x) in &flips {
+                    let at = i.index(bytes.len());
+                    bytes[at] ^= x;
+                }
+                if is_plan {
+                    let _ = read_plan(Bytes::from(bytes), "p.parquet");
+                } else {
+                    let _ = read_signals(Bytes::from(bytes), "s.parquet");
+                }
+            }
+        }
+    }
+}
