@@ -8,4 +8,7 @@
 //! [`wamdata_manifests::safe_path::DatasetRoot`]; native signals go through an
 //! [`wamdata_manifests::index_map::IndexMap`] into the 80-D space.
 //!
-//! Status: the readers are built by the ingest issues; this crate holds no code yet.
+//! Status: the LeRobot `meta/info.json` reader and its path templates ([`lerobot::info`]); the
+//! `Source` trait and the episode readers are built by the ingest issues.
+
+pub mod lerobot;
