@@ -1,0 +1,356 @@
+//! The per-frame table of one LeRobot v2.x episode (`data/chunk-XXX/episode_YYYYYY.parquet`):
+//! timestamps, frame indices, task indices and the requested vector features as f64, checked
+//! against `info.json` — widths (FixedSizeList or List rows of the declared width), nulls, NaN/Inf,
+//! strictly increasing timestamps — with a reason code and a message naming the file, field and
+//! frame on the first violation. Only the needed columns are read (Parquet projection), and the
+//! declared row count is bounded before anything is allocated.
+
+use std::collections::BTreeMap;
+
+use arrow_array::{Array, ArrayRef, FixedSizeListArray, Float64Array, LargeListArray, ListArray};
+use arrow_schema::DataType;
+use bytes::Bytes;
+use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use wamdata_manifests::Reason;
+
+use super::info::LeRobotInfo;
+
+/// The most frames one episode file may declare (≈ 92 hours at 30 fps).
+pub const MAX_FRAMES: i64 = 10_000_000;
+
+/// A frame table that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: field '{field}': {message}")]
+pub struct FrameError {
+    /// The parquet file.
+    pub file: String,
+    /// The offending column (or `<file>`).
+    pub field: String,
+    /// The reason code.
+    pub reason: Reason,
+    /// What is wrong, with the frame where it is.
+    pub message: String,
+}
+
+/// One vector feature of an episode: `frames × width` values, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NativeField {
+    /// Values per frame.
+    pub width: usize,
+    /// The values.
+    pub values: Vec<f64>,
+}
+
+impl NativeField {
+    /// The values of frame `f`.
+    pub fn frame(&self, f: usize) -> &[f64] {
+        &self.values[f * self.width..(f + 1) * self.width]
+    }
+}
+
+/// The checked per-frame table of one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeFrames {
+    /// Seconds from the episode start, strictly increasing.
+    pub timestamps: Vec<f64>,
+    /// `frame_index` column.
+    pub frame_index: Vec<i64>,
+    /// `task_index` column (empty when the file has none).
+    pub task_index: Vec<i64>,
+    /// The requested vector features.
+    pub fields: BTreeMap<String, NativeField>,
+}
+
+impl EpisodeFrames {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.timestamps.len()
+    }
+    /// Whether there is no frame.
+    pub fn is_empty(&self) -> bool {
+        self.timestamps.is_empty()
+    }
+}
+
+/// Reads and checks an episode's frames; `fields` are the vector features to load (each must be
+/// declared in `info.json`).
+pub fn read_episode_frames(
+    bytes: Bytes,
+    file: &str,
+    info: &LeRobotInfo,
+    fields: &[&str],
+) -> Result<EpisodeFrames, FrameError> {
+    let err = |field: &str, reason, message: String| FrameError {
+        file: file.to_string(),
+        field: field.to_string(),
+        reason,
+        message,
+    };
+    let unreadable =
+        |e: parquet::errors::ParquetError| err("<file>", Reason::UnreadableTable, e.to_string());
+    let builder = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        ParquetRecordBatchReaderBuilder::try_new(bytes)
+    }))
+    .map_err(|_| {
+        err(
+            "<file>",
+            Reason::UnreadableTable,
+            "corrupt Parquet metadata".into(),
+        )
+    })?
+    .map_err(unreadable)?;
+    let rows = builder.metadata().file_metadata().num_rows();
+    if !(0..=MAX_FRAMES).contains(&rows) {
+        return Err(err(
+            "<file>",
+            Reason::AbsurdSize,
+            format!("declares {rows} rows, beyond the bound of {MAX_FRAMES}"),
+        ));
+    }
+    let schema = builder.schema().clone();
+    let mut wanted: Vec<&str> = vec!["timestamp", "frame_index"];
+    let has_task = schema.index_of("task_index").is_ok();
+    if has_task {
+        wanted.push("task_index");
+    }
+    wanted.extend_from_slice(fields);
+    let mut roots = Vec::new();
+    for name in &wanted {
+        let idx = schema.index_of(name).map_err(|_| {
+            err(
+                name,
+                Reason::MissingField,
+                "column is absent from the episode file".into(),
+            )
+        })?;
+        roots.push(idx);
+    }
+    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    let reader = builder
+        .with_projection(mask)
+        .with_batch_size(64 * 1024)
+        .build()
+        .map_err(unreadable)?;
+    let batches = reader
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| err("<file>", Reason::UnreadableTable, e.to_string()))?;
+
+    let column = |name: &str| -> Vec<ArrayRef> {
+        batches
+            .iter()
+            .filter_map(|b| b.column_by_name(name).cloned())
+            .collect()
+    };
+    let scalars = |name: &str, want: DataType| -> Result<Vec<ArrayRef>, FrameError> {
+        column(name)
+            .into_iter()
+            .map(|a| {
+                arrow_cast::cast(&a, &want).map_err(|_| {
+                    err(
+                        name,
+                        Reason::SchemaMismatch,
+                        format!("type {} is not numeric", a.data_type()),
+                    )
+                })
+            })
+            .collect()
+    };
+    let mut timestamps = Vec::with_capacity(rows as usize);
+    for a in scalars("timestamp", DataType::Float64)? {
+        let a = a
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        for i in 0..a.len() {
+            if a.is_null(i) {
+                return Err(err(
+                    "timestamp",
+                    Reason::SchemaMismatch,
+                    format!("null at frame {}", timestamps.len()),
+                ));
+            }
+            timestamps.push(a.value(i));
+        }
+    }
+    for (f, w) in timestamps.windows(2).enumerate() {
+        if !(w[0].is_finite() && w[1].is_finite()) {
+            return Err(err(
+                "timestamp",
+                Reason::NonFiniteValue,
+                format!("not finite near frame {f}"),
+            ));
+        }
+        if w[1] == w[0] {
+            return Err(err(
+                "timestamp",
+                Reason::DuplicateTimestamps,
+                format!("frames {f} and {} share {}", f + 1, w[0]),
+            ));
+        }
+        if w[1] < w[0] {
+            return Err(err(
+                "timestamp",
+                Reason::NonMonotonicTimestamps,
+                format!("goes back from {} to {} at frame {}", w[0], w[1], f + 1),
+            ));
+        }
+    }
+    let ints = |name: &str| -> Result<Vec<i64>, FrameError> {
+        let mut out = Vec::with_capacity(rows as usize);
+        for a in scalars(name, DataType::Int64)? {
+            let a = a
+                .as_any()
+                .downcast_ref::<arrow_array::Int64Array>()
+                .cloned()
+                .unwrap_or_else(|| unreachable!());
+            if a.null_count() > 0 {
+                return Err(err(name, Reason::SchemaMismatch, "null values".into()));
+            }
+            out.extend_from_slice(a.values());
+        }
+        Ok(out)
+    };
+    let frame_index = ints("frame_index")?;
+    let task_index = if has_task {
+        ints("task_index")?
+    } else {
+        vec![]
+    };
+
+    let mut out_fields = BTreeMap::new();
+    for name in fields {
+        let feature = info.features.get(*name).ok_or_else(|| {
+            err(
+                name,
+                Reason::SchemaMismatch,
+                "not declared in meta/info.json".into(),
+            )
+        })?;
+        let width = usize::try_from(feature.width()).unwrap_or(usize::MAX);
+        let mut values = Vec::with_capacity(width.saturating_mul(timestamps.len()));
+        for a in column(name) {
+            append_vectors(&a, width, &mut values)
+                .map_err(|(reason, message)| err(name, reason, message))?;
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(err(
+                name,
+                Reason::NonFiniteValue,
+                format!(
+                    "frame {} component {} is {}",
+                    i / width.max(1),
+                    i % width.max(1),
+                    values[i]
+                ),
+            ));
+        }
+        out_fields.insert((*name).to_string(), NativeField { width, values });
+    }
+    Ok(EpisodeFrames {
+        timestamps,
+        frame_index,
+        task_index,
+        fields: out_fields,
+    })
+}
+
+/// Appends the rows of a vector column (FixedSizeList, List, LargeList or a scalar of width 1)
+/// as f64, checking each row's width.
+fn append_vectors(a: &ArrayRef, width: usize, out: &mut Vec<f64>) -> Result<(), (Reason, String)> {
+    let first_frame = out.len() / width.max(1);
+    let as_f64 = |child: &ArrayRef| -> Result<Float64Array, (Reason, String)> {
+        let c = arrow_cast::cast(child, &DataType::Float64).map_err(|_| {
+            (
+                Reason::SchemaMismatch,
+                format!("element type {} is not numeric", child.data_type()),
+            )
+        })?;
+        let c = c
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        if c.null_count() > 0 {
+            return Err((Reason::SchemaMismatch, "null elements".into()));
+        }
+        Ok(c)
+    };
+    let check_nulls = |a: &dyn Array| -> Result<(), (Reason, String)> {
+        match (0..a.len()).find(|&i| a.is_null(i)) {
+            Some(i) => Err((
+                Reason::SchemaMismatch,
+                format!("null at frame {}", first_frame + i),
+            )),
+            None => Ok(()),
+        }
+    };
+    match a.data_type() {
+        DataType::FixedSizeList(_, n) => {
+            let l = a
+                .as_any()
+                .downcast_ref::<FixedSizeListArray>()
+                .cloned()
+                .unwrap_or_else(|| unreachable!());
+            check_nulls(&l)?;
+            if usize::try_from(*n).ok() != Some(width) {
+                return Err((
+                    Reason::SchemaMismatch,
+                    format!("vectors of width {n}, info.json declares {width}"),
+                ));
+            }
+            let v = as_f64(&l.values().slice(l.offset() * width, l.len() * width))?;
+            out.extend_from_slice(v.values());
+        }
+        DataType::List(_) | DataType::LargeList(_) => {
+            let (offsets, child): (Vec<usize>, ArrayRef) =
+                match a.as_any().downcast_ref::<ListArray>() {
+                    Some(l) => {
+                        check_nulls(l)?;
+                        (
+                            l.value_offsets().iter().map(|o| *o as usize).collect(),
+                            l.values().clone(),
+                        )
+                    }
+                    None => {
+                        let l = a
+                            .as_any()
+                            .downcast_ref::<LargeListArray>()
+                            .cloned()
+                            .unwrap_or_else(|| unreachable!());
+                        check_nulls(&l)?;
+                        (
+                            l.value_offsets().iter().map(|o| *o as usize).collect(),
+                            l.values().clone(),
+                        )
+                    }
+                };
+            let v = as_f64(&child)?;
+            for (r, w) in offsets.windows(2).enumerate() {
+                if w[1] - w[0] != width {
+                    return Err((
+                        Reason::SchemaMismatch,
+                        format!(
+                            "frame {} has {} values, info.json declares {width}",
+                            first_frame + r,
+                            w[1] - w[0]
+                        ),
+                    ));
+                }
+                out.extend_from_slice(&v.values()[w[0]..w[1]]);
+            }
+        }
+        _ if width == 1 => {
+            check_nulls(a.as_ref())?;
+            out.extend_from_slice(as_f64(a)?.values());
+        }
+        other => {
+            return Err((
+                Reason::SchemaMismatch,
+                format!("type {other} is not a vector of width {width}"),
+            ));
+        }
+    }
+    Ok(())
+}

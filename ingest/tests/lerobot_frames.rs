@@ -1,0 +1,183 @@
+//! LeRobot v2.x episode frames: the real G1 fixture (written by Hugging Face datasets / pyarrow)
+//! and broken files, each with its reason code.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use arrow_array::{
+    ArrayRef, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch,
+};
+use arrow_schema::{DataType, Field};
+use bytes::Bytes;
+use parquet::arrow::ArrowWriter;
+use wamdata_ingest::lerobot::frames::read_episode_frames;
+use wamdata_ingest::lerobot::info::LeRobotInfo;
+use wamdata_manifests::Reason;
+
+fn fixture(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/fixtures")
+        .join(rel)
+}
+
+fn g1_info() -> LeRobotInfo {
+    let p = fixture("lerobot_v21_g1/meta/info.json");
+    LeRobotInfo::parse(&std::fs::read(p).unwrap(), "info.json").unwrap()
+}
+
+#[test]
+fn real_g1_episodes_read_and_check() {
+    let info = g1_info();
+    let lengths: Vec<u64> = std::fs::read_to_string(fixture("lerobot_v21_g1/meta/episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .take(5)
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["length"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    for ep in 0..5u64 {
+        let p = fixture(&format!(
+            "lerobot_v21_g1/data/chunk-000/episode_{ep:06}.parquet"
+        ));
+        let frames = read_episode_frames(
+            Bytes::from(std::fs::read(&p).unwrap()),
+            &p.display().to_string(),
+            &info,
+            &["observation.state", "action"],
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            frames.len() as u64,
+            lengths[ep as usize],
+            "episode {ep} length as episodes.jsonl says"
+        );
+        assert_eq!(
+            frames.frame_index,
+            (0..frames.len() as i64).collect::<Vec<_>>()
+        );
+        assert!(frames.task_index.iter().all(|&t| t == 0));
+        let state = &frames.fields["observation.state"];
+        assert_eq!((state.width, state.values.len()), (26, 26 * frames.len()));
+        // 30 fps: 1/30 s apart (float32 timestamps).
+        let dt = frames.timestamps[1] - frames.timestamps[0];
+        assert!((dt - 1.0 / 30.0).abs() < 1e-6, "{dt}");
+        // The last 12 state channels are hand DoF in [0, 1] (fixture notes).
+        for f in [0, frames.len() - 1] {
+            assert!(
+                state.frame(f)[14..]
+                    .iter()
+                    .all(|v| (-0.01..=1.01).contains(v)),
+                "{:?}",
+                state.frame(f)
+            );
+        }
+    }
+}
+
+/// Writes a small episode file with arrow-rs: `state` as the given array, timestamps as given.
+fn episode(state: ArrayRef, timestamps: Vec<f64>) -> Bytes {
+    let n = timestamps.len() as i64;
+    let batch = RecordBatch::try_from_iter(vec![
+        ("observation.state", state),
+        (
+            "timestamp",
+            Arc::new(Float64Array::from(timestamps)) as ArrayRef,
+        ),
+        (
+            "frame_index",
+            Arc::new(Int64Array::from_iter_values(0..n)) as ArrayRef,
+        ),
+        (
+            "task_index",
+            Arc::new(Int64Array::from(vec![0; n as usize])) as ArrayRef,
+        ),
+    ])
+    .unwrap();
+    let mut buf = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut buf, batch.schema(), None).unwrap();
+    w.write(&batch).unwrap();
+    w.close().unwrap();
+    Bytes::from(buf)
+}
+
+fn fsl(width: i32, values: Vec<f32>) -> ArrayRef {
+    Arc::new(
+        FixedSizeListArray::try_new(
+            Arc::new(Field::new("item", DataType::Float32, true)),
+            width,
+            Arc::new(Float32Array::from(values)),
+            None,
+        )
+        .unwrap(),
+    )
+}
+
+fn ts(n: usize) -> Vec<f64> {
+    (0..n).map(|i| i as f64 / 30.0).collect()
+}
+
+fn fails(bytes: Bytes, reason: Reason, needle: &str) {
+    let e =
+        read_episode_frames(bytes, "ep.parquet", &g1_info(), &["observation.state"]).unwrap_err();
+    assert_eq!(e.reason, reason, "{e}");
+    assert!(e.to_string().starts_with("ep.parquet: field '"), "{e}");
+    assert!(e.to_string().contains(needle), "{e}");
+}
+
+#[test]
+fn broken_episodes_get_one_exact_reason() {
+    let good = episode(fsl(26, vec![0.5; 26 * 4]), ts(4));
+    assert!(read_episode_frames(good, "ep.parquet", &g1_info(), &["observation.state"]).is_ok());
+
+    let mut nan = vec![0.5f32; 26 * 4];
+    nan[26 * 2 + 5] = f32::NAN;
+    fails(
+        episode(fsl(26, nan), ts(4)),
+        Reason::NonFiniteValue,
+        "frame 2 component 5",
+    );
+    fails(
+        episode(fsl(25, vec![0.5; 25 * 4]), ts(4)),
+        Reason::SchemaMismatch,
+        "width 25",
+    );
+    fails(
+        episode(fsl(26, vec![0.5; 26 * 4]), vec![0.0, 0.1, 0.1, 0.2]),
+        Reason::DuplicateTimestamps,
+        "frames 1 and 2",
+    );
+    fails(
+        episode(fsl(26, vec![0.5; 26 * 4]), vec![0.0, 0.2, 0.1, 0.3]),
+        Reason::NonMonotonicTimestamps,
+        "at frame 2",
+    );
+    // A variable-length list with one short row.
+    let list: ArrayRef = Arc::new(ListArray::new(
+        Arc::new(Field::new("item", DataType::Float32, true)),
+        arrow_buffer::OffsetBuffer::<i32>::from_lengths([26, 26, 20, 26]),
+        Arc::new(Float32Array::from(vec![0.5f32; 98])),
+        None,
+    ));
+    fails(
+        episode(list, ts(4)),
+        Reason::SchemaMismatch,
+        "frame 2 has 20 values",
+    );
+    fails(
+        Bytes::from_static(b"PAR1garbagePAR1"),
+        Reason::UnreadableTable,
+        "<file>",
+    );
+    let e = read_episode_frames(
+        episode(fsl(26, vec![0.5; 26 * 4]), ts(4)),
+        "ep.parquet",
+        &g1_info(),
+        &["action"],
+    )
+    .unwrap_err();
+    assert_eq!(e.reason, Reason::MissingField);
+    assert_eq!(e.field, "action");
+}
