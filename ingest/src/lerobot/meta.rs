@@ -1,0 +1,242 @@
+//! The episode and task lists of a LeRobot dataset: `meta/episodes.jsonl` and
+//! `meta/tasks.jsonl` (v2.x), and `meta/tasks.parquet` (v3.0), whose task string is stored as a
+//! pandas index — in a column named `task` or `__index_level_0__` (both seen; FORMATS.md §1).
+//! Errors name the file and the line or column, with a reason code.
+
+use std::collections::BTreeMap;
+
+use arrow_array::{Array, Int64Array, StringArray};
+use arrow_schema::DataType;
+use bytes::Bytes;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde_json::Value;
+use wamdata_manifests::Reason;
+
+use super::info::InfoError;
+
+/// The most lines or rows read from one metadata list.
+pub const MAX_ENTRIES: usize = 100_000_000;
+
+/// One line of `meta/episodes.jsonl`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeMeta {
+    /// `episode_index`.
+    pub episode_index: u64,
+    /// `tasks`: the episode's task strings.
+    pub tasks: Vec<String>,
+    /// `length`: frames.
+    pub length: u64,
+}
+
+fn error(file: &str, reason: Reason, message: String) -> InfoError {
+    InfoError {
+        file: file.to_string(),
+        reason,
+        message,
+    }
+}
+
+fn jsonl_objects(
+    bytes: &[u8],
+    file: &str,
+) -> impl Iterator<Item = Result<(usize, serde_json::Map<String, Value>), InfoError>> {
+    let text = String::from_utf8_lossy(bytes).into_owned();
+    let file = file.to_string();
+    text.lines()
+        .map(str::to_string)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .take(MAX_ENTRIES)
+        .map(
+            move |(i, line)| match serde_json::from_str::<Value>(&line) {
+                Ok(Value::Object(m)) => Ok((i + 1, m)),
+                Ok(_) => Err(error(
+                    &file,
+                    Reason::InvalidMetadata,
+                    format!("line {}: not a JSON object", i + 1),
+                )),
+                Err(e) => Err(error(
+                    &file,
+                    Reason::InvalidMetadata,
+                    format!("line {}: {e}", i + 1),
+                )),
+            },
+        )
+}
+
+/// Reads `meta/tasks.jsonl`: task index → task string.
+pub fn read_tasks_jsonl(bytes: &[u8], file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
+    let mut out = BTreeMap::new();
+    for item in jsonl_objects(bytes, file) {
+        let (line, m) = item?;
+        let index = m.get("task_index").and_then(Value::as_u64).ok_or_else(|| {
+            error(
+                file,
+                Reason::InvalidMetadata,
+                format!("line {line}: 'task_index' missing or not a count"),
+            )
+        })?;
+        let task = m.get("task").and_then(Value::as_str).ok_or_else(|| {
+            error(
+                file,
+                Reason::InvalidMetadata,
+                format!("line {line}: 'task' missing or not a string"),
+            )
+        })?;
+        if out.insert(index, task.to_string()).is_some() {
+            return Err(error(
+                file,
+                Reason::InvalidMetadata,
+                format!("line {line}: task_index {index} appears twice"),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// Reads `meta/episodes.jsonl`, in file order.
+pub fn read_episodes_jsonl(bytes: &[u8], file: &str) -> Result<Vec<EpisodeMeta>, InfoError> {
+    let mut out = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for item in jsonl_objects(bytes, file) {
+        let (line, m) = item?;
+        let bad = |k: &str| {
+            error(
+                file,
+                Reason::InvalidMetadata,
+                format!("line {line}: '{k}' missing or invalid"),
+            )
+        };
+        let episode_index = m
+            .get("episode_index")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| bad("episode_index"))?;
+        let length = m
+            .get("length")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| bad("length"))?;
+        let tasks = match m.get("tasks") {
+            None | Some(Value::Null) => vec![],
+            Some(Value::Array(items)) => items
+                .iter()
+                .filter_map(Value::as_str)
+                .map(str::to_string)
+                .collect(),
+            Some(Value::String(s)) => vec![s.clone()],
+            Some(_) => return Err(bad("tasks")),
+        };
+        if !seen.insert(episode_index) {
+            return Err(error(
+                file,
+                Reason::InvalidMetadata,
+                format!("line {line}: episode_index {episode_index} appears twice"),
+            ));
+        }
+        out.push(EpisodeMeta {
+            episode_index,
+            tasks,
+            length,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads `meta/tasks.parquet` (v3.0): task index → task string, the string taken from the `task`
+/// column or the pandas index column `__index_level_0__`.
+pub fn read_tasks_parquet(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
+    let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
+    let builder = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        ParquetRecordBatchReaderBuilder::try_new(bytes)
+    }))
+    .map_err(|_| unreadable("corrupt Parquet metadata".into()))?
+    .map_err(|e| unreadable(e.to_string()))?;
+    let rows = builder.metadata().file_metadata().num_rows();
+    if usize::try_from(rows).map_or(true, |r| r > MAX_ENTRIES) {
+        return Err(error(
+            file,
+            Reason::AbsurdSize,
+            format!("declares {rows} rows"),
+        ));
+    }
+    let schema = builder.schema().clone();
+    let text_col = ["task", "__index_level_0__"]
+        .into_iter()
+        .find(|c| schema.index_of(c).is_ok())
+        .ok_or_else(|| {
+            error(
+                file,
+                Reason::MissingField,
+                "no 'task' or '__index_level_0__' column holds the task strings".into(),
+            )
+        })?;
+    if schema.index_of("task_index").is_err() {
+        return Err(error(
+            file,
+            Reason::MissingField,
+            "column 'task_index' is absent".into(),
+        ));
+    }
+    let reader = builder.build().map_err(|e| unreadable(e.to_string()))?;
+    let mut out = BTreeMap::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| unreadable(e.to_string()))?;
+        let cast = |name: &str, t: &DataType| {
+            batch
+                .column_by_name(name)
+                .map(|a| arrow_cast::cast(a, t))
+                .transpose()
+                .map_err(|_| {
+                    error(
+                        file,
+                        Reason::SchemaMismatch,
+                        format!("column '{name}' has the wrong type"),
+                    )
+                })?
+                .ok_or_else(|| {
+                    error(
+                        file,
+                        Reason::MissingField,
+                        format!("column '{name}' is absent"),
+                    )
+                })
+        };
+        let idx = cast("task_index", &DataType::Int64)?;
+        let idx = idx
+            .as_any()
+            .downcast_ref::<Int64Array>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        let text = cast(text_col, &DataType::Utf8)?;
+        let text = text
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        for r in 0..batch.num_rows() {
+            if idx.is_null(r) || text.is_null(r) {
+                return Err(error(
+                    file,
+                    Reason::SchemaMismatch,
+                    format!("row {r}: null task or task_index"),
+                ));
+            }
+            let i = u64::try_from(idx.value(r)).map_err(|_| {
+                error(
+                    file,
+                    Reason::SchemaMismatch,
+                    format!("row {r}: negative task_index"),
+                )
+            })?;
+            if out.insert(i, text.value(r).to_string()).is_some() {
+                return Err(error(
+                    file,
+                    Reason::InvalidMetadata,
+                    format!("task_index {i} appears twice"),
+                ));
+            }
+        }
+    }
+    Ok(out)
+}
