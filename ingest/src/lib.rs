@@ -8,7 +8,8 @@
 //! [`wamdata_manifests::safe_path::DatasetRoot`]; native signals go through an
 //! [`wamdata_manifests::index_map::IndexMap`] into the 80-D space.
 //!
-//! Status: the LeRobot `meta/info.json` reader and its path templates ([`lerobot::info`]); the
-//! `Source` trait and the episode readers are built by the ingest issues.
+//! Status: the LeRobot metadata and frame readers ([`lerobot`]) and resampling on timestamps
+//! ([`resample`]); the `Source` trait and the source readers are built by the ingest issues.
 
 pub mod lerobot;
+pub mod resample;
