@@ -8,8 +8,9 @@
 //! [`wamdata_manifests::safe_path::DatasetRoot`]; native signals go through an
 //! [`wamdata_manifests::index_map::IndexMap`] into the 80-D space.
 //!
-//! Status: the LeRobot metadata and frame readers ([`lerobot`]) and resampling on timestamps
-//! ([`resample`]); the `Source` trait and the source readers are built by the ingest issues.
+//! Status: the LeRobot metadata and frame readers ([`lerobot`]), resampling on timestamps
+//! ([`resample`]) and the built-in index maps ([`presets`]); the `Source` trait and the source readers are built by the ingest issues.
 
 pub mod lerobot;
+pub mod presets;
 pub mod resample;
