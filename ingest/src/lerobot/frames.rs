@@ -300,7 +300,8 @@ fn append_vectors(a: &ArrayRef, width: usize, out: &mut Vec<f64>) -> Result<(), 
                     format!("vectors of width {n}, info.json declares {width}"),
                 ));
             }
-            let v = as_f64(&l.values().slice(l.offset() * width, l.len() * width))?;
+            // A sliced FixedSizeListArray holds its values already sliced (offset() is always 0).
+            let v = as_f64(&l.values().slice(0, l.len() * width))?;
             out.extend_from_slice(v.values());
         }
         DataType::List(_) | DataType::LargeList(_) => {
