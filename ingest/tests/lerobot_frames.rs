@@ -181,3 +181,26 @@ fn broken_episodes_get_one_exact_reason() {
     assert_eq!(e.reason, Reason::MissingField);
     assert_eq!(e.field, "action");
 }
+
+mod corruption {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// Flipped bytes in a real episode file give frames or an error, never a panic.
+        #[test]
+        fn flipped_bytes_in_a_real_episode_never_panic(
+            flips in prop::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..4),
+        ) {
+            let info = g1_info();
+            let mut bytes = std::fs::read(fixture("lerobot_v21_g1/data/chunk-000/episode_000001.parquet")).unwrap();
+            for (i, x) in &flips {
+                let at = i.index(bytes.len());
+                bytes[at] ^= x;
+            }
+            let _ = read_episode_frames(Bytes::from(bytes), "ep.parquet", &info, &["observation.state", "action"]);
+        }
+    }
+}

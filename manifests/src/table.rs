@@ -170,30 +170,35 @@ pub fn read_parquet(
     read_parquet_with_schema(bytes, spec, file, columns).map(|(_, batches)| batches)
 }
 
-/// [`read_parquet`], also returning the file's full Arrow schema with its metadata.
-///
-/// The Parquet reader asserts on some corrupt metadata (parquet 60.2 panics on a negative column
-/// offset, for instance); such a panic is caught here and becomes an error naming the file, so one
-/// corrupt file never takes a batch job down.
+/// [`read_parquet`], also returning the file's full Arrow schema with its metadata. A panic of the
+/// Parquet reader on corrupt input becomes an error naming the file ([`catch_reader_panic`]).
 pub fn read_parquet_with_schema(
     bytes: Bytes,
     spec: TableSpec,
     file: &str,
     columns: Option<&[&str]>,
 ) -> Result<(SchemaRef, Vec<RecordBatch>), TableError> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        read_parquet_unguarded(bytes, spec, file, columns)
-    }))
-    .unwrap_or_else(|panic| {
-        let what = panic
+    catch_reader_panic(|| read_parquet_unguarded(bytes, spec, file, columns)).unwrap_or_else(
+        |what| {
+            Err(TableError::new(
+                file,
+                TableErrorKind::Parquet(format!("corrupt file ({what})")),
+            ))
+        },
+    )
+}
+
+/// Runs a Parquet read, turning a panic inside the reader into `Err(message)`. parquet 60.2
+/// asserts on some corrupt metadata (a negative column offset in `ColumnChunkMetaData::byte_range`,
+/// reached while reading row groups); every reader of untrusted Parquet goes through this so one
+/// corrupt file never takes a batch job down.
+pub fn catch_reader_panic<T>(read: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).map_err(|panic| {
+        panic
             .downcast_ref::<&str>()
             .map(|s| (*s).to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "unknown cause".into());
-        Err(TableError::new(
-            file,
-            TableErrorKind::Parquet(format!("corrupt file ({what})")),
-        ))
+            .unwrap_or_else(|| "the Parquet reader panicked".into())
     })
 }
 

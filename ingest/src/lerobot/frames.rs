@@ -13,6 +13,7 @@ use bytes::Bytes;
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use wamdata_manifests::Reason;
+use wamdata_manifests::table;
 
 use super::info::LeRobotInfo;
 
@@ -74,8 +75,24 @@ impl EpisodeFrames {
 }
 
 /// Reads and checks an episode's frames; `fields` are the vector features to load (each must be
-/// declared in `info.json`).
+/// declared in `info.json`). Corrupt files that make the Parquet reader panic are errors too.
 pub fn read_episode_frames(
+    bytes: Bytes,
+    file: &str,
+    info: &LeRobotInfo,
+    fields: &[&str],
+) -> Result<EpisodeFrames, FrameError> {
+    table::catch_reader_panic(|| read_unguarded(bytes, file, info, fields)).unwrap_or_else(|what| {
+        Err(FrameError {
+            file: file.to_string(),
+            field: "<file>".into(),
+            reason: Reason::UnreadableTable,
+            message: format!("corrupt Parquet ({what})"),
+        })
+    })
+}
+
+fn read_unguarded(
     bytes: Bytes,
     file: &str,
     info: &LeRobotInfo,
@@ -89,17 +106,7 @@ pub fn read_episode_frames(
     };
     let unreadable =
         |e: parquet::errors::ParquetError| err("<file>", Reason::UnreadableTable, e.to_string());
-    let builder = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        ParquetRecordBatchReaderBuilder::try_new(bytes)
-    }))
-    .map_err(|_| {
-        err(
-            "<file>",
-            Reason::UnreadableTable,
-            "corrupt Parquet metadata".into(),
-        )
-    })?
-    .map_err(unreadable)?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(unreadable)?;
     let rows = builder.metadata().file_metadata().num_rows();
     if !(0..=MAX_FRAMES).contains(&rows) {
         return Err(err(

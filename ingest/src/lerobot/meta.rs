@@ -146,12 +146,21 @@ pub fn read_episodes_jsonl(bytes: &[u8], file: &str) -> Result<Vec<EpisodeMeta>,
 /// Reads `meta/tasks.parquet` (v3.0): task index → task string, the string taken from the `task`
 /// column or the pandas index column `__index_level_0__`.
 pub fn read_tasks_parquet(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
+    wamdata_manifests::table::catch_reader_panic(|| tasks_unguarded(bytes, file)).unwrap_or_else(
+        |what| {
+            Err(error(
+                file,
+                Reason::UnreadableTable,
+                format!("corrupt Parquet ({what})"),
+            ))
+        },
+    )
+}
+
+fn tasks_unguarded(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
     let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
-    let builder = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        ParquetRecordBatchReaderBuilder::try_new(bytes)
-    }))
-    .map_err(|_| unreadable("corrupt Parquet metadata".into()))?
-    .map_err(|e| unreadable(e.to_string()))?;
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(|e| unreadable(e.to_string()))?;
     let rows = builder.metadata().file_metadata().num_rows();
     if usize::try_from(rows).map_or(true, |r| r > MAX_ENTRIES) {
         return Err(error(
