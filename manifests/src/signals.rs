@@ -250,21 +250,21 @@ pub fn read_signals(bytes: Bytes, file: &str) -> Result<SignalTable, TableError>
     let cols = table::Columns::of_batch(&batch, file);
     let ts = cols.float64("timestamp_s")?;
     let list = |name: &str, dt: DataType, width: usize| -> Result<FixedSizeListArray, TableError> {
-        let a = cols.get(name, &fixed(dt, width), false)?;
-        Ok(a.as_any()
-            .downcast_ref::<FixedSizeListArray>()
-            .cloned()
-            .unwrap_or_else(|| unreachable!("cast guarantees the type")))
+        Ok(table::downcast(&cols.get(
+            name,
+            &fixed(dt, width),
+            false,
+        )?))
+    };
+    // The flattened f32 values of a fixed-width float column.
+    let floats = |name: &str, width: usize| -> Result<Float32Array, TableError> {
+        Ok(table::downcast(
+            list(name, DataType::Float32, width)?.values(),
+        ))
     };
     let vectors = |name: &str| -> Result<Vec<[f32; ACTION_DIM]>, TableError> {
-        let l = list(name, DataType::Float32, ACTION_DIM)?;
-        let v = l
+        Ok(floats(name, ACTION_DIM)?
             .values()
-            .as_any()
-            .downcast_ref::<Float32Array>()
-            .cloned()
-            .unwrap_or_else(|| unreachable!());
-        Ok(v.values()
             .chunks_exact(ACTION_DIM)
             .map(|c| {
                 let mut a = [0.0f32; ACTION_DIM];
@@ -275,12 +275,7 @@ pub fn read_signals(bytes: Bytes, file: &str) -> Result<SignalTable, TableError>
     };
     let masks = |name: &str| -> Result<Vec<SlotMask>, TableError> {
         let l = list(name, DataType::Boolean, ACTION_DIM)?;
-        let v = l
-            .values()
-            .as_any()
-            .downcast_ref::<BooleanArray>()
-            .cloned()
-            .unwrap_or_else(|| unreachable!());
+        let v: BooleanArray = table::downcast(l.values());
         Ok((0..l.len())
             .map(|r| {
                 let mut m = SlotMask::EMPTY;
@@ -304,17 +299,10 @@ pub fn read_signals(bytes: Bytes, file: &str) -> Result<SignalTable, TableError>
                 }));
             };
             let width = usize::try_from(*w).unwrap_or(0);
-            let l = list(f.name(), DataType::Float32, width)?;
-            let v = l
-                .values()
-                .as_any()
-                .downcast_ref::<Float32Array>()
-                .cloned()
-                .unwrap_or_else(|| unreachable!());
             native.push(NativeColumn {
                 name: name.to_string(),
                 width,
-                values: v.values().to_vec(),
+                values: floats(f.name(), width)?.values().to_vec(),
             });
         }
     }

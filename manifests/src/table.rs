@@ -485,7 +485,8 @@ impl<'a> Columns<'a> {
     }
 }
 
-fn downcast<T: Array + Clone + 'static>(a: &ArrayRef) -> T {
+/// The array as its concrete type, after a cast has guaranteed that type.
+pub(crate) fn downcast<T: Array + Clone + 'static>(a: &ArrayRef) -> T {
     a.as_any()
         .downcast_ref::<T>()
         .cloned()
