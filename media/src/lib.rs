@@ -1,0 +1,6 @@
+//! # wamdata-media — the byte-level codecs the sources use
+//!
+//! Owns encoding, decoding and probing of the third-party media and container formats that more
+//! than one stage touches: video through FFmpeg (ffmpeg-next against the system libraries),
+//! JPEG through the `image` crate, and TFRecord framing with tf.train.Example messages (prost).
+//! No stage logic and no manifests: ingest probes, curate and shards decode, sample-data encodes.
