@@ -13,4 +13,6 @@
 
 pub mod lerobot;
 pub mod presets;
-pub mod resample;
+/// Resampling on timestamps lives in the contract crate (the sample generator computes its
+/// ground truth on the same grid); re-exported here where ingest uses it.
+pub use wamdata_manifests::resample;

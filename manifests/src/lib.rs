@@ -8,6 +8,7 @@
 //!   projected reads, errors naming file, row and column).
 //! - [`plan`]: the mixture plan table and its `plan.json` summary; [`clip`]: the clip geometry.
 //! - [`artifact`]: the `wamdata.json` manifest of every artifact directory.
+//! - [`ground_truth`]: `ground_truth.json`, what cleaning must find in a generated sample.
 //! - [`reason`]: the one reason vocabulary with stable codes (`vision.black_frames`).
 //! - [`id`]: stable episode ids and the hash-based task split of job arrays.
 //! - [`action_space`]: the unified 80-D slot table and validity masks; [`rotation`]: the one
@@ -15,6 +16,7 @@
 //!   C⁻¹); [`stats`]: mergeable normalisation statistics and Norm/Norm⁻¹.
 //! - [`safe_path`]: metadata paths resolved under their dataset root; [`store`]: local and
 //!   object-store I/O behind one synchronous API with atomic writes.
+//! - [`resample`]: the target-fps grid and nearest-sample resampling on timestamps (SPEC §3).
 //! - [`progress`]: the sink through which stages report progress (the CLI draws it).
 //!
 //! No stage logic lives here, and nothing here draws progress bars or installs loggers.
@@ -24,12 +26,14 @@ pub mod artifact;
 pub mod clip;
 pub mod curated;
 pub mod episode;
+pub mod ground_truth;
 pub mod id;
 pub mod index_map;
 pub mod plan;
 pub mod progress;
 pub mod reason;
 pub mod rejects;
+pub mod resample;
 pub mod rotation;
 pub mod safe_path;
 pub mod signals;
