@@ -2,6 +2,7 @@
 //! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
 
 mod cli;
+mod h5_python;
 mod lerobot_v30;
 mod mix;
 mod python_readers;
