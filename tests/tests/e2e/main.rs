@@ -7,3 +7,4 @@ mod lerobot_v30;
 mod mix;
 mod python_readers;
 mod rotation_scipy;
+mod sample_lerobot;
