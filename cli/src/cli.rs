@@ -42,6 +42,8 @@ pub(crate) struct GlobalArgs {
 pub(crate) enum Command {
     /// Print the data contract: the 80-D action space, the reason codes, the table schemas.
     Schema(commands::schema::SchemaArgs),
+    /// Write a multi-source sample in native layouts, with planted defects and ground truth.
+    SampleData(commands::sample_data::SampleDataArgs),
     /// Plan the mixture: shares, hour budgets, water-filling, seeded subsampling (SPEC §5).
     Mix(commands::mix::MixArgs),
     /// Run every available stage end to end on the embedded sample.

@@ -18,3 +18,5 @@ pub(crate) const USAGE: u8 = 2;
 /// A verification found a problem.
 #[allow(dead_code)]
 pub(crate) const CHECK_FAILED: u8 = 3;
+/// Interrupted by a signal (SIGINT: the shell convention 128 + 2).
+pub(crate) const INTERRUPTED: u8 = 130;

@@ -42,13 +42,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Schema(args) => commands::schema::run(args, &cli.global),
+        Command::SampleData(args) => commands::sample_data::run(args, &cli.global),
         Command::Mix(args) => commands::mix::run(args, &cli.global),
         Command::Demo(args) => commands::demo::run(args, &cli.global),
     }
 }
 
+/// SVT-AV1 prints its whole configuration to stderr at every encoder start unless the `SVT_LOG`
+/// environment variable says otherwise, and safe Rust cannot set a variable for the running
+/// process. Commands that encode AV1 therefore re-run themselves once with `SVT_LOG=1` (errors
+/// only) when the variable is unset, and pass the child's exit status on.
+fn rerun_with_quiet_svt_av1() -> Option<ExitCode> {
+    if std::env::var_os("SVT_LOG").is_some() {
+        return None;
+    }
+    let exe = std::env::current_exe().ok()?;
+    let status = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env("SVT_LOG", "1")
+        .status()
+        .ok()?;
+    // killed by a signal: report it as interrupted
+    Some(ExitCode::from(
+        status.code().map_or(exit::INTERRUPTED, |c| c as u8),
+    ))
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.command, Command::SampleData(_) | Command::Demo(_))
+        && let Some(code) = rerun_with_quiet_svt_av1()
+    {
+        return code;
+    }
     init_logging(&cli.global);
     match run(cli) {
         Ok(()) => ExitCode::from(exit::SUCCESS),

@@ -1246,12 +1246,16 @@ fn write_parquet(
 // ---------------------------------------------------------------------------------------------
 // Video
 
-/// The encoder settings of camera `cam`: the media defaults with LeRobot's GOP and CRF.
+/// The encoder settings of camera `cam`: the media defaults with LeRobot's GOP and CRF, and
+/// SVT-AV1's fastest preset (the sample's pictures are small; encoding speed matters more).
 fn encode_config(spec: &DatasetSpec, cam: usize) -> EncodeConfig {
     let c = &spec.cameras[cam];
     let mut cfg = EncodeConfig::new(c.codec, c.width, c.height, spec.fps);
     cfg.gop = VIDEO_GOP;
     cfg.crf = VIDEO_CRF;
+    if c.codec == VideoCodec::Av1 {
+        cfg.preset = "12".to_string();
+    }
     cfg
 }
 

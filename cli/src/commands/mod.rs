@@ -2,4 +2,5 @@
 
 pub(crate) mod demo;
 pub(crate) mod mix;
+pub(crate) mod sample_data;
 pub(crate) mod schema;
