@@ -1,18 +1,28 @@
 //! # wamdata-ingest — sources → episode manifest
 //!
-//! Owns reading every source format into the episode table of `wamdata-manifests`: one `Source`
-//! trait with a written contract (episodes enumerate lazily; a broken episode is a value with a
-//! reason, never a panic), one module per format (LeRobot v2.1/v3.0, AgiBot World, EgoDex,
-//! DROID RLDS, ROS1 bags, ROS2 MCAP/sqlite3), and the closed `SourceConfig` enum built from
-//! `sources.toml`. Paths from a dataset's metadata go through
-//! [`wamdata_manifests::safe_path::DatasetRoot`]; native signals go through an
-//! [`wamdata_manifests::index_map::IndexMap`] into the 80-D space.
+//! Owns reading every source format into the episode table of `wamdata-manifests`: one
+//! [`source::Source`] trait with a written contract (episodes enumerate lazily as handles; a
+//! broken episode is an [`source::EpisodeReject`] value with a reason, never a panic; a failure
+//! of a whole source is a [`source::SourceError`]), one module per format, and the closed
+//! [`config::SourceConfig`] enum parsed from `sources.toml` whose `build()` returns the runtime
+//! source. Paths from a dataset's metadata go through
+//! [`wamdata_manifests::safe_path::DatasetRoot`]; native signals are resampled on timestamps to
+//! the source's target fps and go through an [`wamdata_manifests::index_map::IndexMap`] into the
+//! 80-D space; every camera is probed with `wamdata_media::video::probe`.
 //!
-//! Status: the LeRobot metadata and frame readers ([`lerobot`]), resampling on timestamps
-//! ([`resample`]) and the built-in index maps ([`presets`]); the `Source` trait and the source readers are built by the ingest issues.
+//! Built: LeRobot v2.0/v2.1/v3.0 ([`lerobot`]), AgiBot World native ([`agibot`]), EgoDex
+//! ([`egodex`]), the parallel runner ([`run`]), the built-in index maps ([`presets`]).
+//! Not yet: DROID RLDS (`kind = "droid_rlds"` parses; `build()` says it is not supported yet),
+//! ROS1 bags, ROS2 MCAP/sqlite3.
 
+pub mod agibot;
+pub mod config;
+pub mod egodex;
+pub mod h5;
 pub mod lerobot;
 pub mod presets;
+pub mod run;
+pub mod source;
 /// Resampling on timestamps lives in the contract crate (the sample generator computes its
 /// ground truth on the same grid); re-exported here where ingest uses it.
 pub use wamdata_manifests::resample;

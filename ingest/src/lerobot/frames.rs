@@ -4,6 +4,10 @@
 //! strictly increasing timestamps — with a reason code and a message naming the file, field and
 //! frame on the first violation. Only the needed columns are read (Parquet projection), and the
 //! declared row count is bounded before anything is allocated.
+//!
+//! A v3.0 data file holds many episodes: [`read_episode_rows`] reads the rows of one episode,
+//! selected by the global `index` column (`dataset_from_index..dataset_to_index` of the
+//! episodes parquet), and checks the rest on those rows only.
 
 use std::collections::BTreeMap;
 
@@ -82,14 +86,38 @@ pub fn read_episode_frames(
     info: &LeRobotInfo,
     fields: &[&str],
 ) -> Result<EpisodeFrames, FrameError> {
-    table::catch_reader_panic(|| read_unguarded(bytes, file, info, fields)).unwrap_or_else(|what| {
-        Err(FrameError {
-            file: file.to_string(),
-            field: "<file>".into(),
-            reason: Reason::UnreadableTable,
-            message: format!("corrupt Parquet ({what})"),
-        })
-    })
+    read_guarded(bytes, file, info, fields, None)
+}
+
+/// Reads and checks the rows of one episode of a v3.0 multi-episode file: those whose global
+/// `index` is in `index_range` (they must be contiguous and all present).
+pub fn read_episode_rows(
+    bytes: Bytes,
+    file: &str,
+    info: &LeRobotInfo,
+    fields: &[&str],
+    index_range: std::ops::Range<i64>,
+) -> Result<EpisodeFrames, FrameError> {
+    read_guarded(bytes, file, info, fields, Some(index_range))
+}
+
+fn read_guarded(
+    bytes: Bytes,
+    file: &str,
+    info: &LeRobotInfo,
+    fields: &[&str],
+    range: Option<std::ops::Range<i64>>,
+) -> Result<EpisodeFrames, FrameError> {
+    table::catch_reader_panic(|| read_unguarded(bytes, file, info, fields, range)).unwrap_or_else(
+        |what| {
+            Err(FrameError {
+                file: file.to_string(),
+                field: "<file>".into(),
+                reason: Reason::UnreadableTable,
+                message: format!("corrupt Parquet ({what})"),
+            })
+        },
+    )
 }
 
 fn read_unguarded(
@@ -97,6 +125,7 @@ fn read_unguarded(
     file: &str,
     info: &LeRobotInfo,
     fields: &[&str],
+    range: Option<std::ops::Range<i64>>,
 ) -> Result<EpisodeFrames, FrameError> {
     let err = |field: &str, reason, message: String| FrameError {
         file: file.to_string(),
@@ -121,6 +150,9 @@ fn read_unguarded(
     if has_task {
         wanted.push("task_index");
     }
+    if range.is_some() {
+        wanted.push("index");
+    }
     wanted.extend_from_slice(fields);
     let mut roots = Vec::new();
     for name in &wanted {
@@ -142,6 +174,11 @@ fn read_unguarded(
     let batches = reader
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| err("<file>", Reason::UnreadableTable, e.to_string()))?;
+    let batches = match range {
+        None => batches,
+        Some(r) => select_rows(batches, &r).map_err(|m| err("index", Reason::SchemaMismatch, m))?,
+    };
+    let rows = batches.iter().map(|b| b.num_rows() as i64).sum::<i64>();
 
     let column = |name: &str| -> Vec<ArrayRef> {
         batches
@@ -261,6 +298,51 @@ fn read_unguarded(
         task_index,
         fields: out_fields,
     })
+}
+
+/// Keeps the rows whose `index` lies in `r`; they must be contiguous and complete.
+fn select_rows(
+    batches: Vec<arrow_array::RecordBatch>,
+    r: &std::ops::Range<i64>,
+) -> Result<Vec<arrow_array::RecordBatch>, String> {
+    let mut out = Vec::new();
+    let mut next = r.start;
+    for b in batches {
+        let idx = b.column_by_name("index").ok_or("no 'index' column")?;
+        let idx = arrow_cast::cast(idx, &DataType::Int64).map_err(|e| e.to_string())?;
+        let idx = idx
+            .as_any()
+            .downcast_ref::<arrow_array::Int64Array>()
+            .ok_or("'index' is not an integer column")?;
+        let mut start = None;
+        let mut len = 0;
+        for i in 0..idx.len() {
+            if idx.is_null(i) {
+                return Err(format!("null index at row {i}"));
+            }
+            let v = idx.value(i);
+            if r.contains(&v) {
+                if v != next {
+                    return Err(format!(
+                        "index {v} where {next} was expected: the episode's rows are not contiguous"
+                    ));
+                }
+                next += 1;
+                start.get_or_insert(i);
+                len += 1;
+            }
+        }
+        if let Some(s) = start {
+            out.push(b.slice(s, len));
+        }
+    }
+    if next != r.end {
+        return Err(format!(
+            "rows with index {}..{} expected, the file holds up to {}",
+            r.start, r.end, next
+        ));
+    }
+    Ok(out)
 }
 
 /// Appends the rows of a vector column (FixedSizeList, List, LargeList or a scalar of width 1)

@@ -249,3 +249,238 @@ fn tasks_unguarded(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, In
     }
     Ok(out)
 }
+
+/// Where one camera of a v3.0 episode lives: file coordinates and its time span in the mp4.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoSpan {
+    /// `videos/<key>/chunk_index`.
+    pub chunk_index: u64,
+    /// `videos/<key>/file_index`.
+    pub file_index: u64,
+    /// Start of the episode in the concatenated mp4, seconds.
+    pub from_timestamp: f64,
+    /// End, seconds.
+    pub to_timestamp: f64,
+}
+
+/// One row of a v3.0 `meta/episodes/chunk-XXX/file-YYY.parquet`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeMetaV3 {
+    /// `episode_index`.
+    pub episode_index: u64,
+    /// `tasks`.
+    pub tasks: Vec<String>,
+    /// `length`.
+    pub length: u64,
+    /// `data/chunk_index`.
+    pub data_chunk_index: u64,
+    /// `data/file_index`.
+    pub data_file_index: u64,
+    /// `dataset_from_index` (global `index` of the first frame).
+    pub from_index: i64,
+    /// `dataset_to_index` (exclusive).
+    pub to_index: i64,
+    /// Per camera key.
+    pub videos: BTreeMap<String, VideoSpan>,
+}
+
+/// Reads a v3.0 episodes parquet; `video_keys` are the cameras whose spans are read (columns
+/// `videos/<key>/…`; a camera without them is simply absent from [`EpisodeMetaV3::videos`]).
+pub fn read_episodes_parquet(
+    bytes: Bytes,
+    file: &str,
+    video_keys: &[&str],
+) -> Result<Vec<EpisodeMetaV3>, InfoError> {
+    wamdata_manifests::table::catch_reader_panic(|| episodes_v3_unguarded(bytes, file, video_keys))
+        .unwrap_or_else(|what| {
+            Err(error(
+                file,
+                Reason::UnreadableTable,
+                format!("corrupt Parquet ({what})"),
+            ))
+        })
+}
+
+fn episodes_v3_unguarded(
+    bytes: Bytes,
+    file: &str,
+    video_keys: &[&str],
+) -> Result<Vec<EpisodeMetaV3>, InfoError> {
+    use arrow_array::{Float64Array, ListArray};
+    let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(|e| unreadable(e.to_string()))?;
+    let rows = builder.metadata().file_metadata().num_rows();
+    if usize::try_from(rows).map_or(true, |r| r > MAX_ENTRIES) {
+        return Err(error(
+            file,
+            Reason::AbsurdSize,
+            format!("declares {rows} rows"),
+        ));
+    }
+    let schema = builder.schema().clone();
+    let ints = [
+        "episode_index",
+        "length",
+        "data/chunk_index",
+        "data/file_index",
+        "dataset_from_index",
+        "dataset_to_index",
+    ];
+    let mut wanted: Vec<String> = ints.iter().map(|s| s.to_string()).collect();
+    wanted.push("tasks".into());
+    for k in video_keys {
+        for c in [
+            "chunk_index",
+            "file_index",
+            "from_timestamp",
+            "to_timestamp",
+        ] {
+            let name = format!("videos/{k}/{c}");
+            if schema.index_of(&name).is_ok() {
+                wanted.push(name);
+            }
+        }
+    }
+    let mut roots = Vec::new();
+    for w in &wanted {
+        let i = schema.index_of(w).map_err(|_| {
+            error(
+                file,
+                Reason::MissingField,
+                format!("column '{w}' is absent"),
+            )
+        })?;
+        roots.push(i);
+    }
+    let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), roots);
+    let reader = builder
+        .with_projection(mask)
+        .build()
+        .map_err(|e| unreadable(e.to_string()))?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| unreadable(e.to_string()))?;
+        let col = |name: &str, t: &DataType| -> Result<Option<arrow_array::ArrayRef>, InfoError> {
+            batch
+                .column_by_name(name)
+                .map(|a| arrow_cast::cast(a, t))
+                .transpose()
+                .map_err(|_| {
+                    error(
+                        file,
+                        Reason::SchemaMismatch,
+                        format!("column '{name}' has the wrong type"),
+                    )
+                })
+        };
+        let int = |name: &str, r: usize| -> Result<i64, InfoError> {
+            let a = col(name, &DataType::Int64)?.ok_or_else(|| {
+                error(
+                    file,
+                    Reason::MissingField,
+                    format!("column '{name}' is absent"),
+                )
+            })?;
+            let a = a
+                .as_any()
+                .downcast_ref::<Int64Array>()
+                .cloned()
+                .unwrap_or_else(|| unreachable!());
+            if a.is_null(r) {
+                return Err(error(
+                    file,
+                    Reason::SchemaMismatch,
+                    format!("row {r}: '{name}' is null"),
+                ));
+            }
+            Ok(a.value(r))
+        };
+        let uint = |name: &str, r: usize| -> Result<u64, InfoError> {
+            u64::try_from(int(name, r)?).map_err(|_| {
+                error(
+                    file,
+                    Reason::SchemaMismatch,
+                    format!("row {r}: '{name}' is negative"),
+                )
+            })
+        };
+        let tasks = batch.column_by_name("tasks").cloned();
+        for r in 0..batch.num_rows() {
+            let mut task_list = Vec::new();
+            if let Some(t) = &tasks
+                && let Some(l) = t.as_any().downcast_ref::<ListArray>()
+                && !l.is_null(r)
+            {
+                let v = arrow_cast::cast(&l.value(r), &DataType::Utf8).map_err(|_| {
+                    error(
+                        file,
+                        Reason::SchemaMismatch,
+                        "'tasks' is not a list of strings".into(),
+                    )
+                })?;
+                if let Some(s) = v.as_any().downcast_ref::<StringArray>() {
+                    task_list.extend(
+                        (0..s.len())
+                            .filter(|&i| !s.is_null(i))
+                            .map(|i| s.value(i).to_string()),
+                    );
+                }
+            }
+            let mut videos = BTreeMap::new();
+            for k in video_keys {
+                let p = |c: &str| format!("videos/{k}/{c}");
+                if batch.column_by_name(&p("from_timestamp")).is_none() {
+                    continue;
+                }
+                let f = |c: &str| -> Result<f64, InfoError> {
+                    let a = col(&p(c), &DataType::Float64)?.unwrap_or_else(|| unreachable!());
+                    let a = a
+                        .as_any()
+                        .downcast_ref::<Float64Array>()
+                        .cloned()
+                        .unwrap_or_else(|| unreachable!());
+                    if a.is_null(r) || !a.value(r).is_finite() {
+                        return Err(error(
+                            file,
+                            Reason::SchemaMismatch,
+                            format!("row {r}: '{}' is null or not finite", p(c)),
+                        ));
+                    }
+                    Ok(a.value(r))
+                };
+                videos.insert(
+                    k.to_string(),
+                    VideoSpan {
+                        chunk_index: uint(&p("chunk_index"), r)?,
+                        file_index: uint(&p("file_index"), r)?,
+                        from_timestamp: f("from_timestamp")?,
+                        to_timestamp: f("to_timestamp")?,
+                    },
+                );
+            }
+            let from_index = int("dataset_from_index", r)?;
+            let to_index = int("dataset_to_index", r)?;
+            if to_index < from_index {
+                return Err(error(
+                    file,
+                    Reason::InvalidMetadata,
+                    format!(
+                        "row {r}: dataset_to_index {to_index} < dataset_from_index {from_index}"
+                    ),
+                ));
+            }
+            out.push(EpisodeMetaV3 {
+                episode_index: uint("episode_index", r)?,
+                tasks: task_list,
+                length: uint("length", r)?,
+                data_chunk_index: uint("data/chunk_index", r)?,
+                data_file_index: uint("data/file_index", r)?,
+                from_index,
+                to_index,
+                videos,
+            });
+        }
+    }
+    Ok(out)
+}

@@ -5,3 +5,4 @@
 pub mod frames;
 pub mod info;
 pub mod meta;
+pub mod source;

@@ -1,0 +1,443 @@
+//! AgiBot World (Beta) native layout (FORMATS.md §3):
+//!
+//! ```text
+//! task_info/task_<task_id>.json                          JSON list, one dict per episode
+//! observations/<task_id>/<episode_id>/videos/<cam>_color.mp4
+//! proprio_stats/<task_id>/<episode_id>/proprio_stats.h5
+//! ```
+//!
+//! Native id `<task_id>/<episode_id>`, sub-dataset `task_<task_id>`. Language = `task_name` then
+//! `init_scene_text`. From `proprio_stats.h5` every non-empty numeric dataset under `state/` and
+//! `action/` becomes a native field (trailing dimensions flattened: `state/end/orientation`
+//! (N,2,4) is width 8, left quaternion xyzw then right); empty `(0,)` datasets are skipped; a
+//! split `state/{left,right}_effector/position` (N,1) pair is joined into
+//! `state/effector/position` (N,2). An action dataset with fewer rows than the state is scattered
+//! by `action/<group>/index` (falling back to `action/joint/index`) into a copy of the
+//! same-named state dataset; the state gripper runs 0..120 while the action runs 0..1, so the
+//! copy of `state/effector/position` is divided by 120 when it exceeds 1. More action rows than
+//! state rows ("dirty tasks") is a reject. Timestamps are int64 nanoseconds, jittery: native
+//! fps is the inverse of the median step, and resampling to the target fps is on the
+//! timestamps.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use wamdata_manifests::episode::CameraRole;
+use wamdata_manifests::index_map::IndexMap;
+use wamdata_manifests::reason::Reason;
+
+use crate::config::{Common, SubDatasetRule};
+use crate::h5;
+use crate::source::{
+    EpisodeHandle, EpisodeParts, EpisodeReject, Field, IngestedEpisode, Locator, NativeSignals,
+    Source, SourceError, assemble, camera_ref, probe,
+};
+
+/// The most frames one episode may declare.
+pub const MAX_FRAMES: usize = 10_000_000;
+/// The state gripper's full scale (FORMATS.md §3: 0..120 in the state, 0..1 in the action).
+pub const STATE_GRIPPER_MAX: f64 = 120.0;
+/// The largest task_info JSON read.
+const MAX_TASK_JSON: u64 = 256 << 20;
+
+/// The AgiBot source (see the module docs).
+pub struct AgiBotSource {
+    pub(crate) common: Common,
+    pub(crate) root: PathBuf,
+    pub(crate) index_map: IndexMap,
+    pub(crate) cameras: Vec<(CameraRole, String, String)>,
+    pub(crate) embodiment: String,
+}
+
+fn sub_name(common: &Common, task: &str) -> String {
+    match &common.sub_dataset {
+        SubDatasetRule::Fixed(s) => s.clone(),
+        _ => format!("task_{task}"),
+    }
+}
+
+fn json_id(v: &serde_json::Value) -> Option<String> {
+    match v {
+        serde_json::Value::Number(n) => Some(n.to_string()),
+        serde_json::Value::String(s) if !s.is_empty() && !s.contains(['/', '\\']) && s != ".." => {
+            Some(s.clone())
+        }
+        _ => None,
+    }
+}
+
+impl AgiBotSource {
+    fn task_files(&self) -> Result<Vec<(String, PathBuf)>, SourceError> {
+        let dir = self.root.join("task_info");
+        let rd = std::fs::read_dir(&dir).map_err(|e| {
+            SourceError::new(
+                &self.common.name,
+                &dir.display().to_string(),
+                &format!("cannot list task_info ({e}); is the root an AgiBot World tree?"),
+            )
+        })?;
+        let mut out: Vec<(String, PathBuf)> = rd
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                let id = name
+                    .strip_prefix("task_")?
+                    .strip_suffix(".json")?
+                    .to_string();
+                Some((id, e.path()))
+            })
+            .collect();
+        out.sort();
+        Ok(out)
+    }
+}
+
+impl Source for AgiBotSource {
+    fn name(&self) -> &str {
+        &self.common.name
+    }
+
+    fn episodes(&self) -> Result<Box<dyn Iterator<Item = EpisodeHandle> + Send + '_>, SourceError> {
+        let mut out = Vec::new();
+        for (task, path) in self.task_files()? {
+            let sub = sub_name(&self.common, &task);
+            let file = path.display().to_string();
+            let parsed: Result<Vec<serde_json::Value>, String> = std::fs::metadata(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|m| {
+                    if m.len() > MAX_TASK_JSON {
+                        Err(format!("{} bytes is beyond the bound", m.len()))
+                    } else {
+                        std::fs::read(&path).map_err(|e| e.to_string())
+                    }
+                })
+                .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()));
+            match parsed {
+                Ok(entries) => {
+                    let mut eps = Vec::new();
+                    for (i, e) in entries.into_iter().enumerate() {
+                        match e.get("episode_id").and_then(json_id) {
+                            Some(id) => eps.push((id, e)),
+                            None => {
+                                out.push(EpisodeHandle::broken(
+                                    format!("{task}/<entry {i}>"),
+                                    sub.clone(),
+                                    Reason::InvalidMetadata,
+                                    &file,
+                                    "episode_id",
+                                    format!("entry {i} has no usable episode_id"),
+                                ));
+                            }
+                        }
+                    }
+                    eps.sort_by(|a, b| a.0.cmp(&b.0));
+                    for (id, e) in eps {
+                        out.push(EpisodeHandle {
+                            native_id: format!("{task}/{id}"),
+                            sub_dataset: sub.clone(),
+                            locator: Locator::AgiBot {
+                                task_id: task.clone(),
+                                episode_id: id,
+                                task_entry: Some(e),
+                            },
+                        });
+                    }
+                }
+                Err(m) => {
+                    // the task list is unreadable: the episodes on disk are named by directory
+                    let mut ids: Vec<String> =
+                        std::fs::read_dir(self.root.join("proprio_stats").join(&task))
+                            .map(|rd| {
+                                rd.filter_map(|e| e.ok())
+                                    .filter_map(|e| e.file_name().into_string().ok())
+                                    .collect()
+                            })
+                            .unwrap_or_default();
+                    ids.sort();
+                    for id in ids {
+                        out.push(EpisodeHandle::broken(
+                            format!("{task}/{id}"),
+                            sub.clone(),
+                            Reason::InvalidMetadata,
+                            &file,
+                            "<file>",
+                            format!("the task_info JSON cannot be read: {m}"),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(Box::new(out.into_iter()))
+    }
+
+    fn read(&self, h: &EpisodeHandle) -> Result<IngestedEpisode, EpisodeReject> {
+        if let Some(r) = h.broken_reject() {
+            return Err(r);
+        }
+        let Locator::AgiBot {
+            task_id,
+            episode_id,
+            task_entry,
+        } = &h.locator
+        else {
+            return Err(h.reject(
+                Reason::InvalidMetadata,
+                "<handle>",
+                "<handle>",
+                "not an AgiBot episode handle".into(),
+            ));
+        };
+        let h5_path = self
+            .root
+            .join("proprio_stats")
+            .join(task_id)
+            .join(episode_id)
+            .join("proprio_stats.h5");
+        let file = h5_path.display().to_string();
+        let native = hdf5::sync::sync(|| read_proprio(h, &h5_path))?;
+        let language = task_entry
+            .as_ref()
+            .map(|e| {
+                let s = |k: &str| e.get(k).and_then(|v| v.as_str()).unwrap_or("").trim();
+                join_sentences(s("task_name"), s("init_scene_text"))
+            })
+            .unwrap_or_default();
+        let steps: Vec<f64> = native.timestamps.windows(2).map(|w| w[1] - w[0]).collect();
+        let native_fps = median(&steps).map_or(30.0, |dt| (1.0 / dt).round().max(1.0));
+        let vdir = self
+            .root
+            .join("observations")
+            .join(task_id)
+            .join(episode_id)
+            .join("videos");
+        let mut cameras = Vec::new();
+        for (role, _role_name, cam) in &self.cameras {
+            let p = vdir.join(format!("{cam}_color.mp4"));
+            let v = probe(h, &p, cam)?;
+            let end = if v.duration_s > 0.0 {
+                v.duration_s
+            } else {
+                v.frames as f64 / native_fps
+            };
+            cameras.push(camera_ref(*role, cam, &p, &v, 0.0, end, v.frames));
+        }
+        assemble(
+            EpisodeParts {
+                common: &self.common,
+                handle: h,
+                embodiment: self.embodiment.clone(),
+                native_fps,
+                language,
+                cameras,
+                native_signal_uri: file.clone(),
+                index_map: &self.index_map,
+                signal_file: file,
+            },
+            native,
+        )
+    }
+}
+
+/// `a` then `b` as one text, a full stop between them when `a` has no final punctuation.
+fn join_sentences(a: &str, b: &str) -> String {
+    match (a.is_empty(), b.is_empty()) {
+        (true, _) => b.to_string(),
+        (false, true) => a.to_string(),
+        (false, false) if a.ends_with(['.', '!', '?']) => format!("{a} {b}"),
+        _ => format!("{a}. {b}"),
+    }
+}
+
+fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    Some(s[s.len() / 2]).filter(|m| *m > 0.0)
+}
+
+/// Reads the proprio file (under the hdf5 lock) into checked native signals.
+fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, EpisodeReject> {
+    let file_s = path.display().to_string();
+    let rej = |field: &str, (reason, m): (Reason, String)| h.reject(reason, &file_s, field, m);
+    let f = h5::open(path).map_err(|e| rej("<file>", e))?;
+    let ts = f.dataset("timestamp").map_err(|_| {
+        h.reject(
+            Reason::MissingField,
+            &file_s,
+            "timestamp",
+            "the HDF5 dataset is absent".into(),
+        )
+    })?;
+    let (shape, ns) = h5::read_i64(&ts).map_err(|e| rej("timestamp", e))?;
+    if shape.len() != 1 {
+        return Err(h.reject(
+            Reason::SchemaMismatch,
+            &file_s,
+            "timestamp",
+            format!("shape {shape:?}, (N,) expected"),
+        ));
+    }
+    let n = ns.len();
+    if n > MAX_FRAMES {
+        return Err(h.reject(
+            Reason::AbsurdSize,
+            &file_s,
+            "timestamp",
+            format!("{n} frames is beyond the bound"),
+        ));
+    }
+    for (i, w) in ns.windows(2).enumerate() {
+        if w[1] == w[0] {
+            return Err(h.reject(
+                Reason::DuplicateTimestamps,
+                &file_s,
+                "timestamp",
+                format!("frames {i} and {} share {} ns", i + 1, w[0]),
+            ));
+        }
+        if w[1] < w[0] {
+            return Err(h.reject(
+                Reason::NonMonotonicTimestamps,
+                &file_s,
+                "timestamp",
+                format!("goes back from {} to {} ns at frame {}", w[0], w[1], i + 1),
+            ));
+        }
+    }
+    let t0 = ns.first().copied().unwrap_or(0);
+    let timestamps: Vec<f64> = ns.iter().map(|&t| (t - t0) as f64 / 1e9).collect();
+
+    let all = h5::datasets(&f).map_err(|m| rej("<file>", (Reason::UnreadableTable, m)))?;
+    let mut fields: BTreeMap<String, Field> = BTreeMap::new();
+    let mut indices: BTreeMap<String, Vec<i64>> = BTreeMap::new();
+    let mut short_actions: Vec<(String, Field, usize)> = Vec::new();
+    for (name, ds) in &all {
+        if !(name.starts_with("state/") || name.starts_with("action/")) {
+            continue;
+        }
+        if name.starts_with("action/") && name.ends_with("/index") {
+            let (_, v) = h5::read_i64(ds).map_err(|e| rej(name, e))?;
+            indices.insert(name.clone(), v);
+            continue;
+        }
+        let shape = ds.shape();
+        if shape.first().copied().unwrap_or(0) == 0 {
+            continue; // empty (0,) datasets are common and carry nothing
+        }
+        let (shape, values) = h5::read_f64(ds).map_err(|e| rej(name, e))?;
+        let rows = shape[0];
+        let width: usize = shape[1..].iter().product::<usize>().max(1);
+        let field = Field { width, values };
+        if rows == n {
+            fields.insert(name.clone(), field);
+        } else if name.starts_with("action/") && rows < n {
+            short_actions.push((name.clone(), field, rows));
+        } else {
+            return Err(h.reject(
+                Reason::SchemaMismatch,
+                &file_s,
+                name,
+                format!("{rows} rows where the timestamps have {n} (action rows > state rows: a dirty task)"),
+            ));
+        }
+    }
+    // split effector groups → state/effector/position (N,2)
+    if !fields.contains_key("state/effector/position")
+        && let (Some(l), Some(r)) = (
+            fields.get("state/left_effector/position"),
+            fields.get("state/right_effector/position"),
+        )
+        && l.width == r.width
+    {
+        let w = l.width;
+        let mut values = Vec::with_capacity(2 * w * n);
+        for i in 0..n {
+            values.extend_from_slice(l.frame(i));
+            values.extend_from_slice(r.frame(i));
+        }
+        fields.insert(
+            "state/effector/position".into(),
+            Field {
+                width: 2 * w,
+                values,
+            },
+        );
+    }
+    for (name, action, rows) in short_actions {
+        let rest = &name["action/".len()..];
+        let group = rest.split('/').next().unwrap_or("");
+        let own = indices
+            .get(&format!("action/{group}/index"))
+            .filter(|v| v.len() == rows);
+        let index = own
+            .or_else(|| indices.get("action/joint/index").filter(|v| v.len() == rows))
+            .ok_or_else(|| {
+                h.reject(
+                    Reason::MissingField,
+                    &file_s,
+                    &format!("action/{group}/index"),
+                    format!("'{name}' has {rows} of {n} rows but no index of that length says which frames"),
+                )
+            })?;
+        let state_name = format!("state/{rest}");
+        let mut values = match fields.get(&state_name).filter(|s| s.width == action.width) {
+            Some(s) => {
+                let mut v = s.values.clone();
+                if state_name == "state/effector/position" && v.iter().any(|x| x.abs() > 1.0) {
+                    v.iter_mut().for_each(|x| *x /= STATE_GRIPPER_MAX);
+                }
+                v
+            }
+            None => vec![f64::NAN; action.width * n],
+        };
+        let mut prev: Option<usize> = None;
+        for (k, &i) in index.iter().enumerate() {
+            let iu = usize::try_from(i).ok().filter(|&iu| iu < n);
+            let Some(iu) = iu.filter(|&iu| prev.is_none_or(|p| iu > p)) else {
+                return Err(h.reject(
+                    Reason::SchemaMismatch,
+                    &file_s,
+                    &format!("action/{group}/index"),
+                    format!("entry {k} = {i} is out of 0..{n} or not increasing"),
+                ));
+            };
+            prev = Some(iu);
+            values[iu * action.width..(iu + 1) * action.width].copy_from_slice(action.frame(k));
+        }
+        if values.iter().any(|v| v.is_nan()) {
+            // no same-shaped state to fill from: hold the last command (the first before it)
+            let w = action.width;
+            let first = index.first().map_or(0, |&i| i as usize);
+            for i in 0..n {
+                if values[i * w].is_nan() {
+                    let src = if i < first { first } else { i - 1 };
+                    let row: Vec<f64> = values[src * w..(src + 1) * w].to_vec();
+                    values[i * w..(i + 1) * w].copy_from_slice(&row);
+                }
+            }
+        }
+        fields.insert(
+            name,
+            Field {
+                width: action.width,
+                values,
+            },
+        );
+    }
+    Ok(NativeSignals { timestamps, fields })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn language_joins_task_and_scene() {
+        assert_eq!(join_sentences("Pack it", "A bag."), "Pack it. A bag.");
+        assert_eq!(join_sentences("Pack it.", "A bag."), "Pack it. A bag.");
+        assert_eq!(join_sentences("", "A bag."), "A bag.");
+        assert_eq!(join_sentences("Pack it", ""), "Pack it");
+    }
+}

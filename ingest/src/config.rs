@@ -1,0 +1,511 @@
+//! `sources.toml`: the closed [`SourceConfig`] enum (one variant per reader, picked by `kind`),
+//! parsed with unknown keys refused, and [`SourceConfig::build`] turning it into the runtime
+//! [`Source`] (config → build → runtime object, STYLE.md habit 2).
+//!
+//! ```toml
+//! [[source]]
+//! name = "robocoin"              # [a-z][a-z0-9_]*, part of every episode id
+//! kind = "lerobot"               # lerobot | agibot | egodex | droid_rlds
+//! type = "real"                  # human | real | sim
+//! root = "robocoin"              # relative to the config file, or absolute
+//! target_fps = 30                # the recipe rate, signals resampled on timestamps
+//! frame = "robocoin_sim_base"    # tag of the base frame the poses are absolute in
+//! sub_dataset = "dataset"        # rule: "dataset" | "task" (per kind), or any fixed name
+//! cameras = { head = "…", wrist_left = "…", wrist_right = "…", other_name = "…" }
+//! index_map = "robocoin.eef_sim_pose.v1"   # a preset id, or an inline [source.index_map] table
+//!
+//! [[source.dataset]]             # lerobot only: one entry per dataset directory under root
+//! path = "Cobot_Magic_stack_cups"
+//! index_map = "…"                # overrides the source's; so do `cameras` and `embodiment`
+//! ```
+//!
+//! Camera roles: `head` is required; `wrist_left` / `wrist_right` are the wrist views; any other
+//! key is kept as an `other` view under that role name. A LeRobot source without `[[source.dataset]]`
+//! entries ingests every directory under its root that holds `meta/info.json`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use wamdata_manifests::episode::{CameraRole, SourceType};
+use wamdata_manifests::id::validate_source_name;
+use wamdata_manifests::index_map::{IndexMap, IndexMapConfig};
+
+use crate::agibot::AgiBotSource;
+use crate::egodex::EgoDexSource;
+use crate::lerobot::source::{LeRobotDataset, LeRobotSource};
+use crate::source::{Source, SourceError};
+
+/// The whole `sources.toml`: a list of `[[source]]` tables.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourcesFile {
+    /// The sources, in file order.
+    #[serde(rename = "source", default)]
+    pub sources: Vec<SourceConfig>,
+}
+
+impl SourcesFile {
+    /// Parses the TOML text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<SourcesFile, SourceError> {
+        let parsed: SourcesFile = toml::from_str(text)
+            .map_err(|e| SourceError::config(file, format!("cannot parse: {e}")))?;
+        let mut names = std::collections::BTreeSet::new();
+        for s in &parsed.sources {
+            if !names.insert(s.common().name.clone()) {
+                return Err(SourceError::config(
+                    file,
+                    format!("source '{}' is declared twice", s.common().name),
+                ));
+            }
+        }
+        Ok(parsed)
+    }
+}
+
+/// One `[[source]]`, closed over the readers that exist (`kind` selects the variant).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SourceConfig {
+    /// A LeRobot v2.0 / v2.1 / v3.0 source of one or more dataset directories.
+    Lerobot(LeRobotSourceConfig),
+    /// AgiBot World (Beta) native layout.
+    Agibot(AgiBotSourceConfig),
+    /// Egocentric video in the EgoDex layout.
+    Egodex(EgoDexSourceConfig),
+    /// DROID as RLDS TFRecords (parsed; the reader is a separate issue).
+    DroidRlds(DroidRldsSourceConfig),
+}
+
+/// The keys every source shares (a view, not a serde type).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Common {
+    /// Source name.
+    pub name: String,
+    /// human | real | sim.
+    pub source_type: SourceType,
+    /// Root as written.
+    pub root: String,
+    /// Target fps.
+    pub target_fps: f64,
+    /// Frame tag.
+    pub frame: String,
+    /// Sub-dataset rule.
+    pub sub_dataset: SubDatasetRule,
+}
+
+macro_rules! common_keys {
+    ($(#[$doc:meta])* $name:ident { $( $(#[$fdoc:meta])* $field:ident : $ty:ty ),* $(,)? }) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct $name {
+            /// Source name (`[a-z][a-z0-9_]*`), part of every episode id.
+            pub name: String,
+            /// human | real | sim.
+            #[serde(rename = "type")]
+            pub source_type: SourceType,
+            /// Root directory, relative to the config file or absolute.
+            pub root: String,
+            /// The recipe rate the signals are resampled to (SPEC §3).
+            pub target_fps: f64,
+            /// Tag of the base frame the poses are absolute in.
+            pub frame: String,
+            /// How episodes are grouped into sub-datasets.
+            pub sub_dataset: SubDatasetRule,
+            $( $(#[$fdoc])* pub $field: $ty, )*
+        }
+        impl $name {
+            fn common(&self) -> Common {
+                Common {
+                    name: self.name.clone(),
+                    source_type: self.source_type,
+                    root: self.root.clone(),
+                    target_fps: self.target_fps,
+                    frame: self.frame.clone(),
+                    sub_dataset: self.sub_dataset.clone(),
+                }
+            }
+        }
+    };
+}
+
+common_keys! {
+    /// `kind = "lerobot"`.
+    LeRobotSourceConfig {
+        /// Camera roles → video keys (default for every dataset).
+        #[serde(default)]
+        cameras: Option<CamerasConfig>,
+        /// Index map (default for every dataset).
+        #[serde(default)]
+        index_map: Option<IndexMapRef>,
+        /// Embodiment name (default: the dataset's `robot_type`, else its directory name).
+        #[serde(default)]
+        embodiment: Option<String>,
+        /// Dataset directories under the root; empty = every directory holding `meta/info.json`.
+        #[serde(default)]
+        dataset: Vec<LeRobotDatasetConfig>,
+    }
+}
+
+common_keys! {
+    /// `kind = "agibot"`.
+    AgiBotSourceConfig {
+        /// Camera roles → AgiBot camera names (`head` → `videos/head_color.mp4`).
+        cameras: CamerasConfig,
+        /// Index map.
+        index_map: IndexMapRef,
+        /// Embodiment name (default `agibot_g1`).
+        #[serde(default)]
+        embodiment: Option<String>,
+    }
+}
+
+common_keys! {
+    /// `kind = "egodex"`: action and state are fully masked (SPEC §3), so there is no index map.
+    EgoDexSourceConfig {
+        /// Camera roles; the only camera is the episode's mp4, named `video`.
+        cameras: CamerasConfig,
+    }
+}
+
+common_keys! {
+    /// `kind = "droid_rlds"`: parsed so that a sources.toml listing DROID stays valid; `build`
+    /// refuses it until the RLDS reader exists.
+    DroidRldsSourceConfig {
+        /// Camera roles → RLDS image features.
+        cameras: CamerasConfig,
+        /// Index map.
+        index_map: IndexMapRef,
+    }
+}
+
+/// One LeRobot dataset directory of a source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeRobotDatasetConfig {
+    /// Directory relative to the source root (its name is the sub-dataset and starts the native id).
+    pub path: String,
+    /// Camera roles (overrides the source's).
+    #[serde(default)]
+    pub cameras: Option<CamerasConfig>,
+    /// Index map (overrides the source's).
+    #[serde(default)]
+    pub index_map: Option<IndexMapRef>,
+    /// Embodiment (overrides the source's).
+    #[serde(default)]
+    pub embodiment: Option<String>,
+}
+
+/// A built-in index map by id (`ingest/presets/`), or one declared inline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum IndexMapRef {
+    /// A preset id.
+    Preset(String),
+    /// An inline declaration in the index-map TOML format.
+    Inline(Box<IndexMapConfig>),
+}
+
+impl IndexMapRef {
+    /// Resolves and validates the map.
+    pub fn build(&self, source: &str) -> Result<IndexMap, SourceError> {
+        match self {
+            IndexMapRef::Preset(id) => match crate::presets::preset(id) {
+                Some(r) => r.map_err(|e| SourceError::config(source, e.to_string())),
+                None => Err(SourceError::config(
+                    source,
+                    format!(
+                        "no built-in index map '{id}' (known: {})",
+                        crate::presets::PRESETS
+                            .iter()
+                            .map(|(n, _)| *n)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )),
+            },
+            IndexMapRef::Inline(c) => c
+                .build()
+                .map_err(|e| SourceError::config(source, e.to_string())),
+        }
+    }
+}
+
+/// Camera roles → the source's camera names. `head` is required.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct CamerasConfig(pub BTreeMap<String, String>);
+
+impl CamerasConfig {
+    /// `(role, role name, native name)` sorted by role then name; errors without a head view.
+    pub fn roles(&self, source: &str) -> Result<Vec<(CameraRole, String, String)>, SourceError> {
+        if !self.0.contains_key("head") {
+            return Err(SourceError::config(
+                source,
+                "cameras needs a 'head' view (SPEC §6)".to_string(),
+            ));
+        }
+        let mut out: Vec<_> = self
+            .0
+            .iter()
+            .map(|(role, name)| {
+                let r = match role.as_str() {
+                    "head" => CameraRole::Head,
+                    "wrist_left" | "left_wrist" => CameraRole::LeftWrist,
+                    "wrist_right" | "right_wrist" => CameraRole::RightWrist,
+                    _ => CameraRole::Other,
+                };
+                (r, role.clone(), name.clone())
+            })
+            .collect();
+        out.sort();
+        Ok(out)
+    }
+}
+
+/// How episodes are grouped into sub-datasets: `dataset` (a LeRobot dataset directory), `task`
+/// (an EgoDex task directory, an AgiBot `task_<id>`), or any other string as a fixed name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "String", into = "String")]
+pub enum SubDatasetRule {
+    /// Per dataset directory.
+    Dataset,
+    /// Per task.
+    Task,
+    /// One fixed name for the whole source.
+    Fixed(String),
+}
+
+impl From<String> for SubDatasetRule {
+    fn from(s: String) -> Self {
+        match s.as_str() {
+            "dataset" => SubDatasetRule::Dataset,
+            "task" => SubDatasetRule::Task,
+            _ => SubDatasetRule::Fixed(s),
+        }
+    }
+}
+
+impl From<SubDatasetRule> for String {
+    fn from(r: SubDatasetRule) -> String {
+        match r {
+            SubDatasetRule::Dataset => "dataset".into(),
+            SubDatasetRule::Task => "task".into(),
+            SubDatasetRule::Fixed(s) => s,
+        }
+    }
+}
+
+impl SourceConfig {
+    /// The keys every source has.
+    pub fn common(&self) -> Common {
+        match self {
+            SourceConfig::Lerobot(c) => c.common(),
+            SourceConfig::Agibot(c) => c.common(),
+            SourceConfig::Egodex(c) => c.common(),
+            SourceConfig::DroidRlds(c) => c.common(),
+        }
+    }
+
+    /// The `kind` key.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            SourceConfig::Lerobot(_) => "lerobot",
+            SourceConfig::Agibot(_) => "agibot",
+            SourceConfig::Egodex(_) => "egodex",
+            SourceConfig::DroidRlds(_) => "droid_rlds",
+        }
+    }
+
+    /// Validates the config and builds the runtime source. `config_dir` is the directory of the
+    /// `sources.toml` (relative roots are resolved against it). Errors are source-level: a bad
+    /// key value, an unknown preset, a missing root, an unsupported kind.
+    pub fn build(&self, config_dir: &Path) -> Result<Box<dyn Source>, SourceError> {
+        let c = self.common();
+        let name = c.name.as_str();
+        validate_source_name(name).map_err(|e| SourceError::config(name, e.to_string()))?;
+        if !(c.target_fps.is_finite() && c.target_fps > 0.0 && c.target_fps <= 1000.0) {
+            return Err(SourceError::config(
+                name,
+                format!("target_fps must be in (0, 1000], got {}", c.target_fps),
+            ));
+        }
+        if c.frame.trim().is_empty() {
+            return Err(SourceError::config(name, "frame must be non-empty".into()));
+        }
+        let root = resolve_root(config_dir, &c.root);
+        if let SourceConfig::DroidRlds(_) = self {
+            return Err(SourceError::unsupported(
+                name,
+                &c.root,
+                "kind 'droid_rlds' is not supported yet (the RLDS reader is a separate issue)",
+            ));
+        }
+        if !root.is_dir() {
+            return Err(SourceError::new(
+                name,
+                &root.display().to_string(),
+                "the root directory does not exist; fix 'root' (relative to the config file)",
+            ));
+        }
+        match self {
+            SourceConfig::Lerobot(cfg) => {
+                if c.sub_dataset == SubDatasetRule::Task {
+                    return Err(SourceError::config(
+                        name,
+                        "sub_dataset = \"task\" is not a LeRobot rule; use \"dataset\" or a fixed name"
+                            .into(),
+                    ));
+                }
+                let entries: Vec<LeRobotDatasetConfig> = if cfg.dataset.is_empty() {
+                    crate::lerobot::source::discover(&root)
+                        .into_iter()
+                        .map(|path| LeRobotDatasetConfig {
+                            path,
+                            cameras: None,
+                            index_map: None,
+                            embodiment: None,
+                        })
+                        .collect()
+                } else {
+                    cfg.dataset.clone()
+                };
+                let mut datasets = Vec::new();
+                for d in entries {
+                    let at = format!("{name}: dataset '{}'", d.path);
+                    let map = d
+                        .index_map
+                        .as_ref()
+                        .or(cfg.index_map.as_ref())
+                        .ok_or_else(|| SourceError::config(&at, "needs an index_map".into()))?
+                        .build(&at)?;
+                    let cams = d
+                        .cameras
+                        .as_ref()
+                        .or(cfg.cameras.as_ref())
+                        .ok_or_else(|| SourceError::config(&at, "needs cameras".into()))?
+                        .roles(&at)?;
+                    datasets.push(LeRobotDataset {
+                        path: d.path.clone(),
+                        index_map: map,
+                        cameras: cams,
+                        embodiment: d.embodiment.clone().or(cfg.embodiment.clone()),
+                    });
+                }
+                Ok(Box::new(LeRobotSource::new(c, root, datasets)?))
+            }
+            SourceConfig::Agibot(cfg) => {
+                if c.sub_dataset == SubDatasetRule::Dataset {
+                    return Err(SourceError::config(
+                        name,
+                        "sub_dataset = \"dataset\" is not an AgiBot rule; use \"task\" or a fixed name"
+                            .into(),
+                    ));
+                }
+                Ok(Box::new(AgiBotSource {
+                    common: c.clone(),
+                    root,
+                    index_map: cfg.index_map.build(name)?,
+                    cameras: cfg.cameras.roles(name)?,
+                    embodiment: cfg.embodiment.clone().unwrap_or_else(|| "agibot_g1".into()),
+                }))
+            }
+            SourceConfig::Egodex(cfg) => {
+                if c.sub_dataset == SubDatasetRule::Dataset {
+                    return Err(SourceError::config(
+                        name,
+                        "sub_dataset = \"dataset\" is not an EgoDex rule; use \"task\" or a fixed name"
+                            .into(),
+                    ));
+                }
+                let map = IndexMapConfig::fully_masked("egodex.fully_masked.v1", &c.frame)
+                    .build()
+                    .map_err(|e| SourceError::config(name, e.to_string()))?;
+                Ok(Box::new(EgoDexSource {
+                    common: c.clone(),
+                    root,
+                    index_map: map,
+                    cameras: cfg.cameras.roles(name)?,
+                }))
+            }
+            SourceConfig::DroidRlds(_) => unreachable!("refused above"),
+        }
+    }
+}
+
+/// A root relative to the config file's directory (absolute roots and URLs as they are).
+pub fn resolve_root(config_dir: &Path, root: &str) -> PathBuf {
+    let p = Path::new(root);
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        config_dir.join(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = include_str!("../../sample/assets/sources.toml");
+
+    #[test]
+    fn the_sample_config_parses() {
+        let f = SourcesFile::parse(SAMPLE, "sources.toml").unwrap();
+        let kinds: Vec<_> = f.sources.iter().map(|s| s.kind()).collect();
+        assert_eq!(
+            kinds,
+            ["egodex", "agibot", "lerobot", "droid_rlds", "lerobot"]
+        );
+        let SourceConfig::Lerobot(rc) = &f.sources[2] else {
+            panic!()
+        };
+        assert_eq!(rc.dataset.len(), 2);
+        assert!(matches!(
+            rc.dataset[1].index_map,
+            Some(IndexMapRef::Inline(_))
+        ));
+        assert_eq!(rc.sub_dataset, SubDatasetRule::Dataset);
+        assert_eq!(
+            f.sources[3].common().sub_dataset,
+            SubDatasetRule::Fixed("droid".into())
+        );
+    }
+
+    #[test]
+    fn unknown_keys_and_missing_head_are_refused() {
+        let bad = "[[source]]\nname='a'\nkind='egodex'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={head='video'}\ncolour='red'\n";
+        let e = SourcesFile::parse(bad, "s.toml").unwrap_err().to_string();
+        assert!(e.contains("colour"), "{e}");
+        let bad = "[[source]]\nname='a'\nkind='nope'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={head='video'}\n";
+        assert!(SourcesFile::parse(bad, "s.toml").is_err());
+        let no_head = "[[source]]\nname='a'\nkind='egodex'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={wrist_left='video'}\n";
+        let f = SourcesFile::parse(no_head, "s.toml").unwrap();
+        let e = f.sources[0]
+            .build(Path::new("/"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("head"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_root_and_droid_are_source_level_errors() {
+        let f = SourcesFile::parse(SAMPLE, "sources.toml").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let e = f.sources[0].build(dir.path()).err().unwrap().to_string();
+        assert!(e.contains("does not exist"), "{e}");
+        let e = f.sources[3].build(dir.path()).err().unwrap().to_string();
+        assert!(e.contains("not supported yet"), "{e}");
+    }
+
+    #[test]
+    fn an_unknown_preset_names_the_known_ones() {
+        let e = IndexMapRef::Preset("nope".into())
+            .build("s")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("robocoin.eef_sim_pose.v1"), "{e}");
+    }
+}

@@ -1,0 +1,122 @@
+//! The batch runner: every listed episode of every source read in parallel (rayon), each ending
+//! in the episode rows or the reject rows, sorted by episode id so the output does not depend
+//! on the thread count.
+
+use rayon::prelude::*;
+use wamdata_manifests::episode::EpisodeRecord;
+use wamdata_manifests::id::EpisodeId;
+use wamdata_manifests::progress::Progress;
+use wamdata_manifests::reason::Reason;
+use wamdata_manifests::rejects::RejectRecord;
+use wamdata_manifests::signals::SignalTable;
+
+use crate::source::{EpisodeHandle, Source, SourceError};
+
+/// The rows of one ingest run.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct IngestRun {
+    /// Episode rows, sorted by id.
+    pub episodes: Vec<EpisodeRecord>,
+    /// Reject rows, sorted by id.
+    pub rejects: Vec<RejectRecord>,
+    /// Target frames not covered by a native sample within half a native period, summed.
+    pub uncovered_frames: u64,
+}
+
+/// A failure that stops the run: a source that cannot be listed, or the signal sink failing.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IngestError {
+    /// A whole source failed.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// Writing a signal table failed.
+    #[error("cannot write the signals of {episode}: {message}")]
+    Sink {
+        /// The episode.
+        episode: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// Lists every source, then reads every episode in parallel; `sink` stores each episode's
+/// signal table (called from worker threads) before its row is kept.
+pub fn ingest(
+    sources: &[Box<dyn Source>],
+    progress: &dyn Progress,
+    sink: &(dyn Fn(&SignalTable) -> Result<(), String> + Sync),
+) -> Result<IngestRun, IngestError> {
+    let mut handles: Vec<(usize, EpisodeHandle)> = Vec::new();
+    for (i, s) in sources.iter().enumerate() {
+        handles.extend(s.episodes()?.map(|h| (i, h)));
+    }
+    progress.start("ingest", handles.len() as u64);
+    enum Out {
+        Kept(Box<EpisodeRecord>, u64),
+        Rejected(RejectRecord),
+    }
+    let outs: Vec<Result<Out, IngestError>> = handles
+        .par_iter()
+        .map(|(i, h)| {
+            let s = &sources[*i];
+            let r = match s.read(h) {
+                Ok(ep) => {
+                    sink(&ep.signals).map_err(|message| IngestError::Sink {
+                        episode: ep.record.episode_id.to_string(),
+                        message,
+                    })?;
+                    Out::Kept(Box::new(ep.record), ep.uncovered_frames)
+                }
+                Err(rej) => Out::Rejected(RejectRecord {
+                    episode_id: EpisodeId::derive(s.name(), &rej.native_id).unwrap_or_else(|_| {
+                        EpisodeId::from_stored(format!("{}-invalid", s.name()))
+                    }),
+                    source: s.name().to_string(),
+                    sub_dataset: rej.sub_dataset,
+                    native_id: rej.native_id,
+                    reason: rej.reason,
+                    file: rej.file,
+                    field: rej.field,
+                    message: rej.message,
+                }),
+            };
+            progress.advance(1);
+            Ok(r)
+        })
+        .collect();
+    progress.finish();
+    let mut run = IngestRun::default();
+    for o in outs {
+        match o? {
+            Out::Kept(r, u) => {
+                run.uncovered_frames += u;
+                run.episodes.push(*r);
+            }
+            Out::Rejected(r) => run.rejects.push(r),
+        }
+    }
+    run.episodes.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
+    // a native id listed twice: the later rows become rejects (ids must be unique)
+    let mut kept: Vec<EpisodeRecord> = Vec::with_capacity(run.episodes.len());
+    for r in std::mem::take(&mut run.episodes) {
+        if kept.last().is_some_and(|k| k.episode_id == r.episode_id) {
+            run.rejects.push(RejectRecord {
+                episode_id: r.episode_id.clone(),
+                source: r.source.clone(),
+                sub_dataset: r.sub_dataset.clone(),
+                native_id: r.native_id.clone(),
+                reason: Reason::InvalidMetadata,
+                file: r.native_signal_uri.clone(),
+                field: "<id>".into(),
+                message: "the episode is listed twice".into(),
+            });
+        } else {
+            kept.push(r);
+        }
+    }
+    run.episodes = kept;
+    run.rejects.sort_by(|a, b| {
+        (&a.episode_id, &a.file, &a.message).cmp(&(&b.episode_id, &b.file, &b.message))
+    });
+    Ok(run)
+}
