@@ -27,9 +27,14 @@ fn profile_dir() -> PathBuf {
 /// run used (`--workspace --all-targets`, so cargo resolves the same features and reuses every
 /// artifact; building `-p wamdata-cli` alone would resolve other features and rebuild half the
 /// dependency tree). `scripts/test.sh` builds it before the tests, so this is normally a no-op.
+///
+/// `WAMDATA_BIN` names a binary to use instead (a release build, or one built beforehand).
 pub fn wamdata_bin() -> PathBuf {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
+        if let Some(bin) = std::env::var_os("WAMDATA_BIN") {
+            return PathBuf::from(bin);
+        }
         let dir = profile_dir();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let target_dir = dir.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -105,4 +110,67 @@ pub fn run_python(script: &str, args: &[&str]) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8(out.stdout).expect("stdout is UTF-8")
+}
+
+/// A `--scale tiny` sample written by this build's `wamdata sample-data --seed <seed>`, shared by
+/// every test (nextest runs each test in its own process, so the sample is cached on disk under
+/// `target/`, keyed by the binary's size and modification time: a rebuilt generator writes a
+/// fresh one). Concurrent first calls race harmlessly: `sample-data` writes to a temporary
+/// directory and renames it, and a loser of the race uses the winner's directory.
+pub fn tiny_sample(seed: u64) -> PathBuf {
+    let bin = wamdata_bin();
+    let meta = std::fs::metadata(&bin).expect("the wamdata binary exists");
+    let stamp = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    let dir = profile_dir()
+        .join("wamdata-test-samples")
+        .join(format!("tiny-seed{seed}-{}-{stamp}", meta.len()));
+    if dir.join("ground_truth.json").exists() {
+        return dir;
+    }
+    std::fs::create_dir_all(dir.parent().expect("has a parent")).expect("cache directory");
+    let out = wamdata(&[
+        "--quiet",
+        "sample-data",
+        "--scale",
+        "tiny",
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        dir.to_str().expect("UTF-8 path"),
+    ]);
+    assert!(
+        out.status.success() || dir.join("ground_truth.json").exists(),
+        "wamdata sample-data failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir
+}
+
+/// `(relative path, blake3 hex)` of every file under `root`, sorted.
+pub fn tree_digest(root: &Path) -> Vec<(String, String)> {
+    fn walk(dir: &Path, root: &Path, out: &mut Vec<(String, String)>) {
+        for e in std::fs::read_dir(dir).expect("readable directory") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                walk(&p, root, out);
+            } else {
+                let bytes = std::fs::read(&p).expect("readable file");
+                let rel = p
+                    .strip_prefix(root)
+                    .expect("under root")
+                    .to_string_lossy()
+                    .into_owned();
+                out.push((rel, blake3::hash(&bytes).to_hex().to_string()));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(root, root, &mut out);
+    out.sort();
+    out
 }

@@ -4,7 +4,9 @@
 mod cli;
 mod h5_python;
 mod lerobot_v30;
+mod media_formats;
 mod mix;
 mod python_readers;
 mod rotation_scipy;
+mod sample_data;
 mod sample_lerobot;
