@@ -44,6 +44,8 @@ pub(crate) enum Command {
     Schema(commands::schema::SchemaArgs),
     /// Write a multi-source sample in native layouts, with planted defects and ground truth.
     SampleData(commands::sample_data::SampleDataArgs),
+    /// Read the sources into the episode manifest: episodes, rejects, per-episode signals (SPEC §8).
+    Ingest(commands::ingest::IngestArgs),
     /// Plan the mixture: shares, hour budgets, water-filling, seeded subsampling (SPEC §5).
     Mix(commands::mix::MixArgs),
     /// Run every available stage end to end on the embedded sample.

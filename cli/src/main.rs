@@ -43,6 +43,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Schema(args) => commands::schema::run(args, &cli.global),
         Command::SampleData(args) => commands::sample_data::run(args, &cli.global),
+        Command::Ingest(args) => commands::ingest::run(args, &cli.global),
         Command::Mix(args) => commands::mix::run(args, &cli.global),
         Command::Demo(args) => commands::demo::run(args, &cli.global),
     }

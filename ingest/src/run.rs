@@ -120,3 +120,105 @@ pub fn ingest(
     });
     Ok(run)
 }
+
+/// Totals of one sub-dataset.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SubDatasetSummary {
+    /// Source name.
+    pub source: String,
+    /// Sub-dataset.
+    pub sub_dataset: String,
+    /// Episodes in the manifest.
+    pub episodes: u64,
+    /// Frames at the native rate.
+    pub native_frames: u64,
+    /// Frames at the target fps.
+    pub frames: u64,
+    /// Hours at the target fps.
+    pub hours: f64,
+    /// Rejected episodes.
+    pub rejects: u64,
+}
+
+/// A source that was not ingested (its kind has no reader yet).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SkippedSource {
+    /// Source name.
+    pub source: String,
+    /// Its kind.
+    pub kind: String,
+    /// Why.
+    pub message: String,
+}
+
+/// The summary `wamdata ingest` prints (`--json`: this object).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct IngestSummary {
+    /// Episodes in the manifest.
+    pub episodes: u64,
+    /// Frames at the target fps.
+    pub frames: u64,
+    /// Hours at the target fps.
+    pub hours: f64,
+    /// Rejected episodes.
+    pub rejects: u64,
+    /// Target frames farther than half a native period from any native sample.
+    pub uncovered_frames: u64,
+    /// Per source and sub-dataset, sorted.
+    pub sub_datasets: Vec<SubDatasetSummary>,
+    /// Rejects per reason code.
+    pub rejects_by_reason: std::collections::BTreeMap<String, u64>,
+    /// Sources not ingested.
+    pub skipped_sources: Vec<SkippedSource>,
+}
+
+impl IngestRun {
+    /// The summary of the run.
+    pub fn summary(&self, skipped_sources: Vec<SkippedSource>) -> IngestSummary {
+        let mut subs: std::collections::BTreeMap<(String, String), SubDatasetSummary> =
+            Default::default();
+        let entry = |m: &mut std::collections::BTreeMap<(String, String), SubDatasetSummary>,
+                     s: &str,
+                     d: &str| {
+            m.entry((s.to_string(), d.to_string()))
+                .or_insert_with(|| SubDatasetSummary {
+                    source: s.to_string(),
+                    sub_dataset: d.to_string(),
+                    episodes: 0,
+                    native_frames: 0,
+                    frames: 0,
+                    hours: 0.0,
+                    rejects: 0,
+                })
+                .clone()
+        };
+        for r in &self.episodes {
+            entry(&mut subs, &r.source, &r.sub_dataset);
+            if let Some(e) = subs.get_mut(&(r.source.clone(), r.sub_dataset.clone())) {
+                e.episodes += 1;
+                e.native_frames += r.num_frames;
+                e.frames += r.num_target_frames;
+                e.hours += r.num_target_frames as f64 / r.target_fps / 3600.0;
+            }
+        }
+        let mut by_reason = std::collections::BTreeMap::new();
+        for r in &self.rejects {
+            entry(&mut subs, &r.source, &r.sub_dataset);
+            if let Some(e) = subs.get_mut(&(r.source.clone(), r.sub_dataset.clone())) {
+                e.rejects += 1;
+            }
+            *by_reason.entry(r.reason.code().to_string()).or_insert(0) += 1;
+        }
+        let sub_datasets: Vec<SubDatasetSummary> = subs.into_values().collect();
+        IngestSummary {
+            episodes: self.episodes.len() as u64,
+            frames: sub_datasets.iter().map(|s| s.frames).sum(),
+            hours: sub_datasets.iter().map(|s| s.hours).sum(),
+            rejects: self.rejects.len() as u64,
+            uncovered_frames: self.uncovered_frames,
+            sub_datasets,
+            rejects_by_reason: by_reason,
+            skipped_sources,
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub(crate) mod demo;
+pub(crate) mod ingest;
 pub(crate) mod mix;
 pub(crate) mod sample_data;
 pub(crate) mod schema;

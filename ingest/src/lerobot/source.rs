@@ -250,6 +250,25 @@ fn sorted_entries(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// LeRobot writes `timestamp = frame_index / fps` as float32, whose rounding (≈ 0.5 µs at 10 s)
+/// can put the last frame a hair before its grid time and lose it on resampling. A timestamp
+/// within two float32 ulps (at least 0.1 ms) of a multiple of 1/fps is snapped onto it; real
+/// jitter is far larger and is left alone. Snapping never reorders: the checked timestamps are
+/// strictly increasing and a grid step is much wider than the tolerance.
+pub fn snap_to_frame_grid(ts: &mut [f64], fps: f64) {
+    if !(fps.is_finite() && fps > 0.0) {
+        return;
+    }
+    for t in ts.iter_mut() {
+        let k = (*t * fps).round();
+        let g = k / fps;
+        let tol = (t.abs() * 2.4e-7).max(1e-4);
+        if (*t - g).abs() <= tol && tol < 0.25 / fps {
+            *t = g;
+        }
+    }
+}
+
 fn frame_reject(h: &EpisodeHandle, e: FrameError) -> EpisodeReject {
     h.reject(e.reason, &e.file, &e.field, e.message)
 }
@@ -409,6 +428,8 @@ impl Source for LeRobotSource {
             language
         };
         let fps = if info.fps > 0.0 { info.fps } else { 30.0 };
+        let mut frames = frames;
+        snap_to_frame_grid(&mut frames.timestamps, fps);
         let first = frames.timestamps[0];
         let last = frames.timestamps[frames.len() - 1];
         let mut cameras: Vec<CameraRef> = Vec::new();
