@@ -4,3 +4,11 @@
 //! than one stage touches: video through FFmpeg (ffmpeg-next against the system libraries),
 //! JPEG through the `image` crate, and TFRecord framing with tf.train.Example messages (prost).
 //! No stage logic and no manifests: ingest probes, curate and shards decode, sample-data encodes.
+
+mod error;
+pub mod example;
+pub mod jpeg;
+pub mod tfrecord;
+pub mod video;
+
+pub use error::{MediaError, MediaErrorKind};
