@@ -72,7 +72,7 @@ pub fn ingest(
                         EpisodeId::from_stored(format!("{}-invalid", s.name()))
                     }),
                     source: s.name().to_string(),
-                    sub_dataset: rej.sub_dataset,
+                    sub_dataset: h.sub_dataset.clone(),
                     native_id: rej.native_id,
                     reason: rej.reason,
                     file: rej.file,

@@ -111,7 +111,6 @@ impl EpisodeHandle {
                 message,
             } => Some(EpisodeReject {
                 native_id: self.native_id.clone(),
-                sub_dataset: self.sub_dataset.clone(),
                 reason: *reason,
                 file: file.clone(),
                 field: field.clone(),
@@ -131,7 +130,6 @@ impl EpisodeHandle {
     ) -> EpisodeReject {
         EpisodeReject {
             native_id: self.native_id.clone(),
-            sub_dataset: self.sub_dataset.clone(),
             reason,
             file: file.to_string(),
             field: field.to_string(),
@@ -155,10 +153,8 @@ pub struct IngestedEpisode {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("episode '{native_id}': {reason}: {file}: {field}: {message}")]
 pub struct EpisodeReject {
-    /// The source's id for it.
+    /// The source's id for it (the handle's; its sub-dataset is the handle's too).
     pub native_id: String,
-    /// Its sub-dataset.
-    pub sub_dataset: String,
     /// The reason code.
     pub reason: Reason,
     /// The file at fault.

@@ -230,7 +230,6 @@ impl LeRobotSource {
         {
             return r.clone().map_err(|mut e| {
                 e.native_id = h.native_id.clone();
-                e.sub_dataset = h.sub_dataset.clone();
                 e
             });
         }

@@ -3,6 +3,7 @@
 
 mod cli;
 mod h5_python;
+mod ingest;
 mod lerobot_v30;
 mod media_formats;
 mod mix;
