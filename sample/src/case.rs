@@ -436,7 +436,7 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                 long,
                 vec![item(
                     "state_spike",
-                    (s(150.0), s(150.0) + 0.5 / 30.0),
+                    (s(150.0), s(151.0)),
                     None,
                     0.15,
                     "m",
@@ -522,13 +522,13 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                 )],
             ),
             Case::new(
-                "misaligned_1_8",
+                "misaligned_1_5",
                 200,
                 vec![item(
-                    "misaligned_1_8pct",
-                    (s(60.0), s(60.0) + s(3.6)),
+                    "misaligned_1_5pct",
+                    (s(60.0), s(63.0)),
                     None,
-                    0.018,
+                    0.015,
                     "fraction of frames",
                     None,
                     Effect::Misaligned(0.75),

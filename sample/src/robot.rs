@@ -110,18 +110,24 @@ pub fn robot_signals(
             }
             p.closure = (p.closure + STATE_NOISE[2] * noise.normal()).clamp(0.0, 1.0);
             for item in &case.items {
-                if !overlaps(item, ts[i]) {
-                    continue;
-                }
-                match item.effect {
-                    Effect::Jitter(sigma) => {
-                        for a in 0..3 {
-                            p.pos[a] += sigma * noise.normal();
-                        }
+                if let Effect::Jitter(sigma) = item.effect
+                    && overlaps(item, ts[i])
+                {
+                    for a in 0..3 {
+                        p.pos[a] += sigma * noise.normal();
                     }
-                    Effect::Spike(h) => p.pos[2] += h,
-                    _ => {}
                 }
+            }
+        }
+    }
+    // spikes: one sample, the one nearest the span start (the one a target grid starting at
+    // t = 0 picks there)
+    for item in &case.items {
+        if let Effect::Spike(h) = item.effect
+            && let Some(i) = nearest_sample(ts, item.start_s)
+        {
+            for p in state[i].iter_mut().flatten() {
+                p.pos[2] += h;
             }
         }
     }
@@ -131,6 +137,11 @@ pub fn robot_signals(
         state,
         action,
     }
+}
+
+/// The index of the sample nearest to `t`.
+pub fn nearest_sample(ts: &[f64], t: f64) -> Option<usize> {
+    (0..ts.len()).min_by(|&a, &b| (ts[a] - t).abs().total_cmp(&(ts[b] - t).abs()))
 }
 
 /// Native sample times at `fps` over `duration_s`, with Gaussian jitter of `jitter_s` (kept
@@ -371,6 +382,15 @@ pub fn truth_parts(
                 }
                 _ => {}
             }
+        }
+        if let Effect::Spike(_) = p.effect
+            && let Some(i) = nearest_sample(ts, p.start_s)
+        {
+            // the one sample robot_signals spiked
+            native = FrameRange {
+                start: i as u64,
+                end: i as u64 + 1,
+            };
         }
         native.end = native.end.min(n);
         let camera = p.camera.and_then(|c| cameras.get(c)).map(|s| s.to_string());

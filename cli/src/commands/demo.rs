@@ -1,10 +1,10 @@
 //! `wamdata demo`: every stage that exists, end to end, on the embedded sample.
 //!
 //! The pipeline is built issue by issue (sample-data → ingest → curate → mix → shard → train →
-//! predict → card). Today the data contract exists: the demo writes it into the output directory
-//! (the action space, the reason vocabulary and the table schemas, as the JSON that `wamdata
-//! schema ... --json` prints) with its artifact manifest, and reports every later stage as not yet
-//! available — it never pretends a stage ran.
+//! predict → card). Today: the data contract (the action space, the reason vocabulary and the
+//! table schemas, as the JSON that `wamdata schema ... --json` prints, with its artifact
+//! manifest) and the `small` sample with its ground truth (`sample/`); every later stage is
+//! reported as not yet available — the demo never pretends a stage ran.
 
 use std::path::PathBuf;
 
@@ -15,8 +15,9 @@ use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
 use wamdata_manifests::store::Location;
 
 use crate::GlobalArgs;
-use crate::commands::schema;
+use crate::commands::{sample_data, schema};
 use crate::output;
+use wamdata_sample::Scale;
 
 /// `wamdata demo` arguments.
 #[derive(Debug, Args)]
@@ -29,7 +30,7 @@ pub(crate) struct DemoArgs {
 #[derive(Debug, Serialize)]
 struct StageJson {
     stage: &'static str,
-    status: &'static str,
+    status: String,
     outputs: Vec<String>,
 }
 
@@ -41,7 +42,6 @@ struct DemoJson {
 
 /// The stages after the contract, in pipeline order, with their status.
 const PENDING: &[(&str, &str)] = &[
-    ("sample-data", "not yet available"),
     ("ingest", "not yet available"),
     ("curate", "not yet available"),
     ("mix", "built (`wamdata mix`); runs here once curate exists"),
@@ -84,12 +84,30 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 
     let mut stages = vec![StageJson {
         stage: "contract",
-        status: "done",
+        status: "done".into(),
         outputs: written,
     }];
+
+    // sample-data: the small sample, in native layouts, with its ground truth
+    if !global.quiet {
+        eprintln!("writing the sample (scale small, seed 0) …");
+    }
+    let sample_dir = args.out.join("sample");
+    let report = sample_data::write(&sample_dir, 0, Scale::Small, true)?;
+    let n_episodes: usize = report.sources.iter().map(|s| s.n_episodes).sum();
+    stages.push(StageJson {
+        stage: "sample-data",
+        status: format!(
+            "done: {n_episodes} episodes of {} sources, {} files",
+            report.sources.len(),
+            report.n_files
+        ),
+        outputs: vec!["sample/".into(), "sample/ground_truth.json".into()],
+    });
+
     stages.extend(PENDING.iter().map(|(stage, status)| StageJson {
         stage,
-        status,
+        status: status.to_string(),
         outputs: vec![],
     }));
     let doc = DemoJson {
@@ -102,13 +120,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let rows: Vec<Vec<String>> = doc
         .stages
         .iter()
-        .map(|s| {
-            vec![
-                s.stage.to_string(),
-                s.status.to_string(),
-                s.outputs.join(", "),
-            ]
-        })
+        .map(|s| vec![s.stage.to_string(), s.status.clone(), s.outputs.join(", ")])
         .collect();
     let mut text = format!("wamdata demo → {}\n\n", doc.out);
     text.push_str(&output::table(&["stage", "status", "outputs"], &rows, &[]));

@@ -153,7 +153,7 @@ fn fatal_errors_exit_1_with_the_location_named() {
 }
 
 #[test]
-fn demo_writes_the_contract_deterministically() {
+fn demo_writes_the_contract_and_the_sample_deterministically() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     let doc: Value = serde_json::from_str(&wamdata_ok(&[
@@ -166,9 +166,19 @@ fn demo_writes_the_contract_deterministically() {
     .unwrap();
     assert_eq!(doc["stages"][0]["stage"], "contract");
     assert_eq!(doc["stages"][0]["status"], "done");
+    assert_eq!(doc["stages"][1]["stage"], "sample-data");
+    assert!(
+        doc["stages"][1]["status"]
+            .as_str()
+            .unwrap()
+            .starts_with("done: "),
+        "{doc}"
+    );
     wamdata_ok(&["demo", "--quiet", "--out", b.to_str().unwrap()]);
     for f in [
         "wamdata.json",
+        "sample/ground_truth.json",
+        "sample/sources.toml",
         "contract/action_space.json",
         "contract/reasons.json",
         "contract/tables.json",

@@ -145,13 +145,30 @@ fn ground_truth_is_complete_and_consistent() {
         if let Some(r) = e.reason {
             reasons.insert(r);
         }
-        // near misses never expect a reason, planted defects always name one
         for d in &e.defects {
             assert!(
                 d.native.start <= d.native.end && d.native.end <= e.native_frames,
                 "{} {d:?}",
                 e.native_id
             );
+            // a planted removal covers a frame and lands in the expected removals (a defect
+            // that vanished, e.g. a spike on a sample the target grid skips, would test nothing)
+            if let Some(r) = d.expect
+                && !wamdata_sample::case::drops_episode(r)
+            {
+                assert!(
+                    d.native.start < d.native.end,
+                    "{}: {} covers no frame",
+                    e.native_id,
+                    d.kind
+                );
+                assert!(
+                    e.removed.iter().any(|x| x.reason == r),
+                    "{}: {} expects {r} but no removal carries it",
+                    e.native_id,
+                    d.kind
+                );
+            }
         }
     }
     assert_eq!(per_source.len(), 5, "{per_source:?}");
@@ -199,7 +216,7 @@ fn ground_truth_is_complete_and_consistent() {
         "hands_at_edge",
         "second_description",
         "misaligned_1pct",
-        "misaligned_1_8pct",
+        "misaligned_1_5pct",
         "untracked_ratio_2_5",
         "untracked_corr_0_7",
         "slow_start",
