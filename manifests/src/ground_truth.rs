@@ -122,7 +122,9 @@ pub enum GroundTruthError {
         message: String,
     },
     /// Another format, or a newer version.
-    #[error("{file}: format '{format}' version {version} is not readable by this version (want '{GROUND_TRUTH_FORMAT}' ≤ {GROUND_TRUTH_VERSION})")]
+    #[error(
+        "{file}: format '{format}' version {version} is not readable by this version (want '{GROUND_TRUTH_FORMAT}' ≤ {GROUND_TRUTH_VERSION})"
+    )]
     Version {
         /// The file.
         file: String,
@@ -143,10 +145,11 @@ impl GroundTruth {
 
     /// Parses and checks the format and version; `file` names it in errors.
     pub fn from_json(bytes: &[u8], file: &str) -> Result<GroundTruth, GroundTruthError> {
-        let gt: GroundTruth = serde_json::from_slice(bytes).map_err(|e| GroundTruthError::Parse {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let gt: GroundTruth =
+            serde_json::from_slice(bytes).map_err(|e| GroundTruthError::Parse {
+                file: file.to_string(),
+                message: e.to_string(),
+            })?;
         if gt.format != GROUND_TRUTH_FORMAT || gt.format_version > GROUND_TRUTH_VERSION {
             return Err(GroundTruthError::Version {
                 file: file.to_string(),
@@ -206,7 +209,10 @@ mod tests {
         let json = gt.to_json();
         assert!(json.contains("\"signal.idle_head\""), "{json}");
         assert!(json.contains("\"trimmed\""));
-        assert_eq!(GroundTruth::from_json(json.as_bytes(), "gt.json").unwrap(), gt);
+        assert_eq!(
+            GroundTruth::from_json(json.as_bytes(), "gt.json").unwrap(),
+            gt
+        );
     }
 
     #[test]
@@ -216,6 +222,9 @@ mod tests {
         let e = GroundTruth::from_json(gt.to_json().as_bytes(), "x/gt.json").unwrap_err();
         assert!(e.to_string().contains("x/gt.json"), "{e}");
         let e = GroundTruth::from_json(b"{\"a\":1}", "y.json").unwrap_err();
-        assert!(e.to_string().starts_with("y.json: not a ground-truth file"), "{e}");
+        assert!(
+            e.to_string().starts_with("y.json: not a ground-truth file"),
+            "{e}"
+        );
     }
 }
