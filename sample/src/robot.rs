@@ -34,8 +34,15 @@ pub struct RobotSignals {
     pub action: Vec<[Option<ArmPose>; 2]>,
 }
 
+/// Whether time `t` lies in the item's span (with the same 1 ns tolerance as [`native_range`],
+/// so that pictures, signals and truth agree on which frames a span covers).
 fn overlaps(p: &Planted, t: f64) -> bool {
-    t >= p.start_s && t < p.end_s
+    t >= p.start_s - 1e-9 && t < p.end_s - 1e-9
+}
+
+/// The first frame index (at `fps`) a span starting at `start_s` covers.
+fn first_frame(start_s: f64, fps: f64) -> usize {
+    (start_s * fps - 1e-6).ceil().max(0.0) as usize
 }
 
 /// Generates the signals of `case` at sample times `ts` for an embodiment with `arms`.
@@ -167,10 +174,12 @@ pub fn source_frame(case: &Case, camera: usize, i: usize, fps: f64) -> usize {
         if !(p.camera.is_none() || p.camera == Some(camera)) || !overlaps(p, t) {
             continue;
         }
-        let start = (p.start_s * fps).ceil() as usize;
+        let start = first_frame(p.start_s, fps);
         match p.effect {
-            Effect::Vision(VisionKind::Frozen) => return start,
-            Effect::Vision(VisionKind::Duplicates(n)) if (i - start) % n == n - 1 => return i - 1,
+            Effect::Vision(VisionKind::Frozen) => return start.min(i),
+            Effect::Vision(VisionKind::Duplicates(n)) if i > start && (i - start) % n == n - 1 => {
+                return i - 1;
+            }
             _ => {}
         }
     }
@@ -192,7 +201,7 @@ pub fn picture_edits(
             continue;
         }
         if let Effect::Vision(VisionKind::Jump(f)) = p.effect
-            && t >= p.start_s
+            && t >= p.start_s - 1e-9
         {
             shift += f;
         }
@@ -206,8 +215,8 @@ pub fn picture_edits(
             Effect::Vision(VisionKind::Blur(r)) => blur = r,
             Effect::Vision(VisionKind::Gain(g)) => gain *= g,
             Effect::Vision(VisionKind::Flicker(a)) => {
-                let start = (p.start_s * fps).ceil() as usize;
-                if (k - start) % 2 == 1 {
+                let start = first_frame(p.start_s, fps);
+                if k.saturating_sub(start) % 2 == 1 {
                     gain *= 1.0 + a;
                 }
             }
