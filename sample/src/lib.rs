@@ -128,6 +128,16 @@ pub fn generate(cfg: &SampleConfig) -> Result<SampleReport, SampleError> {
         .map(|m| m.len())
         .sum();
     if out.exists() {
+        if !cfg.force {
+            // someone else wrote it meanwhile: never delete what another writer made
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(SampleError::new(
+                out,
+                SampleErrorKind::Invalid(
+                    "the output directory appeared while the sample was being written".into(),
+                ),
+            ));
+        }
         std::fs::remove_dir_all(out).map_err(|e| SampleError::new(out, e))?;
     }
     std::fs::rename(&tmp, out).map_err(|e| SampleError::new(out, e))?;

@@ -132,6 +132,22 @@ pub fn tiny_sample(seed: u64) -> PathBuf {
         return dir;
     }
     std::fs::create_dir_all(dir.parent().expect("has a parent")).expect("cache directory");
+    // One writer at a time (nextest starts the tests that need the sample together): the first
+    // takes a lock file, the others wait for its sample (a lock older than 10 minutes is stale).
+    let lock = dir.with_extension("lock");
+    let start = std::time::Instant::now();
+    loop {
+        if dir.join("ground_truth.json").exists() {
+            return dir;
+        }
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&lock) {
+            Ok(_) => break,
+            Err(_) if start.elapsed() > std::time::Duration::from_secs(600) => {
+                let _ = std::fs::remove_file(&lock);
+            }
+            Err(_) => std::thread::sleep(std::time::Duration::from_millis(200)),
+        }
+    }
     let out = wamdata(&[
         "--quiet",
         "sample-data",
@@ -142,6 +158,7 @@ pub fn tiny_sample(seed: u64) -> PathBuf {
         "--out",
         dir.to_str().expect("UTF-8 path"),
     ]);
+    let _ = std::fs::remove_file(&lock);
     assert!(
         out.status.success() || dir.join("ground_truth.json").exists(),
         "wamdata sample-data failed ({}):\n{}",
