@@ -5,7 +5,8 @@
 Prints one JSON object:
   parquet:  {path: rows}                      (pyarrow.parquet.read_table)
   hdf5:     {path: number of datasets read}   (h5py, every dataset read in full)
-  tfrecord: {path: {"records": n, "steps": [...]}}  (the `tfrecord` package, both CRCs checked,
+  tfrecord: {path: {"records": n, "steps": [...]}}  (the `tfrecord` package's iterator; both CRCs checked
+            with its masked_crc since the iterator does not check them;
             each record parsed as tf.train.Example; steps = frames per episode record)
   mp4:      {path: {"frames": n} | {"error": "..."}}  (ffprobe -count_frames; decode errors
             reported by `ffmpeg -v error -f null` as {"frames": n, "decode_errors": k})
@@ -22,6 +23,7 @@ import sys
 import h5py
 import pyarrow.parquet as pq
 from tfrecord import example_pb2
+from tfrecord.reader import tfrecord_iterator
 
 sys.path.insert(0, os.path.dirname(__file__))
 from read_tfrecord import check_crcs  # noqa: E402
@@ -61,6 +63,10 @@ def main(root):
         out["hdf5"][rel(p)] = n
     for p in sorted(glob.glob(f"{root}/**/*.tfrecord-*", recursive=True)):
         n = check_crcs(p)
+        # the package's own iterator walks the same records
+        iterated = sum(1 for _ in tfrecord_iterator(p))
+        if iterated != n:
+            raise SystemExit(f"{p}: tfrecord_iterator yields {iterated} records, the framing holds {n}")
         steps = []
         for payload in records(p):
             ex = example_pb2.Example()
