@@ -166,6 +166,11 @@ fn pose_rows(rows: &[[Option<ArmPose>; 2]]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     (pos, quat, grip)
 }
 
+/// `row` repeated `n` times.
+fn repeat_row(n: usize, row: &[f64]) -> Vec<f64> {
+    row.iter().copied().cycle().take(n * row.len()).collect()
+}
+
 /// The `proprio_stats.h5` tree: state and action groups as FORMATS.md §3 lists them, the action
 /// rows present only on a subset of frames (`action/<group>/index`), several empty datasets.
 fn proprio_tree(seed: u64, label: &str, sig: &RobotSignals, split_effector: bool) -> H5Tree {
@@ -211,29 +216,26 @@ fn proprio_tree(seed: u64, label: &str, sig: &RobotSignals, split_effector: bool
     t.dataset("state/joint/effort", vec![0], H5Data::F64(vec![]));
     t.dataset("state/joint/velocity", vec![0], H5Data::F64(vec![]));
     t.dataset("state/end/wrench", vec![0], H5Data::F64(vec![]));
-    t.dataset(
-        "state/head/position",
-        vec![n, 2],
-        H5Data::F64(
-            (0..n)
-                .flat_map(|i| [0.02 * (i as f64 * 0.01).sin(), 0.35])
-                .collect(),
-        ),
-    );
+    // head [yaw, pitch] sways a little, the waist [pitch, lift] holds; commands equal the state
+    let head: Vec<f64> = (0..n)
+        .flat_map(|i| [0.02 * (i as f64 * 0.01).sin(), 0.35])
+        .collect();
+    let waist = repeat_row(n, &[0.05, 0.25]);
+    t.dataset("state/head/position", vec![n, 2], H5Data::F64(head.clone()));
     t.dataset(
         "state/waist/position",
         vec![n, 2],
-        H5Data::F64((0..n).flat_map(|_| [0.05, 0.25]).collect()),
+        H5Data::F64(waist.clone()),
     );
     t.dataset(
         "state/robot/position",
         vec![n, 3],
-        H5Data::F64((0..n).flat_map(|_| [0.0, 0.0, 0.0]).collect()),
+        H5Data::F64(repeat_row(n, &[0.0, 0.0, 0.0])),
     );
     t.dataset(
         "state/robot/orientation",
         vec![n, 4],
-        H5Data::F64((0..n).flat_map(|_| [0.0, 0.0, -0.167, 0.986]).collect()),
+        H5Data::F64(repeat_row(n, &[0.0, 0.0, -0.167, 0.986])),
     );
 
     // Actions: recorded on most frames but not all (every 7th frame missing), with `index`.
@@ -253,24 +255,12 @@ fn proprio_tree(seed: u64, label: &str, sig: &RobotSignals, split_effector: bool
         vec![n],
         H5Data::I64((0..n as i64).collect()),
     );
-    t.dataset(
-        "action/head/position",
-        vec![n, 2],
-        H5Data::F64(
-            (0..n)
-                .flat_map(|i| [0.02 * (i as f64 * 0.01).sin(), 0.35])
-                .collect(),
-        ),
-    );
-    t.dataset(
-        "action/waist/position",
-        vec![n, 2],
-        H5Data::F64((0..n).flat_map(|_| [0.05, 0.25]).collect()),
-    );
+    t.dataset("action/head/position", vec![n, 2], H5Data::F64(head));
+    t.dataset("action/waist/position", vec![n, 2], H5Data::F64(waist));
     t.dataset(
         "action/robot/velocity",
         vec![n, 2],
-        H5Data::F64((0..n).flat_map(|_| [0.0, 0.0]).collect()),
+        H5Data::F64(repeat_row(n, &[0.0, 0.0])),
     );
     t.dataset("action/robot/index", vec![0], H5Data::I64(vec![]));
     t

@@ -134,24 +134,19 @@ pub fn subs() -> Vec<LeRobotSub> {
             episodes_per_file: 3,
             timestamp_f64: false,
             cameras: vec![
-                Camera {
-                    key: "images.rgb.head",
-                    role: "head",
-                    size: (160, 90),
-                    view: RobotCamera::Head,
-                },
-                Camera {
-                    key: "images.rgb.hand_left",
-                    role: "wrist_left",
-                    size: (128, 96),
-                    view: RobotCamera::Wrist(0),
-                },
-                Camera {
-                    key: "images.rgb.hand_right",
-                    role: "wrist_right",
-                    size: (128, 96),
-                    view: RobotCamera::Wrist(1),
-                },
+                Camera::new("images.rgb.head", "head", (160, 90), RobotCamera::Head),
+                Camera::new(
+                    "images.rgb.hand_left",
+                    "wrist_left",
+                    (128, 96),
+                    RobotCamera::Wrist(0),
+                ),
+                Camera::new(
+                    "images.rgb.hand_right",
+                    "wrist_right",
+                    (128, 96),
+                    RobotCamera::Wrist(1),
+                ),
             ],
             codec: VideoCodec::H264,
             arms: [true, true],
@@ -170,18 +165,13 @@ pub fn subs() -> Vec<LeRobotSub> {
             episodes_per_file: 3,
             timestamp_f64: false,
             cameras: vec![
-                Camera {
-                    key: "images.rgb.head",
-                    role: "head",
-                    size: (160, 90),
-                    view: RobotCamera::Head,
-                },
-                Camera {
-                    key: "images.rgb.hand",
-                    role: "wrist_right",
-                    size: (128, 96),
-                    view: RobotCamera::Wrist(1),
-                },
+                Camera::new("images.rgb.head", "head", (160, 90), RobotCamera::Head),
+                Camera::new(
+                    "images.rgb.hand",
+                    "wrist_right",
+                    (128, 96),
+                    RobotCamera::Wrist(1),
+                ),
             ],
             codec: VideoCodec::H264,
             arms: [false, true],

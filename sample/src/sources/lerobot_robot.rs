@@ -31,6 +31,23 @@ pub struct Camera {
     pub view: RobotCamera,
 }
 
+impl Camera {
+    /// A camera from its feature key, role, size and view.
+    pub const fn new(
+        key: &'static str,
+        role: &'static str,
+        size: (u32, u32),
+        view: RobotCamera,
+    ) -> Camera {
+        Camera {
+            key,
+            role,
+            size,
+            view,
+        }
+    }
+}
+
 /// Builds the feature columns (key, row-major values) of an episode from its signals.
 pub type ColumnsFn = fn(&RobotSignals) -> Vec<(String, Vec<f64>)>;
 
