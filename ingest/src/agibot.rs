@@ -16,7 +16,7 @@
 //! same-named state dataset; the state gripper runs 0..120 while the action runs 0..1, so the
 //! copy of `state/effector/position` is divided by 120 when it exceeds 1. More action rows than
 //! state rows ("dirty tasks") is a reject. Timestamps are int64 nanoseconds, jittery: native
-//! fps is the inverse of the median step, and resampling to the target fps is on the
+//! fps is the mean rate over the episode, and resampling to the target fps is on the
 //! timestamps.
 
 use std::collections::BTreeMap;
@@ -195,6 +195,7 @@ impl Source for AgiBotSource {
             .join("proprio_stats.h5");
         let file = h5_path.display().to_string();
         let native = hdf5::sync::sync(|| read_proprio(h, &h5_path))?;
+        crate::source::check_required(h, &file, &self.index_map, &native)?;
         let language = task_entry
             .as_ref()
             .map(|e| {
@@ -202,8 +203,7 @@ impl Source for AgiBotSource {
                 join_sentences(s("task_name"), s("init_scene_text"))
             })
             .unwrap_or_default();
-        let steps: Vec<f64> = native.timestamps.windows(2).map(|w| w[1] - w[0]).collect();
-        let native_fps = median(&steps).map_or(30.0, |dt| (1.0 / dt).round().max(1.0));
+        let native_fps = mean_rate(&native.timestamps).unwrap_or(30.0);
         let vdir = self
             .root
             .join("observations")
@@ -248,13 +248,20 @@ fn join_sentences(a: &str, b: &str) -> String {
     }
 }
 
-fn median(v: &[f64]) -> Option<f64> {
-    if v.is_empty() {
+/// The mean sample rate over the episode, snapped to a whole number within 2 % of one (the
+/// timestamps jitter by tens of milliseconds, so single steps say little).
+fn mean_rate(ts: &[f64]) -> Option<f64> {
+    let span = ts.last()? - ts.first()?;
+    if ts.len() < 2 || span <= 0.0 {
         return None;
     }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    Some(s[s.len() / 2]).filter(|m| *m > 0.0)
+    let r = (ts.len() - 1) as f64 / span;
+    let whole = r.round();
+    Some(if whole >= 1.0 && (r - whole).abs() <= 0.02 * whole {
+        whole
+    } else {
+        (r * 100.0).round() / 100.0
+    })
 }
 
 /// Reads the proprio file (under the hdf5 lock) into checked native signals.

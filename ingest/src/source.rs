@@ -291,38 +291,7 @@ pub(crate) fn assemble(
             ));
         }
     }
-    for (stream, mapping) in [
-        ("action", parts.index_map.action()),
-        ("state", parts.index_map.state()),
-    ] {
-        for (field, width) in mapping.required_fields() {
-            match native.fields.get(field) {
-                None => {
-                    return Err(h.reject(
-                        Reason::MissingField,
-                        file,
-                        field,
-                        format!(
-                            "the index map '{}' reads it for the {stream} but the episode has no such field",
-                            parts.index_map.id()
-                        ),
-                    ));
-                }
-                Some(f) if f.width < width => {
-                    return Err(h.reject(
-                        Reason::SchemaMismatch,
-                        file,
-                        field,
-                        format!(
-                            "width {} but the index map reads {width} components",
-                            f.width
-                        ),
-                    ));
-                }
-                Some(_) => {}
-            }
-        }
-    }
+    check_required(h, file, parts.index_map, &native)?;
     let max_skew = 0.5 / parts.native_fps.max(1e-3);
     let rs = resample(&native.timestamps, parts.common.target_fps, max_skew).map_err(|e| {
         let reason = match e {
@@ -424,6 +393,46 @@ pub(crate) fn assemble(
         signals,
         uncovered_frames: rs.uncovered.len() as u64,
     })
+}
+
+/// Checks that every field the index map reads is present and wide enough (readers call it
+/// before probing cameras, so a missing key is reported as such).
+pub(crate) fn check_required(
+    h: &EpisodeHandle,
+    file: &str,
+    index_map: &IndexMap,
+    native: &NativeSignals,
+) -> Result<(), EpisodeReject> {
+    for (stream, mapping) in [("action", index_map.action()), ("state", index_map.state())] {
+        for (field, width) in mapping.required_fields() {
+            match native.fields.get(field) {
+                None => {
+                    return Err(h.reject(
+                        Reason::MissingField,
+                        file,
+                        field,
+                        format!(
+                            "the index map '{}' reads it for the {stream} but the episode has no such field",
+                            index_map.id()
+                        ),
+                    ));
+                }
+                Some(f) if f.width < width => {
+                    return Err(h.reject(
+                        Reason::SchemaMismatch,
+                        file,
+                        field,
+                        format!(
+                            "width {} but the index map reads {width} components",
+                            f.width
+                        ),
+                    ));
+                }
+                Some(_) => {}
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Probes one camera file: a missing file is `ingest.missing_file`, anything FFmpeg cannot

@@ -204,3 +204,86 @@ mod corruption {
         }
     }
 }
+
+/// A v3.0-style file: three episodes of 4, 3 and 5 frames, timestamps restarting per episode,
+/// the global `index` running through.
+fn multi_episode_file(index: Vec<i64>) -> Bytes {
+    let lens = [4usize, 3, 5];
+    let timestamps: Vec<f64> = lens.iter().flat_map(|&n| ts(n)).collect();
+    let n = timestamps.len();
+    let state: Vec<f32> = (0..n).flat_map(|i| vec![i as f32; 26]).collect();
+    let batch = RecordBatch::try_from_iter(vec![
+        ("observation.state", fsl(26, state)),
+        (
+            "timestamp",
+            Arc::new(Float64Array::from(timestamps)) as ArrayRef,
+        ),
+        (
+            "frame_index",
+            Arc::new(Int64Array::from_iter_values(
+                lens.iter().flat_map(|&n| 0..n as i64),
+            )) as ArrayRef,
+        ),
+        ("index", Arc::new(Int64Array::from(index)) as ArrayRef),
+    ])
+    .unwrap();
+    let mut buf = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut buf, batch.schema(), None).unwrap();
+    w.write(&batch).unwrap();
+    w.close().unwrap();
+    Bytes::from(buf)
+}
+
+#[test]
+fn a_v30_file_is_split_into_episodes_by_the_index_range() {
+    use wamdata_ingest::lerobot::frames::read_episode_rows;
+    let bytes = multi_episode_file((100..112).collect());
+    let read = |r: std::ops::Range<i64>| {
+        read_episode_rows(
+            bytes.clone(),
+            "file-000.parquet",
+            &g1_info(),
+            &["observation.state"],
+            r,
+        )
+    };
+    let middle = read(104..107).unwrap();
+    assert_eq!(middle.len(), 3);
+    assert_eq!(middle.frame_index, vec![0, 1, 2]);
+    assert_eq!(middle.fields["observation.state"].frame(0)[0], 4.0);
+    assert_eq!(read(107..112).unwrap().len(), 5);
+    // the whole file as one episode fails: its timestamps restart
+    let e =
+        read_episode_frames(bytes.clone(), "f", &g1_info(), &["observation.state"]).unwrap_err();
+    assert_eq!(e.reason, Reason::NonMonotonicTimestamps);
+    // a range beyond the file, or rows out of order, are schema mismatches naming `index`
+    let e = read(110..120).unwrap_err();
+    assert_eq!(
+        (e.reason, e.field.as_str()),
+        (Reason::SchemaMismatch, "index")
+    );
+    let mut shuffled: Vec<i64> = (100..112).collect();
+    shuffled.swap(4, 5);
+    let e = read_episode_rows(
+        multi_episode_file(shuffled),
+        "f",
+        &g1_info(),
+        &["observation.state"],
+        104..107,
+    )
+    .unwrap_err();
+    assert_eq!(e.reason, Reason::SchemaMismatch);
+    assert!(e.message.contains("not contiguous"), "{e}");
+}
+
+#[test]
+fn float32_timestamps_snap_to_the_frame_grid_and_jitter_stays() {
+    use wamdata_ingest::lerobot::source::snap_to_frame_grid;
+    let mut ts: Vec<f64> = (0..300).map(|i| f64::from(i as f32 / 30.0f32)).collect();
+    ts.push(300.0 / 30.0 + 0.004); // 4 ms of jitter is real
+    snap_to_frame_grid(&mut ts, 30.0);
+    for (i, t) in ts.iter().take(300).enumerate() {
+        assert_eq!(*t, i as f64 / 30.0);
+    }
+    assert!((ts[300] - 10.004).abs() < 1e-12);
+}
