@@ -5,7 +5,8 @@
 //! parallel (rayon, `--threads`); the tables are sorted by episode id, so the output is
 //! byte-identical whatever the thread count. A source of a kind without a reader yet
 //! (`droid_rlds`) is skipped with a warning and listed under `skipped_sources`; any other
-//! source-level failure (a missing root, an unreadable info.json) stops the run.
+//! source-level failure (a missing root, an unreadable info.json) stops the run. Signal tables
+//! of an earlier run into the same local directory that this run did not write are removed.
 //!
 //! `--json` prints the `IngestSummary` of `wamdata_ingest::run`.
 
@@ -131,6 +132,7 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     for (k, v) in counts {
         manifest.counts.insert(k.into(), v);
     }
+    remove_stale_signals(&out, &manifest.outputs)?;
     out.join(EPISODES_FILE)?.write(episodes_bytes)?;
     out.join(REJECTS_FILE)?.write(rejects_bytes)?;
     out.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
@@ -139,6 +141,27 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         return output::print_json(&summary);
     }
     output::print(&render(&summary, out.uri()))?;
+    Ok(())
+}
+
+/// Signal tables left in a local `signals/` by an earlier run into the same directory are not
+/// part of this manifest: they are removed so the directory holds exactly what `wamdata.json`
+/// lists.
+fn remove_stale_signals(out: &Location, outputs: &[OutputFile]) -> anyhow::Result<()> {
+    let Some(dir) = out.as_local().map(|d| d.join("signals")) else {
+        return Ok(());
+    };
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(());
+    };
+    let keep: std::collections::BTreeSet<&str> = outputs.iter().map(|o| o.path.as_str()).collect();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.ends_with(".parquet") && !keep.contains(format!("signals/{name}").as_str()) {
+            std::fs::remove_file(e.path())
+                .with_context(|| format!("cannot remove the stale {}", e.path().display()))?;
+        }
+    }
     Ok(())
 }
 
