@@ -8,4 +8,7 @@
 //! [`wamdata_manifests::EpisodeId::task_index`]). Every removal carries a
 //! [`wamdata_manifests::Reason`]; the output is the curated table of `wamdata-manifests`.
 //!
-//! Status: built by the curation issues; this crate holds no code yet.
+//! Status: the vision level's decoding, metrics and picture rules ([`vision`]); the signal level
+//! and the batch runner are still to come.
+
+pub mod vision;
