@@ -187,12 +187,12 @@ impl Source for AgiBotSource {
                 "not an AgiBot episode handle".into(),
             ));
         };
-        let h5_path = self
-            .root
-            .join("proprio_stats")
-            .join(task_id)
-            .join(episode_id)
-            .join("proprio_stats.h5");
+        let h5_path = crate::source::resolve_under(
+            h,
+            &self.root,
+            &format!("proprio_stats/{task_id}/{episode_id}/proprio_stats.h5"),
+            "<file>",
+        )?;
         let file = h5_path.display().to_string();
         let native = hdf5::sync::sync(|| read_proprio(h, &h5_path))?;
         crate::source::check_required(h, &file, &self.index_map, &native)?;
@@ -204,15 +204,14 @@ impl Source for AgiBotSource {
             })
             .unwrap_or_default();
         let native_fps = mean_rate(&native.timestamps).unwrap_or(30.0);
-        let vdir = self
-            .root
-            .join("observations")
-            .join(task_id)
-            .join(episode_id)
-            .join("videos");
         let mut cameras = Vec::new();
         for (role, _role_name, cam) in &self.cameras {
-            let p = vdir.join(format!("{cam}_color.mp4"));
+            let p = crate::source::resolve_under(
+                h,
+                &self.root,
+                &format!("observations/{task_id}/{episode_id}/videos/{cam}_color.mp4"),
+                cam,
+            )?;
             let v = probe(h, &p, cam)?;
             let end = if v.duration_s > 0.0 {
                 v.duration_s

@@ -112,8 +112,8 @@ impl Source for EgoDexSource {
                 )
             }));
         };
-        let mp4 = self.root.join(format!("{stem}.mp4"));
-        let hdf = self.root.join(format!("{stem}.hdf5"));
+        let mp4 = crate::source::resolve_under(h, &self.root, &format!("{stem}.mp4"), "video")?;
+        let hdf = crate::source::resolve_under(h, &self.root, &format!("{stem}.hdf5"), "<file>")?;
         let mut cameras = Vec::new();
         let mut fps = 30.0;
         for (role, _, name) in &self.cameras {

@@ -111,8 +111,8 @@ pub fn read_i64(ds: &hdf5::Dataset) -> Result<(Vec<usize>, Vec<i64>), (Reason, S
     Ok((shape, v))
 }
 
-/// A string attribute (h5py writes str as variable-length UTF-8; bytes as ASCII); `None` when
-/// absent or not a string.
+/// A string attribute (h5py writes str as variable-length UTF-8; bytes as ASCII; an integer is
+/// given as its decimal text); `None` when absent or of another type.
 pub fn attr_string(loc: &hdf5::Location, name: &str) -> Option<String> {
     let a = loc.attr(name).ok()?;
     if let Ok(s) = a.read_scalar::<VarLenUnicode>() {
@@ -121,5 +121,6 @@ pub fn attr_string(loc: &hdf5::Location, name: &str) -> Option<String> {
     if let Ok(s) = a.read_scalar::<VarLenAscii>() {
         return Some(s.as_str().to_string());
     }
-    None
+    // a number where a string was expected (`which_llm_description = 2`)
+    a.read_scalar::<i64>().ok().map(|v| v.to_string())
 }

@@ -455,6 +455,20 @@ pub(crate) fn probe(
         .map_err(|e| h.reject(Reason::UnprobeableVideo, &file, field, e.to_string()))
 }
 
+/// `rel` (built from names in the dataset: directory entries, JSON ids) resolved under `root`
+/// with the safe-path rules; `..`, absolute paths and symlinks out are `ingest.path_escape`.
+pub(crate) fn resolve_under(
+    h: &EpisodeHandle,
+    root: &Path,
+    rel: &str,
+    field: &str,
+) -> Result<std::path::PathBuf, EpisodeReject> {
+    wamdata_manifests::safe_path::DatasetRoot::new(&root.display().to_string())
+        .resolve(rel)
+        .map(std::path::PathBuf::from)
+        .map_err(|e| h.reject(Reason::PathEscape, rel, field, e.to_string()))
+}
+
 /// A camera reference for a whole-file video stream.
 pub(crate) fn camera_ref(
     role: CameraRole,
