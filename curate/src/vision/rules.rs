@@ -1,1 +1,749 @@
-//! Rules (placeholder).
+//! The picture rules of SPEC §4 as named, configurable units.
+//!
+//! Contract of every rule ([`VisionRule`]): it reads the metric rows of **one episode of one
+//! camera** (`frames[0]` is the episode's first frame; its difference metrics compare with
+//! whatever preceded it in the file and are never used) and returns half-open frame intervals
+//! `[start, end)` on that episode's native frame grid, sorted and disjoint, that its reason
+//! ([`VisionRule::reason`]) removes. A rule never fails: missing metrics (`NaN`) simply do not
+//! fire. [`VisionRules`] runs them all and gives each frame at most one reason, by precedence.
+//!
+//! Defaults follow the reference thresholds of docs/sample-data.md; where the measured
+//! decoded pictures needed a second criterion it is said at the field.
+
+use serde::{Deserialize, Serialize};
+use wamdata_manifests::Reason;
+use wamdata_manifests::curated::FrameRange;
+
+use super::decode::DecodeFailure;
+use super::metrics::FrameMetrics;
+
+/// One picture rule.
+pub trait VisionRule {
+    /// The SPEC name (`FrozenFrames`).
+    fn name(&self) -> &'static str;
+    /// The reason its removals carry.
+    fn reason(&self) -> Reason;
+    /// The intervals to remove, episode-local, sorted and disjoint (see the module contract).
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange>;
+}
+
+/// Sorted disjoint runs of consecutive `true` flags at least `min_run` long.
+fn runs(flags: &[bool], min_run: usize) -> Vec<FrameRange> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < flags.len() {
+        if !flags[i] {
+            i += 1;
+            continue;
+        }
+        let s = i;
+        while i < flags.len() && flags[i] {
+            i += 1;
+        }
+        if i - s >= min_run.max(1) {
+            out.push(FrameRange {
+                start: s as u64,
+                end: i as u64,
+            });
+        }
+    }
+    out
+}
+
+fn per_frame(
+    frames: &[FrameMetrics],
+    min_run: usize,
+    f: impl Fn(&FrameMetrics) -> bool,
+) -> Vec<FrameRange> {
+    runs(&frames.iter().map(f).collect::<Vec<_>>(), min_run)
+}
+
+/// A difference metric of frame `i` of an episode (`NaN` for the first frame).
+fn diff(frames: &[FrameMetrics], i: usize, f: impl Fn(&FrameMetrics) -> f32) -> f32 {
+    if i == 0 { f32::NAN } else { f(&frames[i]) }
+}
+
+macro_rules! config {
+    ($(#[$m:meta])* $name:ident { $($(#[$fm:meta])* $field:ident : $ty:ty = $default:expr),* $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct $name { $($(#[$fm])* pub $field: $ty),* }
+        impl Default for $name {
+            fn default() -> Self { $name { $($field: $default),* } }
+        }
+    };
+}
+
+config! {
+    /// `BlackFrames`: mean luma below `max_mean`.
+    BlackFrames { /// Reference: 16. The planted case is mean 6; the dim near miss ≈ 70.
+        max_mean: f32 = 16.0, /// Shortest run removed.
+        min_run: usize = 1 }
+}
+config! {
+    /// `WhiteFrames`: mean luma above `min_mean` with little texture.
+    WhiteFrames { /// Reference: 240 (the planted flash is 252).
+        min_mean: f32 = 240.0, /// Luma standard deviation below this ("low spread").
+        max_std: f32 = 12.0, /// Shortest run removed.
+        min_run: usize = 1 }
+}
+config! {
+    /// `SolidColorFrames`: one colour over the frame (black and white take precedence).
+    SolidColorFrames { /// Luma standard deviation below this (reference: 4).
+        max_std: f32 = 4.0, /// Every RGB channel's standard deviation below this.
+        max_channel_std: f32 = 6.0, /// Shortest run removed.
+        min_run: usize = 1 }
+}
+config! {
+    /// `OverExposure`: many saturated pixels, or a mean far above a normal exposure.
+    OverExposure { /// Reference: more than 40 % of pixels above luma 235.
+        min_sat_frac: f32 = 0.4,
+        /// Or a mean luma above this. Added because gain 2.4 on the sample's mid-grey scenes
+        /// saturates only ≈ 5 % of pixels (mean ≈ 211); the 1.25 near miss has mean ≈ 131.
+        min_mean: f32 = 190.0, /// Shortest run removed.
+        min_run: usize = 3 }
+}
+config! {
+    /// `UnderExposure`: most pixels dark, or a mean far below a normal exposure (black frames
+    /// take precedence).
+    UnderExposure { /// Reference: more than 60 % of pixels below luma 25.
+        min_dark_frac: f32 = 0.6,
+        /// Or a mean luma below this. Added because gain 0.22 on the sample's scenes leaves
+        /// only ≈ 2 % of pixels below 25 (mean ≈ 27); the 0.55 near miss has mean ≈ 70.
+        max_mean: f32 = 40.0, /// Shortest run removed.
+        min_run: usize = 3 }
+}
+config! {
+    /// `ExposureFlicker`: mean luma alternating up and down frame after frame.
+    ExposureFlicker { /// Relative mean-luma change per frame counted as a swing (reference 15 %).
+        min_rel_swing: f32 = 0.15,
+        /// Consecutive alternating swings needed (a single step is an exposure change, not flicker).
+        min_alternations: usize = 4 }
+}
+config! {
+    /// `BlurredFrames`: sharpness far below the episode's median.
+    BlurredFrames { /// Fraction of the episode's median sharpness (reference: a third).
+        max_ratio: f32 = 1.0 / 3.0,
+        /// Frames flatter than this luma std are ignored (and left out of the median).
+        min_std: f32 = 4.0, /// Shortest run removed.
+        min_run: usize = 3 }
+}
+config! {
+    /// `FrozenFrames`: a run of frames at the encoder's noise floor. A core run of at least
+    /// `min_run` frames with a difference ≤ `core_max_mad` (grey levels, on the metric plane) is
+    /// extended over neighbours ≤ `extend_max_mad` (hysteresis: the encoder refines a frozen
+    /// picture for a few frames), cores at most `max_bridge` frames apart are joined (a key frame
+    /// re-encodes the frozen picture), and the run's first picture (the one repeated) is included.
+    FrozenFrames { /// Noise floor. Measured: frozen runs decode at ≤ 0.013; slow real motion ≥ 0.04.
+        core_max_mad: f32 = 0.02, /// Shortest core run (reference: 8 frames).
+        min_run: usize = 8, /// Hysteresis threshold for extending a core.
+        extend_max_mad: f32 = 0.1, /// Largest gap of key-frame refreshes joined inside a run.
+        max_bridge: usize = 2 }
+}
+config! {
+    /// `DuplicateFrames`: exact repeats of the predecessor recurring with a fixed period (frame
+    /// duplication by a rate conversion); isolated repeats are left alone, since encoders emit
+    /// them on still content.
+    DuplicateFrames { /// Repeats needed in one periodic group.
+        min_repeats: usize = 4, /// Shortest period (2 is the inter-frame pattern of a GOP-2 stream).
+        min_period: usize = 3, /// Longest period.
+        max_period: usize = 8 }
+}
+config! {
+    /// `AbruptJump`: a large structural change at one frame whose neighbours change little
+    /// (fast continuous motion changes every frame; a jump only one).
+    AbruptJump { /// `struct_change` (1 − NCC) at the jump. Measured: jump 0.94, fast pan ≤ 0.33.
+        min_change: f32 = 0.5, /// Largest `struct_change` of the neighbours.
+        max_neighbour: f32 = 0.15, /// Neighbours looked at on each side.
+        window: usize = 3 }
+}
+
+impl VisionRule for BlackFrames {
+    fn name(&self) -> &'static str {
+        "BlackFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::BlackFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        per_frame(frames, self.min_run, |f| f.mean < self.max_mean)
+    }
+}
+
+impl VisionRule for WhiteFrames {
+    fn name(&self) -> &'static str {
+        "WhiteFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::WhiteFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        per_frame(frames, self.min_run, |f| {
+            f.mean > self.min_mean && f.std < self.max_std
+        })
+    }
+}
+
+impl VisionRule for SolidColorFrames {
+    fn name(&self) -> &'static str {
+        "SolidColorFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::SolidColorFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        per_frame(frames, self.min_run, |f| {
+            f.std < self.max_std && f.channel_std < self.max_channel_std
+        })
+    }
+}
+
+impl VisionRule for OverExposure {
+    fn name(&self) -> &'static str {
+        "OverExposure"
+    }
+    fn reason(&self) -> Reason {
+        Reason::OverExposure
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        per_frame(frames, self.min_run, |f| {
+            f.sat_frac > self.min_sat_frac || f.mean > self.min_mean
+        })
+    }
+}
+
+impl VisionRule for UnderExposure {
+    fn name(&self) -> &'static str {
+        "UnderExposure"
+    }
+    fn reason(&self) -> Reason {
+        Reason::UnderExposure
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        per_frame(frames, self.min_run, |f| {
+            f.dark_frac > self.min_dark_frac || f.mean < self.max_mean
+        })
+    }
+}
+
+impl VisionRule for ExposureFlicker {
+    fn name(&self) -> &'static str {
+        "ExposureFlicker"
+    }
+    fn reason(&self) -> Reason {
+        Reason::ExposureFlicker
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        // swing[i]: sign of a relative mean change from frame i−1 to i beyond the threshold.
+        let swing: Vec<i8> = (0..frames.len())
+            .map(|i| {
+                if i == 0 {
+                    return 0;
+                }
+                let (a, b) = (frames[i - 1].mean, frames[i].mean);
+                let rel = (b - a) / a.max(1.0);
+                if rel > self.min_rel_swing {
+                    1
+                } else if rel < -self.min_rel_swing {
+                    -1
+                } else {
+                    0
+                }
+            })
+            .collect();
+        // Frame i flickers when it differs from both neighbours the same way.
+        let flicker: Vec<bool> = (0..frames.len())
+            .map(|i| i + 1 < frames.len() && swing[i] != 0 && swing[i + 1] == -swing[i])
+            .collect();
+        runs(&flicker, self.min_alternations.saturating_sub(1).max(1))
+            .into_iter()
+            .map(|r| FrameRange {
+                // The frame before the first flickering one is the first of the span.
+                start: r.start.saturating_sub(1),
+                end: r.end,
+            })
+            .collect()
+    }
+}
+
+impl VisionRule for BlurredFrames {
+    fn name(&self) -> &'static str {
+        "BlurredFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::BlurredFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        let mut s: Vec<f32> = frames
+            .iter()
+            .filter(|f| f.std >= self.min_std)
+            .map(|f| f.sharpness)
+            .collect();
+        if s.is_empty() {
+            return Vec::new();
+        }
+        s.sort_by(f32::total_cmp);
+        let limit = s[s.len() / 2] * self.max_ratio;
+        per_frame(frames, self.min_run, |f| {
+            f.std >= self.min_std && f.sharpness < limit
+        })
+    }
+}
+
+impl VisionRule for FrozenFrames {
+    fn name(&self) -> &'static str {
+        "FrozenFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::FrozenFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        let n = frames.len();
+        let mad: Vec<f32> = (0..n).map(|i| diff(frames, i, |f| f.diff_mad)).collect();
+        let core = runs(
+            &mad.iter()
+                .map(|&d| d <= self.core_max_mad)
+                .collect::<Vec<_>>(),
+            self.min_run,
+        );
+        // Join cores separated by a short refresh.
+        let mut joined: Vec<FrameRange> = Vec::new();
+        for r in core {
+            match joined.last_mut() {
+                Some(last) if r.start - last.end <= self.max_bridge as u64 => last.end = r.end,
+                _ => joined.push(r),
+            }
+        }
+        let mut out: Vec<FrameRange> = Vec::new();
+        for r in joined {
+            let (mut s, mut e) = (r.start as usize, r.end as usize);
+            while s > 1 && mad[s - 1] <= self.extend_max_mad {
+                s -= 1;
+            }
+            while e < n && mad[e] <= self.extend_max_mad {
+                e += 1;
+            }
+            // Frame s repeats frame s − 1: that picture is frozen too.
+            let s = s.saturating_sub(1) as u64;
+            match out.last_mut() {
+                Some(last) if s <= last.end => last.end = last.end.max(e as u64),
+                _ => out.push(FrameRange {
+                    start: s,
+                    end: e as u64,
+                }),
+            }
+        }
+        out
+    }
+}
+
+impl VisionRule for DuplicateFrames {
+    fn name(&self) -> &'static str {
+        "DuplicateFrames"
+    }
+    fn reason(&self) -> Reason {
+        Reason::DuplicateFrames
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        let reps: Vec<usize> = (1..frames.len())
+            .filter(|&i| frames[i].exact_repeat)
+            .collect();
+        let mut out = Vec::new();
+        let mut g = 0;
+        while g < reps.len() {
+            let mut e = g + 1;
+            if e < reps.len() {
+                let p = reps[e] - reps[g];
+                if (self.min_period..=self.max_period).contains(&p) {
+                    while e + 1 < reps.len() && reps[e + 1] - reps[e] == p {
+                        e += 1;
+                    }
+                    if e + 1 - g >= self.min_repeats {
+                        let start = (reps[g] + 1).saturating_sub(p) as u64;
+                        let end = (reps[e] + p).min(frames.len()) as u64;
+                        out.push(FrameRange { start, end });
+                        g = e + 1;
+                        continue;
+                    }
+                }
+            }
+            g += 1;
+        }
+        out
+    }
+}
+
+impl VisionRule for AbruptJump {
+    fn name(&self) -> &'static str {
+        "AbruptJump"
+    }
+    fn reason(&self) -> Reason {
+        Reason::AbruptJump
+    }
+    fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
+        let n = frames.len();
+        let sc: Vec<f32> = (0..n)
+            .map(|i| diff(frames, i, |f| f.struct_change))
+            .collect();
+        let mut flags = vec![false; n];
+        for i in 1..n {
+            if !(sc[i] >= self.min_change) {
+                continue;
+            }
+            let lo = i.saturating_sub(self.window).max(1);
+            let hi = (i + self.window + 1).min(n);
+            let calm = (lo..hi)
+                .filter(|&j| j != i)
+                .all(|j| sc[j].is_nan() || sc[j] <= self.max_neighbour);
+            flags[i] = calm;
+        }
+        runs(&flags, 1)
+    }
+}
+
+/// `UndecodableVideo`: decoding failed at a frame; everything from there on is lost.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UndecodableVideo {}
+
+impl UndecodableVideo {
+    /// The lost interval of an episode `[offset, offset + expected)` of its file, when decoding
+    /// failed before the episode's end.
+    pub fn detect(
+        &self,
+        failure: Option<&DecodeFailure>,
+        offset: u64,
+        expected: u64,
+    ) -> Option<FrameRange> {
+        let f = failure?;
+        (f.frame < offset + expected).then(|| FrameRange {
+            start: f.frame.saturating_sub(offset),
+            end: expected,
+        })
+    }
+}
+
+/// Every picture rule's configuration (`[vision]` of the curate config), and which camera
+/// roles count for an episode's removal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionRulesConfig {
+    /// Camera roles whose findings remove frames (default: the head camera only).
+    pub roles: Vec<String>,
+    /// `UndecodableVideo`.
+    pub undecodable: UndecodableVideo,
+    /// `BlackFrames`.
+    pub black: BlackFrames,
+    /// `WhiteFrames`.
+    pub white: WhiteFrames,
+    /// `SolidColorFrames`.
+    pub solid: SolidColorFrames,
+    /// `OverExposure`.
+    pub over_exposure: OverExposure,
+    /// `UnderExposure`.
+    pub under_exposure: UnderExposure,
+    /// `FrozenFrames`.
+    pub frozen: FrozenFrames,
+    /// `DuplicateFrames`.
+    pub duplicates: DuplicateFrames,
+    /// `ExposureFlicker`.
+    pub flicker: ExposureFlicker,
+    /// `AbruptJump`.
+    pub jump: AbruptJump,
+    /// `BlurredFrames`.
+    pub blur: BlurredFrames,
+}
+
+impl Default for VisionRulesConfig {
+    fn default() -> Self {
+        VisionRulesConfig {
+            roles: vec!["head".to_string()],
+            undecodable: UndecodableVideo::default(),
+            black: BlackFrames::default(),
+            white: WhiteFrames::default(),
+            solid: SolidColorFrames::default(),
+            over_exposure: OverExposure::default(),
+            under_exposure: UnderExposure::default(),
+            frozen: FrozenFrames::default(),
+            duplicates: DuplicateFrames::default(),
+            flicker: ExposureFlicker::default(),
+            jump: AbruptJump::default(),
+            blur: BlurredFrames::default(),
+        }
+    }
+}
+
+impl VisionRulesConfig {
+    /// The runtime rule set.
+    pub fn build(&self) -> VisionRules {
+        VisionRules { cfg: self.clone() }
+    }
+}
+
+/// One removal found on one camera of one episode.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Finding {
+    /// Episode-local native frames.
+    pub range: FrameRange,
+    /// The rule's reason.
+    pub reason: Reason,
+}
+
+/// The rule set, run per camera and episode.
+#[derive(Debug, Clone)]
+pub struct VisionRules {
+    cfg: VisionRulesConfig,
+}
+
+impl VisionRules {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &VisionRulesConfig {
+        &self.cfg
+    }
+
+    /// The picture rules in precedence order: a frame two rules claim gets the first's reason
+    /// (black frames are also solid and under-exposed; a frozen run also holds exact repeats).
+    pub fn rules(&self) -> [&dyn VisionRule; 10] {
+        let c = &self.cfg;
+        [
+            &c.black,
+            &c.white,
+            &c.solid,
+            &c.over_exposure,
+            &c.under_exposure,
+            &c.frozen,
+            &c.duplicates,
+            &c.flicker,
+            &c.jump,
+            &c.blur,
+        ]
+    }
+
+    /// Findings of one camera for one episode: `frames` are the episode's metric rows (native
+    /// frames), `expected` its native frame count and `offset` its first frame in the file (for a
+    /// decode failure). Every frame gets at most one reason; the result is sorted and disjoint.
+    pub fn detect(
+        &self,
+        frames: &[FrameMetrics],
+        failure: Option<&DecodeFailure>,
+        offset: u64,
+        expected: u64,
+    ) -> Vec<Finding> {
+        let n = expected.max(frames.len() as u64) as usize;
+        let mut label: Vec<Option<Reason>> = vec![None; n];
+        if let Some(r) = self.cfg.undecodable.detect(failure, offset, expected) {
+            for l in &mut label[r.start as usize..(r.end as usize).min(n)] {
+                *l = Some(Reason::Undecodable);
+            }
+        }
+        for rule in self.rules() {
+            for r in rule.detect(frames) {
+                for l in &mut label[r.start as usize..(r.end as usize).min(n)] {
+                    l.get_or_insert(rule.reason());
+                }
+            }
+        }
+        let mut out: Vec<Finding> = Vec::new();
+        for (i, l) in label.iter().enumerate() {
+            let Some(reason) = *l else { continue };
+            match out.last_mut() {
+                Some(f) if f.reason == reason && f.range.end == i as u64 => f.range.end += 1,
+                _ => out.push(Finding {
+                    range: FrameRange {
+                        start: i as u64,
+                        end: i as u64 + 1,
+                    },
+                    reason,
+                }),
+            }
+        }
+        out
+    }
+
+    /// The episode's removal: the findings of the cameras whose role counts
+    /// ([`VisionRulesConfig::roles`]), as `(camera name, finding)`, sorted by start frame.
+    pub fn combine<'a>(
+        &self,
+        cameras: impl IntoIterator<Item = (&'a str, &'a str, &'a [Finding])>,
+    ) -> Vec<(String, Finding)> {
+        let mut out: Vec<(String, Finding)> = cameras
+            .into_iter()
+            .filter(|(role, _, _)| self.cfg.roles.iter().any(|r| r == role))
+            .flat_map(|(_, name, f)| f.iter().map(move |x| (name.to_string(), x.clone())))
+            .collect();
+        out.sort_by_key(|(name, f)| (f.range.start, f.range.end, name.clone()));
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(i: u64, mean: f32, std: f32, mad: f32, sc: f32) -> FrameMetrics {
+        FrameMetrics {
+            frame: i,
+            pts_s: i as f64 / 30.0,
+            mean,
+            std,
+            dark_frac: 0.0,
+            sat_frac: 0.0,
+            colour_spread: 40.0,
+            channel_std: std,
+            sharpness: 200.0,
+            diff_mad: mad,
+            exact_repeat: mad == 0.0,
+            hist_dist: 0.01,
+            struct_change: sc,
+        }
+    }
+
+    fn clean(n: u64) -> Vec<FrameMetrics> {
+        (0..n).map(|i| frame(i, 120.0, 20.0, 0.8, 0.02)).collect()
+    }
+
+    fn check(frames: &[FrameMetrics], expect: &[(u64, u64, Reason)]) {
+        let got: Vec<(u64, u64, Reason)> = VisionRulesConfig::default()
+            .build()
+            .detect(frames, None, 0, frames.len() as u64)
+            .into_iter()
+            .map(|f| (f.range.start, f.range.end, f.reason))
+            .collect();
+        assert_eq!(got, expect);
+    }
+
+    #[test]
+    fn clean_footage_keeps_everything() {
+        check(&clean(100), &[]);
+    }
+
+    #[test]
+    fn black_white_and_exposure() {
+        let mut f = clean(60);
+        for x in &mut f[0..12] {
+            x.mean = 6.0;
+            x.std = 1.0;
+            x.channel_std = 1.0;
+        }
+        for x in &mut f[30..33] {
+            x.mean = 250.0;
+            x.std = 0.5;
+            x.channel_std = 0.5;
+        }
+        for x in &mut f[40..50] {
+            x.mean = 211.0;
+        }
+        check(
+            &f,
+            &[
+                (0, 12, Reason::BlackFrames),
+                (30, 33, Reason::WhiteFrames),
+                (40, 50, Reason::OverExposure),
+            ],
+        );
+    }
+
+    #[test]
+    fn flicker_and_its_near_miss() {
+        let mut f = clean(80);
+        for (k, x) in f[20..40].iter_mut().enumerate() {
+            if k % 2 == 1 {
+                x.mean *= 1.45;
+            }
+        }
+        for (k, x) in f[50..70].iter_mut().enumerate() {
+            if k % 2 == 1 {
+                x.mean *= 1.06;
+            }
+        }
+        check(&f, &[(20, 40, Reason::ExposureFlicker)]);
+    }
+
+    #[test]
+    fn frozen_run_with_refinement_and_a_refresh() {
+        let mut f = clean(80);
+        let mads = [
+            0.06, 0.03, 0.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.7, 0.6, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0,
+        ];
+        for (k, m) in mads.iter().enumerate() {
+            f[30 + k].diff_mad = *m;
+            f[30 + k].exact_repeat = *m == 0.0;
+        }
+        check(&f, &[(29, 50, Reason::FrozenFrames)]);
+        // Seven frames at the noise floor are a pause, not a frozen camera.
+        let mut g = clean(40);
+        for x in &mut g[10..17] {
+            x.diff_mad = 0.0;
+            x.exact_repeat = true;
+        }
+        check(&g, &[]);
+    }
+
+    #[test]
+    fn periodic_duplicates_but_not_isolated_repeats() {
+        let mut f = clean(60);
+        for i in (42..60).step_by(3) {
+            f[i].diff_mad = 0.0;
+            f[i].exact_repeat = true;
+        }
+        f[10].diff_mad = 0.0;
+        f[10].exact_repeat = true;
+        check(&f, &[(40, 60, Reason::DuplicateFrames)]);
+    }
+
+    #[test]
+    fn jump_but_not_fast_pan() {
+        let mut f = clean(80);
+        f[30].struct_change = 0.94;
+        for x in &mut f[50..70] {
+            x.struct_change = 0.33;
+            x.diff_mad = 3.5;
+        }
+        check(&f, &[(30, 31, Reason::AbruptJump)]);
+    }
+
+    #[test]
+    fn blur_below_a_third_of_the_median() {
+        let mut f = clean(60);
+        for x in &mut f[20..30] {
+            x.sharpness = 40.0;
+        }
+        for x in &mut f[40..50] {
+            x.sharpness = 110.0;
+        }
+        check(&f, &[(20, 30, Reason::BlurredFrames)]);
+    }
+
+    #[test]
+    fn undecodable_tail() {
+        let f = clean(30);
+        let fail = DecodeFailure {
+            frame: 30,
+            message: "x".into(),
+        };
+        let got = VisionRulesConfig::default()
+            .build()
+            .detect(&f, Some(&fail), 0, 100);
+        assert_eq!(
+            got,
+            vec![Finding {
+                range: FrameRange {
+                    start: 30,
+                    end: 100
+                },
+                reason: Reason::Undecodable
+            }]
+        );
+    }
+
+    #[test]
+    fn config_defaults_and_unknown_fields() {
+        let c: VisionRulesConfig = toml::from_str("[frozen]\nmin_run = 10\n").unwrap();
+        assert_eq!(c.frozen.min_run, 10);
+        assert_eq!(c.black, BlackFrames::default());
+        assert!(toml::from_str::<VisionRulesConfig>("[frozen]\nmin_runs = 10\n").is_err());
+        assert!(toml::from_str::<VisionRulesConfig>("bogus = 1\n").is_err());
+    }
+}
