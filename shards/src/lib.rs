@@ -5,4 +5,13 @@
 //! seed, epoch and shard set whose memory does not grow with the number of windows), and the
 //! reader with exact resume.
 //!
-//! Status: built by the `wamdata shard` issue; this crate holds no code yet.
+//! Status: the epoch order is built ([`order`], with its per-shard bijections in [`feistel`]);
+//! the writer, index and reader are still to come (the `wamdata shard` issue).
+
+pub mod feistel;
+pub mod order;
+
+pub use order::{
+    EpochCheck, EpochOrder, OrderError, OrderIter, Position, RankSlice, RemainderPolicy, ShardSpec,
+    WindowRef, check_epoch, set_digest,
+};
