@@ -245,6 +245,7 @@ fn a_v30_file_is_split_into_episodes_by_the_index_range() {
             &g1_info(),
             &["observation.state"],
             r,
+            None,
         )
     };
     let middle = read(104..107).unwrap();
@@ -252,6 +253,19 @@ fn a_v30_file_is_split_into_episodes_by_the_index_range() {
     assert_eq!(middle.frame_index, vec![0, 1, 2]);
     assert_eq!(middle.fields["observation.state"].frame(0)[0], 4.0);
     assert_eq!(read(107..112).unwrap().len(), 5);
+    // with the row position: the same rows; a wrong position falls back to searching the file
+    for hint in [Some(4), Some(0), Some(11)] {
+        let f = read_episode_rows(
+            bytes.clone(),
+            "f",
+            &g1_info(),
+            &["observation.state"],
+            104..107,
+            hint,
+        )
+        .unwrap();
+        assert_eq!(f, middle, "{hint:?}");
+    }
     // the whole file as one episode fails: its timestamps restart
     let e =
         read_episode_frames(bytes.clone(), "f", &g1_info(), &["observation.state"]).unwrap_err();
@@ -270,6 +284,7 @@ fn a_v30_file_is_split_into_episodes_by_the_index_range() {
         &g1_info(),
         &["observation.state"],
         104..107,
+        None,
     )
     .unwrap_err();
     assert_eq!(e.reason, Reason::SchemaMismatch);

@@ -90,14 +90,33 @@ pub fn read_episode_frames(
 }
 
 /// Reads and checks the rows of one episode of a v3.0 multi-episode file: those whose global
-/// `index` is in `index_range` (they must be contiguous and all present).
+/// `index` is in `index_range` (they must be contiguous and all present). `first_row`, the
+/// episode's row position in the file when known (its `from` index minus the file's first),
+/// lets the reader decode only those rows; when the rows there do not carry the expected
+/// indices the whole file is searched instead.
 pub fn read_episode_rows(
     bytes: Bytes,
     file: &str,
     info: &LeRobotInfo,
     fields: &[&str],
     index_range: std::ops::Range<i64>,
+    first_row: Option<u64>,
 ) -> Result<EpisodeFrames, FrameError> {
+    if let Some(first) = first_row {
+        let hinted = table::catch_reader_panic(|| {
+            read_unguarded(
+                bytes.clone(),
+                file,
+                info,
+                fields,
+                Some(index_range.clone()),
+                Some(first),
+            )
+        });
+        if let Ok(Ok(frames)) = hinted {
+            return Ok(frames);
+        }
+    }
     read_guarded(bytes, file, info, fields, Some(index_range))
 }
 
@@ -108,16 +127,15 @@ fn read_guarded(
     fields: &[&str],
     range: Option<std::ops::Range<i64>>,
 ) -> Result<EpisodeFrames, FrameError> {
-    table::catch_reader_panic(|| read_unguarded(bytes, file, info, fields, range)).unwrap_or_else(
-        |what| {
+    table::catch_reader_panic(|| read_unguarded(bytes, file, info, fields, range, None))
+        .unwrap_or_else(|what| {
             Err(FrameError {
                 file: file.to_string(),
                 field: "<file>".into(),
                 reason: Reason::UnreadableTable,
                 message: format!("corrupt Parquet ({what})"),
             })
-        },
-    )
+        })
 }
 
 fn read_unguarded(
@@ -126,6 +144,7 @@ fn read_unguarded(
     info: &LeRobotInfo,
     fields: &[&str],
     range: Option<std::ops::Range<i64>>,
+    first_row: Option<u64>,
 ) -> Result<EpisodeFrames, FrameError> {
     let err = |field: &str, reason, message: String| FrameError {
         file: file.to_string(),
@@ -166,6 +185,17 @@ fn read_unguarded(
         roots.push(idx);
     }
     let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    let mut builder = builder;
+    if let (Some(r), Some(first)) = (&range, first_row) {
+        let len = u64::try_from(r.end - r.start).unwrap_or(0);
+        if first.saturating_add(len) <= rows as u64 {
+            use parquet::arrow::arrow_reader::{RowSelection, RowSelector};
+            builder = builder.with_row_selection(RowSelection::from(vec![
+                RowSelector::skip(first as usize),
+                RowSelector::select(len as usize),
+            ]));
+        }
+    }
     let reader = builder
         .with_projection(mask)
         .with_batch_size(64 * 1024)

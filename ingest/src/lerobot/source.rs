@@ -399,13 +399,29 @@ impl Source for LeRobotSource {
             .map_err(|e| h.reject(Reason::UnreadableTable, &data_path, "<file>", e.to_string()))?;
         let frames: EpisodeFrames = match spans {
             None => read_episode_frames(Bytes::from(bytes), &data_path, info, &fields),
-            Some(m) => read_episode_rows(
-                Bytes::from(bytes),
-                &data_path,
-                info,
-                &fields,
-                m.from_index..m.to_index,
-            ),
+            Some(m) => {
+                // the file's first global index: the smallest `from` of the episodes it holds
+                let file_first = match &d.episodes {
+                    EpisodeList::V3(eps) => eps
+                        .iter()
+                        .filter(|e| {
+                            (e.data_chunk_index, e.data_file_index)
+                                == (m.data_chunk_index, m.data_file_index)
+                        })
+                        .map(|e| e.from_index)
+                        .min(),
+                    EpisodeList::V2(_) => None,
+                };
+                let first_row = file_first.and_then(|f| u64::try_from(m.from_index - f).ok());
+                read_episode_rows(
+                    Bytes::from(bytes),
+                    &data_path,
+                    info,
+                    &fields,
+                    m.from_index..m.to_index,
+                    first_row,
+                )
+            }
         }
         .map_err(|e| frame_reject(h, e))?;
         if frames.is_empty() {
