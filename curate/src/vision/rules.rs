@@ -122,8 +122,9 @@ config! {
         min_alternations: usize = 4 }
 }
 config! {
-    /// `BlurredFrames`: sharpness far below the episode's median.
-    BlurredFrames { /// Fraction of the episode's median sharpness (reference: a third).
+    /// `BlurredFrames`: contrast-normalised sharpness (Laplacian variance / luma variance) far
+    /// below the episode's median.
+    BlurredFrames { /// Fraction of the episode's median (reference: a third).
         max_ratio: f32 = 1.0 / 3.0,
         /// Frames flatter than this luma std are ignored (and left out of the median).
         min_std: f32 = 4.0, /// Shortest run removed.
@@ -267,6 +268,14 @@ impl VisionRule for ExposureFlicker {
     }
 }
 
+impl BlurredFrames {
+    /// Contrast-normalised sharpness: Laplacian variance over luma variance, so that a dimmer or
+    /// brighter picture (gain g scales both by g²) is not taken for a blurred one.
+    fn normalised(f: &FrameMetrics) -> f32 {
+        f.sharpness / (f.std * f.std).max(1.0)
+    }
+}
+
 impl VisionRule for BlurredFrames {
     fn name(&self) -> &'static str {
         "BlurredFrames"
@@ -278,7 +287,7 @@ impl VisionRule for BlurredFrames {
         let mut s: Vec<f32> = frames
             .iter()
             .filter(|f| f.std >= self.min_std)
-            .map(|f| f.sharpness)
+            .map(Self::normalised)
             .collect();
         if s.is_empty() {
             return Vec::new();
@@ -286,7 +295,7 @@ impl VisionRule for BlurredFrames {
         s.sort_by(f32::total_cmp);
         let limit = s[s.len() / 2] * self.max_ratio;
         per_frame(frames, self.min_run, |f| {
-            f.std >= self.min_std && f.sharpness < limit
+            f.std >= self.min_std && Self::normalised(f) < limit
         })
     }
 }
@@ -503,15 +512,16 @@ impl VisionRules {
     }
 
     /// The picture rules in precedence order: a frame two rules claim gets the first's reason
-    /// (black frames are also solid and under-exposed; a frozen run also holds exact repeats).
+    /// (black frames are also solid and under-exposed, an under-exposed frame is nearly flat; a
+    /// frozen run also holds exact repeats).
     pub fn rules(&self) -> [&dyn VisionRule; 10] {
         let c = &self.cfg;
         [
             &c.black,
             &c.white,
-            &c.solid,
             &c.over_exposure,
             &c.under_exposure,
+            &c.solid,
             &c.frozen,
             &c.duplicates,
             &c.flicker,

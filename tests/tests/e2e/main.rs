@@ -2,6 +2,7 @@
 //! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
 
 mod cli;
+mod curate_vision;
 mod h5_python;
 mod ingest;
 mod lerobot_v30;

@@ -1,0 +1,304 @@
+//! The vision rules of `wamdata-curate` against the tiny sample's ground truth: every egocentric,
+//! RoboCOIN and InternData head video is decoded once, each episode's metric rows go through the
+//! default rules, and the findings are matched with the expected `vision.*` removals (same reason,
+//! both boundaries within one frame; for these sources the native grid is the target grid).
+//! Precision and recall per rule are printed and must be 1.0, and nothing may fire on the clean
+//! and near-miss episodes, except for the cases listed in [`CODEC_MASKED`] (documented there).
+//! AgiBot's head videos are decoded for `vision.undecodable` only (its 30 → 15 fps grid and idle
+//! spans are the signal level's business).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use wamdata_curate::vision::decode::{DecodeConfig, StreamMetrics, decode_metrics};
+use wamdata_curate::vision::rules::{Finding, VisionRulesConfig};
+use wamdata_manifests::Reason;
+use wamdata_manifests::curated::FrameRange;
+use wamdata_manifests::ground_truth::{GroundTruth, TruthEpisode, TruthOutcome};
+use wamdata_tests::tiny_sample;
+
+const SEED: u64 = 0;
+
+/// `(native id, reason)` of planted removals that the decoded pictures do not show as planted,
+/// measured on the sample's encodings (see the report of issue 6): scored and printed, not
+/// asserted. The test fails if one of them starts to pass (then remove it here).
+const CODEC_MASKED: &[(&str, Reason)] = &[
+    // SVT-AV1 (GOP 2, CRF 30) on the G1 ego_view: clean episodes decode with bit-exact repeats on
+    // most inter frames, and the planted repeats that land on key frames decode as ordinary
+    // frames, so "every 3rd frame repeats" is not in the decoded stream.
+    (
+        "Unitree_G1edu_place_bowl/episode_000002",
+        Reason::DuplicateFrames,
+    ),
+    // The same encoder's look-ahead re-encodes the last two frozen frames (158, 159) as if they
+    // moved (difference 1.4, like any key frame of the clip): the run ends 2 frames early.
+    (
+        "Unitree_G1edu_place_bowl/episode_000003",
+        Reason::FrozenFrames,
+    ),
+    // x264 refines a frozen picture over the next frames with differences (0.03–0.24 grey levels)
+    // as large as the slow head motion before the freeze: the run is seen from a few frames late.
+    ("part1/basic_pick_place/3", Reason::FrozenFrames),
+    ("part1/fold_towel/3", Reason::FrozenFrames),
+];
+
+struct Video {
+    path: PathBuf,
+    /// `(episode index in the truth, first frame in the file)`.
+    episodes: Vec<(usize, u64)>,
+}
+
+fn head_videos(root: &Path, truth: &GroundTruth) -> Vec<Video> {
+    let mut videos = Vec::new();
+    let mut intern: BTreeMap<String, Vec<(String, usize)>> = BTreeMap::new();
+    for (i, e) in truth.episodes.iter().enumerate() {
+        if e.outcome == TruthOutcome::Rejected {
+            continue;
+        }
+        let one = |path: PathBuf| Video {
+            path,
+            episodes: vec![(i, 0)],
+        };
+        match e.source.as_str() {
+            "egocentric" => videos.push(one(root
+                .join("egocentric")
+                .join(format!("{}.mp4", e.native_id)))),
+            "agibot" => videos.push(one(root
+                .join("agibot/observations")
+                .join(&e.native_id)
+                .join("videos/head_color.mp4"))),
+            "robocoin" => {
+                let (dataset, episode) = e.native_id.split_once('/').expect("dataset/episode");
+                let key = if dataset.starts_with("Cobot") {
+                    "cam_high"
+                } else {
+                    "ego_view"
+                };
+                videos.push(one(root.join(format!(
+                    "robocoin/{dataset}/videos/chunk-000/observation.images.{key}/{episode}.mp4"
+                ))));
+            }
+            "interndata" => {
+                let (dataset, _) = e.native_id.split_once('/').expect("dataset/episode");
+                intern
+                    .entry(dataset.to_string())
+                    .or_default()
+                    .push((e.native_id.clone(), i));
+            }
+            _ => {}
+        }
+    }
+    // InternData-A1 (LeRobot v3.0): three episodes per video file, concatenated in index order.
+    for (dataset, mut eps) in intern {
+        eps.sort();
+        for (file_index, chunk) in eps.chunks(3).enumerate() {
+            let mut offset = 0;
+            let mut episodes = Vec::new();
+            for (_, i) in chunk {
+                episodes.push((*i, offset));
+                offset += truth.episodes[*i].native_frames;
+            }
+            videos.push(Video {
+                path: root.join(format!(
+                    "interndata/{dataset}/videos/images.rgb.head/chunk-000/file-{file_index:03}.mp4"
+                )),
+                episodes,
+            });
+        }
+    }
+    videos
+}
+
+/// Truth removals the picture rules own (hands and language are other rules).
+fn expected(e: &TruthEpisode) -> Vec<(FrameRange, Reason)> {
+    e.removed
+        .iter()
+        .filter(|r| {
+            r.reason.code().starts_with("vision.")
+                && !matches!(r.reason, Reason::HandsOutOfView | Reason::InvalidLanguage)
+        })
+        .map(|r| (r.frames, r.reason))
+        .collect()
+}
+
+fn close(a: FrameRange, b: FrameRange) -> bool {
+    a.start.abs_diff(b.start) <= 1 && a.end.abs_diff(b.end) <= 1
+}
+
+#[derive(Default)]
+struct Score {
+    truth: usize,
+    found: usize,
+    matched_truth: usize,
+    matched_found: usize,
+}
+
+#[test]
+fn vision_rules_match_the_ground_truth() {
+    let root = tiny_sample(SEED);
+    let truth = GroundTruth::from_json(
+        &std::fs::read(root.join("ground_truth.json")).unwrap(),
+        "ground_truth.json",
+    )
+    .unwrap();
+    let rules = VisionRulesConfig::default().build();
+    let mut per_episode: BTreeMap<usize, Vec<Finding>> = BTreeMap::new();
+    // Two videos at a time (one decoder thread each).
+    let videos = head_videos(&root, &truth);
+    let decoded: Vec<StreamMetrics> = std::thread::scope(|scope| {
+        let halves: Vec<_> = videos
+            .chunks(videos.len().div_ceil(2).max(1))
+            .map(|part| {
+                scope.spawn(move || {
+                    part.iter()
+                        .map(|v| {
+                            decode_metrics(&v.path, &DecodeConfig::default())
+                                .unwrap_or_else(|e| panic!("{e}"))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        halves
+            .into_iter()
+            .flat_map(|h| h.join().expect("decoding thread"))
+            .collect()
+    });
+    for (v, m) in videos.iter().zip(&decoded) {
+        let total: u64 = v
+            .episodes
+            .iter()
+            .map(|(i, _)| truth.episodes[*i].native_frames)
+            .sum();
+        if m.failure.is_none() {
+            assert_eq!(
+                m.frames.len() as u64,
+                total,
+                "{}: decoded frames vs the truth",
+                v.path.display()
+            );
+        }
+        for (i, offset) in &v.episodes {
+            let e = &truth.episodes[*i];
+            let lo = (*offset as usize).min(m.frames.len());
+            let hi = ((offset + e.native_frames) as usize).min(m.frames.len());
+            per_episode.insert(
+                *i,
+                rules.detect(
+                    &m.frames[lo..hi],
+                    m.failure.as_ref(),
+                    *offset,
+                    e.native_frames,
+                ),
+            );
+        }
+    }
+
+    let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
+    let mut failures = Vec::new();
+    let mut masked_seen = Vec::new();
+    let mut lines = Vec::new();
+    for (i, found) in &per_episode {
+        let e = &truth.episodes[*i];
+        if e.source == "agibot" {
+            // Only the undecodable drop is scored here.
+            let want = e.reason == Some(Reason::Undecodable);
+            let got = found.iter().any(|f| f.reason == Reason::Undecodable);
+            let s = scores.entry(Reason::Undecodable.code()).or_default();
+            s.truth += want as usize;
+            s.found += got as usize;
+            s.matched_truth += (want && got) as usize;
+            s.matched_found += (want && got) as usize;
+            if want != got {
+                failures.push(format!(
+                    "{}: undecodable expected {want}, found {got}",
+                    e.native_id
+                ));
+            }
+            lines.push(format!(
+                "  {:<44} {:?}",
+                e.native_id,
+                found
+                    .iter()
+                    .filter(|f| f.reason == Reason::Undecodable)
+                    .map(|f| f.range)
+                    .collect::<Vec<_>>()
+            ));
+            continue;
+        }
+        let want = expected(e);
+        lines.push(format!(
+            "  {:<44} truth {:?}\n  {:<44} found {:?}",
+            e.native_id,
+            want.iter()
+                .map(|(r, why)| (r.start, r.end, why.code()))
+                .collect::<Vec<_>>(),
+            "",
+            found
+                .iter()
+                .map(|f| (f.range.start, f.range.end, f.reason.code()))
+                .collect::<Vec<_>>()
+        ));
+        let masked = |reason: Reason| CODEC_MASKED.contains(&(e.native_id.as_str(), reason));
+        let mut ok_reasons: BTreeMap<Reason, bool> = BTreeMap::new();
+        for (r, why) in &want {
+            let hit = found.iter().any(|f| f.reason == *why && close(f.range, *r));
+            let s = scores.entry(why.code()).or_default();
+            s.truth += 1;
+            s.matched_truth += hit as usize;
+            *ok_reasons.entry(*why).or_insert(true) &= hit;
+        }
+        for f in found {
+            let hit = want
+                .iter()
+                .any(|(r, why)| f.reason == *why && close(f.range, *r));
+            let s = scores.entry(f.reason.code()).or_default();
+            s.found += 1;
+            s.matched_found += hit as usize;
+            *ok_reasons.entry(f.reason).or_insert(true) &= hit;
+        }
+        for (reason, ok) in ok_reasons {
+            match (ok, masked(reason)) {
+                (false, false) => failures.push(format!(
+                    "{}: {} does not match the truth",
+                    e.native_id,
+                    reason.code()
+                )),
+                (true, true) => failures.push(format!(
+                    "{}: {} now matches; remove it from CODEC_MASKED",
+                    e.native_id,
+                    reason.code()
+                )),
+                (false, true) => masked_seen.push(format!("{} {}", e.native_id, reason.code())),
+                (true, false) => {}
+            }
+        }
+    }
+    println!(
+        "per episode (native frames, [start, end)):\n{}",
+        lines.join("\n")
+    );
+    println!(
+        "\n{:<28} {:>5} {:>5} {:>9} {:>6}",
+        "rule", "truth", "found", "precision", "recall"
+    );
+    for (code, s) in &scores {
+        let p = if s.found == 0 {
+            1.0
+        } else {
+            s.matched_found as f64 / s.found as f64
+        };
+        let r = if s.truth == 0 {
+            1.0
+        } else {
+            s.matched_truth as f64 / s.truth as f64
+        };
+        println!("{code:<28} {:>5} {:>5} {p:>9.3} {r:>6.3}", s.truth, s.found);
+    }
+    println!("\ncodec-masked cases (not asserted): {masked_seen:#?}");
+    assert!(
+        failures.is_empty(),
+        "vision rules vs ground truth:\n{}",
+        failures.join("\n")
+    );
+}
