@@ -29,6 +29,7 @@ pub mod episode;
 pub mod ground_truth;
 pub mod id;
 pub mod index_map;
+pub mod metrics;
 pub mod plan;
 pub mod progress;
 pub mod reason;

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use wamdata_manifests::metrics::CameraMetrics;
 use wamdata_media::MediaErrorKind;
 use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
 
@@ -45,6 +46,35 @@ pub struct StreamMetrics {
     pub frames: Vec<FrameMetrics>,
     /// Set when decoding failed part-way (the rows before it are kept).
     pub failure: Option<DecodeFailure>,
+}
+
+impl StreamMetrics {
+    /// The stored form (`wamdata_manifests::metrics`), for re-running the rules without decoding.
+    pub fn to_table(&self, camera: &str) -> CameraMetrics {
+        CameraMetrics {
+            video: self.path.display().to_string(),
+            camera: camera.to_string(),
+            stream_size: (self.width, self.height),
+            plane_size: self.plane,
+            failure: self.failure.as_ref().map(|f| (f.frame, f.message.clone())),
+            frames: self.frames.clone(),
+        }
+    }
+
+    /// Back from the stored form.
+    pub fn from_table(t: &CameraMetrics) -> StreamMetrics {
+        StreamMetrics {
+            path: PathBuf::from(&t.video),
+            width: t.stream_size.0,
+            height: t.stream_size.1,
+            plane: t.plane_size,
+            frames: t.frames.clone(),
+            failure: t.failure.as_ref().map(|(frame, message)| DecodeFailure {
+                frame: *frame,
+                message: message.clone(),
+            }),
+        }
+    }
 }
 
 /// A stream that cannot be opened at all.
@@ -109,4 +139,78 @@ pub fn decode_metrics(path: &Path, cfg: &DecodeConfig) -> Result<StreamMetrics, 
         frames,
         failure,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::rules::VisionRulesConfig;
+    use wamdata_manifests::Reason;
+    use wamdata_manifests::metrics::{read_metrics, write_metrics};
+    use wamdata_media::video::{EncodeConfig, VideoCodec, VideoWriter};
+
+    /// A textured 64×48 clip that drifts right one pixel per frame, black on frames 10..16.
+    fn clip(path: &Path) {
+        let mut w = VideoWriter::create(path, &EncodeConfig::new(VideoCodec::H264, 64, 48, 30))
+            .expect("encoder");
+        for i in 0..40usize {
+            let mut rgb = Vec::with_capacity(64 * 48 * 3);
+            for r in 0..48usize {
+                for c in 0..64usize {
+                    let v = if (10..16).contains(&i) {
+                        5
+                    } else {
+                        (((c + i) / 4 + r / 4) % 2 * 120 + 60) as u8
+                    };
+                    rgb.extend_from_slice(&[v, v, v]);
+                }
+            }
+            w.push_rgb(&rgb).expect("frame");
+        }
+        w.finish().expect("finish");
+    }
+
+    #[test]
+    fn decodes_finds_black_frames_and_round_trips_the_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("clip.mp4");
+        clip(&path);
+        let m = decode_metrics(&path, &DecodeConfig::default()).unwrap();
+        assert_eq!((m.width, m.height, m.plane), (64, 48, (64, 48)));
+        assert_eq!(m.frames.len(), 40);
+        assert!(m.failure.is_none());
+        let rules = VisionRulesConfig::default().build();
+        let found = rules.detect(&m.frames, None, 0, 40);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].reason, Reason::BlackFrames);
+        assert_eq!((found[0].range.start, found[0].range.end), (10, 16));
+        // Stored and read back, the rules see the same rows.
+        let bytes = write_metrics(&m.to_table("head"), "m.parquet").unwrap();
+        let back = StreamMetrics::from_table(
+            &read_metrics(bytes::Bytes::from(bytes), "m.parquet").unwrap(),
+        );
+        assert_eq!(rules.detect(&back.frames, None, 0, 40), found);
+    }
+
+    #[test]
+    fn corrupt_and_missing_files_never_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("clip.mp4");
+        clip(&path);
+        let mut bytes = std::fs::read(&path).unwrap();
+        // Zero the second half of the file (sample data and, for this muxer, the index).
+        let n = bytes.len();
+        for b in &mut bytes[n / 3..] {
+            *b = 0;
+        }
+        let bad = dir.path().join("bad.mp4");
+        std::fs::write(&bad, &bytes).unwrap();
+        match decode_metrics(&bad, &DecodeConfig::default()) {
+            Ok(m) => assert!(m.failure.is_some() || m.frames.len() < 40),
+            Err(e) => assert!(e.to_string().contains("bad.mp4"), "{e}"),
+        }
+        let e =
+            decode_metrics(&dir.path().join("missing.mp4"), &DecodeConfig::default()).unwrap_err();
+        assert!(e.to_string().contains("missing.mp4"), "{e}");
+    }
 }

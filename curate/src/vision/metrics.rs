@@ -22,40 +22,7 @@ pub const SATURATED_LEVEL: u8 = 235;
 /// Bins of the luma histogram behind `hist_dist`.
 pub const HIST_BINS: usize = 32;
 
-/// The metrics of one decoded frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameMetrics {
-    /// 0-based index of the frame in its stream (decode output order).
-    pub frame: u64,
-    /// Presentation time in seconds.
-    pub pts_s: f64,
-    /// Mean luma (BT.601, 0–255).
-    pub mean: f32,
-    /// Standard deviation of luma.
-    pub std: f32,
-    /// Fraction of pixels with luma below [`DARK_LEVEL`].
-    pub dark_frac: f32,
-    /// Fraction of pixels with luma above [`SATURATED_LEVEL`].
-    pub sat_frac: f32,
-    /// Colour spread: mean over pixels of `max(r, g, b) − min(r, g, b)` plus the standard
-    /// deviation of that chroma measure (0 for grey, low for one solid colour).
-    pub colour_spread: f32,
-    /// Standard deviation of each channel, largest of the three (a solid colour has all low).
-    pub channel_std: f32,
-    /// Sharpness: variance of the 4-neighbour Laplacian of luma.
-    pub sharpness: f32,
-    /// Mean absolute luma difference to the previous frame (`NaN` for none).
-    pub diff_mad: f32,
-    /// The plane is byte-identical to the previous frame's.
-    pub exact_repeat: bool,
-    /// Total-variation distance (0–1) between the luma histograms of this and the previous
-    /// frame (`NaN` for none).
-    pub hist_dist: f32,
-    /// Structural change to the previous frame: `1 − NCC` of the mean-removed luma planes
-    /// (invariant to exposure gain and offset; 0 unchanged, ≈ 1 unrelated). `NaN` when there is
-    /// no previous frame or either plane is flat (std < 2).
-    pub struct_change: f32,
-}
+pub use wamdata_manifests::metrics::FrameMetrics;
 
 /// The plane size for a `width × height` stream: fits inside [`MAX_METRIC_SIZE`] keeping the
 /// aspect ratio, never larger than the stream, even sides of at least 8.

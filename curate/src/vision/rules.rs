@@ -397,7 +397,7 @@ impl VisionRule for AbruptJump {
             .collect();
         let mut flags = vec![false; n];
         for i in 1..n {
-            if !(sc[i] >= self.min_change) {
+            if sc[i].is_nan() || sc[i] < self.min_change {
                 continue;
             }
             let lo = i.saturating_sub(self.window).max(1);
