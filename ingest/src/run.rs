@@ -164,6 +164,8 @@ pub struct IngestSummary {
     pub rejects: u64,
     /// Target frames farther than half a native period from any native sample.
     pub uncovered_frames: u64,
+    /// Per source (its sub-datasets summed; `sub_dataset` is empty), sorted.
+    pub sources: Vec<SubDatasetSummary>,
     /// Per source and sub-dataset, sorted.
     pub sub_datasets: Vec<SubDatasetSummary>,
     /// Rejects per reason code.
@@ -210,7 +212,24 @@ impl IngestRun {
             *by_reason.entry(r.reason.code().to_string()).or_insert(0) += 1;
         }
         let sub_datasets: Vec<SubDatasetSummary> = subs.into_values().collect();
+        let mut sources: Vec<SubDatasetSummary> = Vec::new();
+        for d in &sub_datasets {
+            match sources.last_mut() {
+                Some(s) if s.source == d.source => {
+                    s.episodes += d.episodes;
+                    s.native_frames += d.native_frames;
+                    s.frames += d.frames;
+                    s.hours += d.hours;
+                    s.rejects += d.rejects;
+                }
+                _ => sources.push(SubDatasetSummary {
+                    sub_dataset: String::new(),
+                    ..d.clone()
+                }),
+            }
+        }
         IngestSummary {
+            sources,
             episodes: self.episodes.len() as u64,
             frames: sub_datasets.iter().map(|s| s.frames).sum(),
             hours: sub_datasets.iter().map(|s| s.hours).sum(),

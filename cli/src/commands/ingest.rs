@@ -167,20 +167,30 @@ fn remove_stale_signals(out: &Location, outputs: &[OutputFile]) -> anyhow::Resul
 
 fn render(s: &IngestSummary, out: &str) -> String {
     let h = |x: f64| format!("{x:.3}");
-    let mut rows: Vec<Vec<String>> = s
-        .sub_datasets
-        .iter()
-        .map(|r| {
-            vec![
-                r.source.clone(),
-                r.sub_dataset.clone(),
-                thousands(r.episodes),
-                thousands(r.frames),
-                h(r.hours),
-                thousands(r.rejects),
-            ]
-        })
-        .collect();
+    let row = |r: &wamdata_ingest::run::SubDatasetSummary, sub: String| {
+        vec![
+            r.source.clone(),
+            sub,
+            thousands(r.episodes),
+            thousands(r.frames),
+            h(r.hours),
+            thousands(r.rejects),
+        ]
+    };
+    let mut rows: Vec<Vec<String>> = Vec::new();
+    for src in &s.sources {
+        let subs: Vec<_> = s
+            .sub_datasets
+            .iter()
+            .filter(|d| d.source == src.source)
+            .collect();
+        for d in &subs {
+            rows.push(row(d, d.sub_dataset.clone()));
+        }
+        if subs.len() > 1 {
+            rows.push(row(src, "(all)".into()));
+        }
+    }
     rows.push(vec![
         "total".into(),
         String::new(),
