@@ -15,9 +15,7 @@ use wamdata_tests::{run_python, tiny_sample, tree_digest, wamdata, wamdata_ok, w
 
 const SEED: u64 = 0;
 
-/// The shared tiny sample, made once per test process: concurrent first calls of
-/// `tiny_sample` race (the loser's `sample-data` removes the winner's finished directory before
-/// renaming its own), which a reader in between sees as missing episodes.
+/// The shared tiny sample, asked for once per test process (the tests of this module share it).
 fn sample() -> PathBuf {
     static SAMPLE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     SAMPLE.get_or_init(|| tiny_sample(SEED)).clone()
