@@ -141,6 +141,102 @@ pub fn decode_metrics(path: &Path, cfg: &DecodeConfig) -> Result<StreamMetrics, 
     })
 }
 
+/// The metrics of a JPEG image sequence (DROID RLDS stores one JPEG per step), frames at
+/// `fps`. Each image is scaled to the metric plane with a box filter; an image that does not
+/// decode, or whose size differs from the first, ends the rows with a [`DecodeFailure`] at its
+/// position.
+pub fn jpeg_metrics<'a>(
+    images: impl IntoIterator<Item = &'a [u8]>,
+    fps: f64,
+    name: &Path,
+) -> StreamMetrics {
+    let mut out = StreamMetrics {
+        path: name.to_path_buf(),
+        width: 0,
+        height: 0,
+        plane: (0, 0),
+        frames: Vec::new(),
+        failure: None,
+    };
+    let mut computer: Option<MetricsComputer> = None;
+    let mut plane = Vec::new();
+    for (i, jpeg) in images.into_iter().enumerate() {
+        let (w, h, rgb) = match wamdata_media::jpeg::decode_jpeg(jpeg) {
+            Ok(x) => x,
+            Err(e) => {
+                out.failure = Some(DecodeFailure {
+                    frame: i as u64,
+                    message: e.to_string(),
+                });
+                break;
+            }
+        };
+        if i == 0 {
+            out.width = w;
+            out.height = h;
+            out.plane = metric_size(w, h);
+        } else if (w, h) != (out.width, out.height) {
+            out.failure = Some(DecodeFailure {
+                frame: i as u64,
+                message: format!(
+                    "image {i} is {w}x{h}, the first was {}x{}",
+                    out.width, out.height
+                ),
+            });
+            break;
+        }
+        let (pw, ph) = out.plane;
+        box_resize(
+            &rgb,
+            w as usize,
+            h as usize,
+            &mut plane,
+            pw as usize,
+            ph as usize,
+        );
+        let c = computer.get_or_insert_with(|| MetricsComputer::new(pw, ph));
+        out.frames
+            .push(c.push_rgb(i as u64, i as f64 / fps, &plane));
+    }
+    out
+}
+
+/// Area-averaging resize of packed RGB24 (each output pixel averages the input pixels whose
+/// centres fall in its footprint; at least one).
+fn box_resize(src: &[u8], sw: usize, sh: usize, dst: &mut Vec<u8>, dw: usize, dh: usize) {
+    dst.clear();
+    dst.resize(dw * dh * 3, 0);
+    if (sw, sh) == (dw, dh) {
+        dst.copy_from_slice(&src[..dw * dh * 3]);
+        return;
+    }
+    let span = |o: usize, d: usize, s: usize| {
+        let a = o * s / d;
+        let b = ((o + 1) * s / d).max(a + 1).min(s);
+        (a, b)
+    };
+    for oy in 0..dh {
+        let (y0, y1) = span(oy, dh, sh);
+        for ox in 0..dw {
+            let (x0, x1) = span(ox, dw, sw);
+            let mut acc = [0u32; 3];
+            for y in y0..y1 {
+                let row = &src[(y * sw + x0) * 3..(y * sw + x1) * 3];
+                for px in row.chunks_exact(3) {
+                    acc[0] += px[0] as u32;
+                    acc[1] += px[1] as u32;
+                    acc[2] += px[2] as u32;
+                }
+            }
+            let n = ((y1 - y0) * (x1 - x0)) as u32;
+            let o = (oy * dw + ox) * 3;
+            for k in 0..3 {
+                dst[o + k] = ((acc[k] + n / 2) / n) as u8;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

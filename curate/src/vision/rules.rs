@@ -587,6 +587,33 @@ impl VisionRules {
     }
 }
 
+/// Carries episode-local native findings onto the target-fps grid: a target frame is removed
+/// when the native frame it takes (`source_index` of [`wamdata_manifests::resample::resample`])
+/// is. Runs of equal reason are merged; the result is sorted and disjoint.
+pub fn to_target_grid(findings: &[Finding], source_index: &[usize]) -> Vec<Finding> {
+    let mut out: Vec<Finding> = Vec::new();
+    for (k, &j) in source_index.iter().enumerate() {
+        let Some(f) = findings
+            .iter()
+            .find(|f| (f.range.start..f.range.end).contains(&(j as u64)))
+        else {
+            continue;
+        };
+        let k = k as u64;
+        match out.last_mut() {
+            Some(last) if last.reason == f.reason && last.range.end == k => last.range.end += 1,
+            _ => out.push(Finding {
+                range: FrameRange {
+                    start: k,
+                    end: k + 1,
+                },
+                reason: f.reason,
+            }),
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -746,6 +773,23 @@ mod tests {
                 reason: Reason::Undecodable
             }]
         );
+    }
+
+    #[test]
+    fn native_findings_on_the_target_grid() {
+        // 15 → 10 fps: target k takes native round(1.5 k) (ties to the earlier sample).
+        let native: Vec<f64> = (0..450).map(|i| i as f64 / 15.0).collect();
+        let grid = wamdata_manifests::resample::resample(&native, 10.0, 1.0 / 30.0).unwrap();
+        let f = [Finding {
+            range: FrameRange {
+                start: 210,
+                end: 240,
+            },
+            reason: Reason::BlurredFrames,
+        }];
+        let t = to_target_grid(&f, &grid.source_index);
+        assert_eq!(t.len(), 1);
+        assert_eq!((t[0].range.start, t[0].range.end), (140, 160));
     }
 
     #[test]

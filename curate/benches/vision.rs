@@ -1,0 +1,130 @@
+//! Decode-only vs decode + all vision metrics, frames/s on one core, per video set; and our
+//! decode-only against `ffmpeg -threads 1 -i FILE -f null -` on the same files.
+//!
+//! `cargo bench -p wamdata-curate --bench vision [-- SAMPLE_DIR]`: the sets are the head videos
+//! under SAMPLE_DIR (default `$WAMDATA_BENCH_SAMPLE`, else /tmp/vis-sample; written by
+//! `wamdata sample-data --scale medium`) and the real AV1 fixture
+//! `../shared/fixtures/lerobot_v21_g1/videos`. Goal: decode + metrics ≥ 0.90 × decode only.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use wamdata_curate::vision::decode::{DecodeConfig, decode_metrics};
+use wamdata_curate::vision::metrics::metric_size;
+use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
+
+fn mp4s(dir: &Path, out: &mut Vec<PathBuf>, keep: &dyn Fn(&Path) -> bool) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut entries: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            mp4s(&p, out, keep);
+        } else if p.extension().is_some_and(|e| e == "mp4") && keep(&p) {
+            out.push(p);
+        }
+    }
+}
+
+/// Frames decoded with the metric settings (RGB24 at the metric plane, strict), no metrics.
+fn decode_only(path: &Path) -> u64 {
+    let info = VideoReader::open(path, &DecodeOptions::default()).map(|r| r.info().clone());
+    let Ok(info) = info else { return 0 };
+    let opts = DecodeOptions {
+        threads: 1,
+        format: PixelFormat::Rgb24,
+        size: Some(metric_size(info.width, info.height)),
+        strict: true,
+    };
+    let Ok(mut r) = VideoReader::open(path, &opts) else {
+        return 0;
+    };
+    let mut buf = Vec::new();
+    let mut n = 0;
+    while let Ok(Some(_)) = r.read_into(&mut buf) {
+        n += 1;
+    }
+    n
+}
+
+fn ffmpeg_null(path: &Path) -> Option<f64> {
+    let t = Instant::now();
+    let ok = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-threads", "1", "-i"])
+        .arg(path)
+        .args(["-f", "null", "-"])
+        .status()
+        .ok()?
+        .success();
+    ok.then(|| t.elapsed().as_secs_f64())
+}
+
+fn bench(name: &str, files: &[PathBuf]) {
+    if files.is_empty() {
+        println!("{name}: no videos found, skipped");
+        return;
+    }
+    // Warm the page cache and the decoders once.
+    for f in files {
+        decode_only(f);
+    }
+    let reps = 3;
+    let (mut best_dec, mut best_met, mut frames) = (f64::MAX, f64::MAX, 0u64);
+    for _ in 0..reps {
+        let t = Instant::now();
+        frames = files.iter().map(|f| decode_only(f)).sum();
+        best_dec = best_dec.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let m: u64 = files
+            .iter()
+            .map(|f| {
+                decode_metrics(f, &DecodeConfig::default()).map_or(0, |m| m.frames.len() as u64)
+            })
+            .sum();
+        best_met = best_met.min(t.elapsed().as_secs_f64());
+        assert_eq!(m, frames, "both passes decode the same frames");
+    }
+    let ff: Option<f64> = files.iter().map(|f| ffmpeg_null(f)).sum();
+    let fps = |s: f64| frames as f64 / s;
+    println!(
+        "{name}: {} videos, {frames} frames; decode only {:.0} frames/s, decode + metrics {:.0} frames/s, ratio {:.3}",
+        files.len(),
+        fps(best_dec),
+        fps(best_met),
+        best_dec / best_met
+    );
+    if let Some(ff) = ff {
+        println!(
+            "{name}: ffmpeg -threads 1 -f null {:.0} frames/s (process start included); our decode-only / ffmpeg {:.3}",
+            fps(ff),
+            fps(best_dec) / fps(ff)
+        );
+    }
+}
+
+fn main() {
+    let sample = std::env::args()
+        .skip(1)
+        .find(|a| !a.starts_with('-'))
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("WAMDATA_BENCH_SAMPLE").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("/tmp/vis-sample"));
+    let head = |p: &Path| {
+        let s = p.to_string_lossy();
+        s.contains("/egocentric/")
+            || s.contains("head_color")
+            || s.contains("cam_high")
+            || s.contains("ego_view")
+            || s.contains("images.rgb.head")
+    };
+    let mut files = Vec::new();
+    mp4s(&sample, &mut files, &head);
+    bench(&format!("sample {}", sample.display()), &files);
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/lerobot_v21_g1/videos");
+    let mut av1 = Vec::new();
+    mp4s(&fixture, &mut av1, &|_| true);
+    bench("lerobot_v21_g1 (AV1 640x480)", &av1);
+}
