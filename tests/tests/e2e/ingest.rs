@@ -522,7 +522,23 @@ cameras = {{ head = "observation.images.cam_high" }}
     expect("327/685000", Reason::MissingField, "state/end/orientation");
     assert!(got.reject("327/685000").file.ends_with("proprio_stats.h5"));
     // the rest of the batch went on: every listed episode is in one table
-    assert_eq!(got.episodes.len() + got.rejects.len(), 7 * 3 + 8);
+    let listed = |p: &Path| std::fs::read_to_string(p).unwrap().lines().count();
+    let n_cobot = listed(&cobot.join("meta/episodes.jsonl"));
+    let n_agibot: usize = ["327", "351"]
+        .iter()
+        .map(|t| {
+            let v: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(sample.join(format!("agibot/task_info/task_{t}.json")))
+                    .unwrap(),
+            )
+            .unwrap();
+            v.as_array().unwrap().len()
+        })
+        .sum();
+    assert_eq!(
+        got.episodes.len() + got.rejects.len(),
+        3 * n_cobot + n_agibot
+    );
     assert!(got.episode("plain/episode_000000").num_frames > 0);
     assert!(got.episode("327/685002").num_frames > 0);
 
