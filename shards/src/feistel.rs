@@ -1,17 +1,22 @@
-//! Seeded bijections on `[0, n)` that hold no table: a four-round Feistel network on the smallest
-//! power of two that covers `n`, restricted to `[0, n)` by cycle-walking.
+//! Seeded bijections on `[0, n)` that hold no table: a four-round alternating Feistel network on
+//! `Z_b × Z_{2^h}` with `2^h·b` the smallest such product covering `n` (`h` about half the bit
+//! width of `n`), restricted to `[0, n)` by cycle-walking.
 //!
 //! The epoch order uses one per shard to visit the shard's windows in a seeded order: the i-th
-//! window read from a shard is `Feistel::new(n, key).apply(i)`, computed in O(1) expected time
-//! (the cycle walk takes fewer than two network passes on average, since the covering power of
-//! two is less than `2n`) and with 48 bytes of state, whatever `n` is.
+//! window read from a shard is `Feistel::new(n, key).apply(i)`, computed in O(1) time and with
+//! 48 bytes of state, whatever `n` is.
 //!
-//! The round function is a keyed multiply–xorshift mix of the right half (no external RNG); the
-//! halves are unbalanced when the bit width is odd, which keeps the covering domain below `2n`.
-//! This is a shuffle for statistical quality, not a cipher.
+//! `x = l·2^h + r` is split into `l ∈ Z_b` and `r ∈ Z_{2^h}`; rounds alternate
+//! `l ← (l + F(r)) mod b` and `r ← r ⊕ G(l)`, each a bijection, so the network permutes
+//! `[0, 2^h·b)`. Because `2^h·b − n < 2^h ≈ √n`, a cycle-walk step (re-applying the network while
+//! the image is `≥ n`) is needed for fewer than one input in `√n`: unlike a network on the covering
+//! power of two (up to 2× the domain, a mispredicted branch on a third of the inputs) this costs
+//! almost nothing, and it needs no division. The round functions are a keyed
+//! multiply–xorshift–multiply mix (no external RNG), reduced to the half's range by a
+//! multiply-high. This is a shuffle for statistical quality, not a cipher.
 
-/// Rounds of the network. Four rounds of a good mix make a pseudo-random permutation
-/// (Luby–Rackoff); fewer leave visible structure between nearby inputs.
+/// Rounds of the network: two of each kind. Four rounds of a good mix make a pseudo-random
+/// permutation (Luby–Rackoff); fewer leave visible structure between nearby inputs.
 const ROUNDS: usize = 4;
 
 /// The splitmix64 finaliser: a bijective 64-bit mix whose every output bit depends on every input
@@ -34,10 +39,10 @@ pub(crate) fn mix2(a: u64, b: u64) -> u64 {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Feistel {
     n: u64,
-    /// Width in bits of the high part entering round 0.
-    hi_bits: u32,
-    /// Width in bits of the low part entering round 0.
-    lo_bits: u32,
+    /// Bits of the low half `r`.
+    h: u32,
+    /// Range of the high half `l`: `b = ⌈n / 2^h⌉`.
+    b: u64,
     keys: [u64; ROUNDS],
 }
 
@@ -51,15 +56,15 @@ impl Feistel {
         } else {
             64 - (n - 1).leading_zeros()
         };
-        let hi_bits = bits / 2;
+        let h = bits / 2;
         let mut keys = [0u64; ROUNDS];
         for (r, k) in keys.iter_mut().enumerate() {
             *k = mix2(key, r as u64);
         }
         Self {
             n,
-            hi_bits,
-            lo_bits: bits - hi_bits,
+            h,
+            b: n.div_ceil(1 << h).max(1),
             keys,
         }
     }
@@ -89,31 +94,28 @@ impl Feistel {
         }
     }
 
-    /// One pass of the network over the covering power of two: a bijection on
-    /// `[0, 2^(hi_bits + lo_bits))`.
+    /// One pass of the network: a bijection on `[0, 2^h·b)`.
     #[inline]
-    fn network(&self, mut x: u64) -> u64 {
-        let (mut h, mut l) = (self.hi_bits, self.lo_bits);
-        for &k in &self.keys {
-            let hi = x >> l;
-            let lo = x & ((1u64 << l) - 1);
-            let f = round(lo, k, h);
-            x = (lo << h) | (hi ^ f);
-            std::mem::swap(&mut h, &mut l);
+    fn network(&self, x: u64) -> u64 {
+        let (h, b) = (self.h, self.b);
+        let (mut l, mut r) = (x >> h, x & ((1u64 << h) - 1));
+        for k in self.keys.chunks_exact(2) {
+            // l ← (l + F(r)) mod b, with F(r) reduced into [0, b) by a multiply-high.
+            let f = ((u128::from(mix_round(r, k[0])) * u128::from(b)) >> 64) as u64;
+            let s = l + f;
+            l = if s >= b { s - b } else { s };
+            // r ← r ⊕ G(l), G(l) the top h bits of the mix (0 when h = 0).
+            r ^= ((u128::from(mix_round(l, k[1])) << h) >> 64) as u64;
         }
-        x
+        (l << h) | r
     }
 }
 
-/// The round function: the top `width` bits of a keyed multiply–xorshift–multiply mix of `lo`.
-#[inline]
-fn round(lo: u64, key: u64, width: u32) -> u64 {
-    if width == 0 {
-        return 0;
-    }
-    let z = (lo ^ key).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    let z = (z ^ (z >> 32)).wrapping_mul(0xd6e8_feb8_6659_fd93);
-    z >> (64 - width)
+/// The round mix: keyed multiply–xorshift–multiply; its high bits are the well-mixed ones.
+#[inline(always)]
+fn mix_round(x: u64, key: u64) -> u64 {
+    let z = (x ^ key).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    (z ^ (z >> 32)).wrapping_mul(0xd6e8_feb8_6659_fd93)
 }
 
 #[cfg(test)]

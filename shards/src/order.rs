@@ -30,11 +30,12 @@
 //! # Seeking and resuming
 //!
 //! The state at any global index `k` is computed from the closed form of level 1, the same for
-//! level 2 in each source, and a binary search over each lane's shard prefix sums: O(S² + S·16²
-//! + S·16·log shards) — about 40 µs for 40 sources and 100,000 shards. Sequential iteration
-//! advances two small heaps per window instead. A [`Position`] (seed, epoch, global index, set
-//! digest) is the whole resume record; [`EpochOrder::resume`] refuses a position of another
-//! seed, epoch or set, and yields exactly the remaining sequence.
+//! level 2 in each source, and a binary search over each lane's shard prefix sums: O(S² + 16²·S +
+//! 16·S·log shards) for `S` sources, never O(windows) — tens of microseconds for 40 sources and
+//! 100,000 shards. Sequential iteration advances two small winner trees per window instead (one
+//! over sources, one over the source's lanes) and one Feistel evaluation. A [`Position`] (seed,
+//! epoch, global index, set digest) is the whole resume record; [`EpochOrder::resume`] refuses a
+//! position of another seed, epoch or set, and yields exactly the remaining sequence.
 //!
 //! # Ranks
 //!
@@ -674,50 +675,44 @@ impl EpochOrder {
     }
 }
 
-/// A tiny binary min-heap of packed `key << 16 | index` entries.
-#[derive(Clone, Debug, Default)]
-struct MinHeap {
-    v: Vec<u64>,
+/// A winner tree over packed `key << 16 | index` entries: the minimum is at the root, and
+/// changing one leaf recomputes the `log2` matches on its path to the root with branch-free
+/// `min`s (no mispredicted branches, unlike a binary heap's sift-down). An exhausted stream's
+/// leaf holds `u64::MAX`.
+#[derive(Clone, Debug)]
+struct Tournament {
+    /// `t[leaves + i]` is leaf `i`; `t[j] = min(t[2j], t[2j + 1])` for `1 <= j < leaves`.
+    t: Vec<u64>,
+    leaves: usize,
 }
 
-impl MinHeap {
-    fn from_vec(mut v: Vec<u64>) -> Self {
-        v.sort_unstable();
-        Self { v }
+impl Tournament {
+    fn new(entries: &[u64]) -> Self {
+        let leaves = entries.len().max(1).next_power_of_two();
+        let mut t = vec![u64::MAX; 2 * leaves];
+        t[leaves..leaves + entries.len()].copy_from_slice(entries);
+        for j in (1..leaves).rev() {
+            t[j] = t[2 * j].min(t[2 * j + 1]);
+        }
+        Self { t, leaves }
     }
 
     #[inline]
     fn top(&self) -> u64 {
-        self.v[0]
+        self.t[1]
     }
 
-    /// Replaces the minimum with `x` (which must not be smaller than it was; it need not be).
+    /// Sets leaf `i` to `x`. The new minimum of each subtree on the path is carried in a
+    /// register and met with the untouched sibling, so the only dependency chain is the `min`s.
     #[inline]
-    fn replace_top(&mut self, x: u64) {
-        let v = &mut self.v;
-        let n = v.len();
-        let mut i = 0;
-        loop {
-            let l = 2 * i + 1;
-            if l >= n {
-                break;
-            }
-            let r = l + 1;
-            let c = if r < n && v[r] < v[l] { r } else { l };
-            if v[c] >= x {
-                break;
-            }
-            v[i] = v[c];
-            i = c;
-        }
-        v[i] = x;
-    }
-
-    #[inline]
-    fn pop(&mut self) {
-        let last = self.v.pop().expect("non-empty heap");
-        if !self.v.is_empty() {
-            self.replace_top(last);
+    fn set(&mut self, i: usize, x: u64) {
+        let mut j = self.leaves + i;
+        let mut m = x;
+        self.t[j] = m;
+        while j > 1 {
+            m = m.min(self.t[j ^ 1]);
+            j >>= 1;
+            self.t[j] = m;
         }
     }
 }
@@ -741,8 +736,8 @@ pub struct OrderIter<'a> {
     end: u64,
     /// Windows read per source (by source slot).
     source_read: Vec<u64>,
-    source_heap: MinHeap,
-    lane_heaps: Vec<MinHeap>,
+    source_tree: Tournament,
+    lane_trees: Vec<Tournament>,
     lanes: Vec<LaneCursor>,
 }
 
@@ -756,39 +751,39 @@ impl<'a> OrderIter<'a> {
             start,
             &mut source_read,
         );
-        let source_heap = MinHeap::from_vec(
-            source_read
-                .iter()
-                .zip(&order.source_streams)
-                .enumerate()
-                .filter(|(_, (c, s))| **c < s.n)
-                .map(|(i, (c, s))| pack(s.key(*c), i))
-                .collect(),
-        );
+        let entries: Vec<u64> = source_read
+            .iter()
+            .zip(&order.source_streams)
+            .enumerate()
+            .map(|(i, (&c, s))| if c < s.n { pack(s.key(c), i) } else { u64::MAX })
+            .collect();
+        let source_tree = Tournament::new(&entries);
         let mut lanes = Vec::with_capacity(order.lanes.len());
-        let mut lane_heaps = Vec::with_capacity(n_sources);
+        let mut lane_trees = Vec::with_capacity(n_sources);
         let mut lane_read = [0u64; LANES_PER_SOURCE];
         for (src, &read) in order.sources.iter().zip(&source_read) {
             let lane_range = src.lane_start as usize..(src.lane_start + src.n_lanes) as usize;
             let streams = &order.lane_streams[lane_range.clone()];
             let counts = &mut lane_read[..streams.len()];
             seek_merge(streams, src.stream.n, read, counts);
-            let mut heap = Vec::with_capacity(streams.len());
+            let mut entries = Vec::with_capacity(streams.len());
             for (l, (&c, lane)) in counts.iter().zip(&order.lanes[lane_range]).enumerate() {
-                if c < lane.stream.n {
-                    heap.push(pack(lane.stream.key(c), l));
-                }
+                entries.push(if c < lane.stream.n {
+                    pack(lane.stream.key(c), l)
+                } else {
+                    u64::MAX
+                });
                 lanes.push(order.lane_cursor(lane, c));
             }
-            lane_heaps.push(MinHeap::from_vec(heap));
+            lane_trees.push(Tournament::new(&entries));
         }
         Self {
             order,
             next: start,
             end,
             source_read,
-            source_heap,
-            lane_heaps,
+            source_tree,
+            lane_trees,
             lanes,
         }
     }
@@ -840,18 +835,19 @@ impl Iterator for OrderIter<'_> {
             return None;
         }
         let order = self.order;
-        let s = (self.source_heap.top() & INDEX_MASK) as usize;
+        let s = (self.source_tree.top() & INDEX_MASK) as usize;
         let src = &order.sources[s];
         let read = self.source_read[s] + 1;
         self.source_read[s] = read;
-        if read < src.stream.n {
-            self.source_heap.replace_top(pack(src.stream.key(read), s));
+        let next_key = if read < src.stream.n {
+            pack(src.stream.key(read), s)
         } else {
-            self.source_heap.pop();
-        }
+            u64::MAX
+        };
+        self.source_tree.set(s, next_key);
 
-        let heap = &mut self.lane_heaps[s];
-        let l = (heap.top() & INDEX_MASK) as usize;
+        let tree = &mut self.lane_trees[s];
+        let l = (tree.top() & INDEX_MASK) as usize;
         let lane_idx = src.lane_start as usize + l;
         let lane = &order.lanes[lane_idx];
         let cur = &mut self.lanes[lane_idx];
@@ -862,7 +858,7 @@ impl Iterator for OrderIter<'_> {
         };
         cur.read += 1;
         if cur.read < lane.stream.n {
-            heap.replace_top(pack(lane.stream.key(cur.read), l));
+            tree.set(l, pack(lane.stream.key(cur.read), l));
             cur.in_shard += 1;
             if cur.in_shard == cur.perm.len() {
                 cur.slot += 1;
@@ -872,7 +868,7 @@ impl Iterator for OrderIter<'_> {
                 cur.perm = Feistel::new(order.shard_n[shard as usize], order.window_key(shard));
             }
         } else {
-            heap.pop();
+            tree.set(l, u64::MAX);
         }
         self.next += 1;
         Some(out)

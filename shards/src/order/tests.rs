@@ -177,7 +177,7 @@ fn order_of_a_fixed_set_is_pinned() {
     }
     assert_eq!(
         &h.finalize().to_hex()[..16],
-        "abaaee169c935436",
+        "53f01df28c8f1d6c",
         "order changed: {got:?}"
     );
 }
