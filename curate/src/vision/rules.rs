@@ -124,11 +124,18 @@ config! {
 config! {
     /// `BlurredFrames`: contrast-normalised sharpness (Laplacian variance / luma variance) far
     /// below the episode's median.
-    BlurredFrames { /// Fraction of the episode's median (reference: a third).
-        max_ratio: f32 = 1.0 / 3.0,
-        /// Frames flatter than this luma std are ignored (and left out of the median).
-        min_std: f32 = 4.0, /// Shortest run removed.
-        min_run: usize = 3 }
+    BlurredFrames {
+        /// Fraction of the episode's median. The reference is a third, but on the sample's DROID
+        /// head camera a 1-px box blur (the near miss) already measures 0.28–0.37 of the median
+        /// (raw Laplacian variance 0.21–0.30) while the 3-px blur measures 0.13–0.16; 0.2 sits
+        /// between them (geometric middle).
+        max_ratio: f32 = 0.2,
+        /// Frames flatter than this luma std are ignored (and left out of the median); a 3-px
+        /// blur of a low-contrast scene has std ≈ 4.
+        min_std: f32 = 1.5,
+        /// Shortest run removed.
+        min_run: usize = 3,
+    }
 }
 config! {
     /// `FrozenFrames`: a run of frames at the encoder's noise floor. A core run of at least
@@ -742,10 +749,10 @@ mod tests {
     }
 
     #[test]
-    fn blur_below_a_third_of_the_median() {
+    fn blur_below_a_fifth_of_the_median() {
         let mut f = clean(60);
         for x in &mut f[20..30] {
-            x.sharpness = 40.0;
+            x.sharpness = 25.0;
         }
         for x in &mut f[40..50] {
             x.sharpness = 110.0;

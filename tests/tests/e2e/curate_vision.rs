@@ -4,17 +4,21 @@
 //! both boundaries within one frame; for these sources the native grid is the target grid).
 //! Precision and recall per rule are printed and must be 1.0, and nothing may fire on the clean
 //! and near-miss episodes, except for the cases listed in [`CODEC_MASKED`] (documented there).
-//! AgiBot's head videos are decoded for `vision.undecodable` only (its 30 → 15 fps grid and idle
-//! spans are the signal level's business).
+//! DROID's head camera (`exterior_image_1_left`, JPEG per step in the RLDS TFRecords) is scored
+//! on the target grid (15 → 10 fps through the ingest resampling). AgiBot's head videos are
+//! decoded for `vision.undecodable` only (its 30 → 15 fps grid and idle spans are the signal
+//! level's business).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use wamdata_curate::vision::decode::{DecodeConfig, StreamMetrics, decode_metrics};
-use wamdata_curate::vision::rules::{Finding, VisionRulesConfig};
+use wamdata_curate::vision::decode::{DecodeConfig, StreamMetrics, decode_metrics, jpeg_metrics};
+use wamdata_curate::vision::rules::{Finding, VisionRules, VisionRulesConfig, to_target_grid};
 use wamdata_manifests::Reason;
 use wamdata_manifests::curated::FrameRange;
 use wamdata_manifests::ground_truth::{GroundTruth, TruthEpisode, TruthOutcome};
+use wamdata_media::example::{Example, feature::Kind};
+use wamdata_media::tfrecord::TfRecordReader;
 use wamdata_tests::tiny_sample;
 
 const SEED: u64 = 0;
@@ -109,6 +113,55 @@ fn head_videos(root: &Path, truth: &GroundTruth) -> Vec<Video> {
     videos
 }
 
+fn bytes_feature<'a>(ex: &'a Example, key: &str) -> &'a [Vec<u8>] {
+    match ex.feature(key).and_then(|f| f.kind.as_ref()) {
+        Some(Kind::BytesList(b)) => &b.value,
+        _ => panic!("feature {key} is not a bytes list"),
+    }
+}
+
+/// DROID head-camera findings on the target grid, by native id.
+fn droid_findings(
+    root: &Path,
+    truth: &GroundTruth,
+    rules: &VisionRules,
+) -> BTreeMap<usize, Vec<Finding>> {
+    let dir = root.join("droid/1.0.1");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().contains(".tfrecord-"))
+        .collect();
+    files.sort();
+    let mut out = BTreeMap::new();
+    for f in files {
+        for rec in TfRecordReader::open(&f).unwrap() {
+            let (_, payload) = rec.unwrap();
+            let ex = Example::parse(&payload).unwrap();
+            let id = String::from_utf8(bytes_feature(&ex, "episode_metadata/file_path")[0].clone())
+                .unwrap();
+            let i = truth
+                .episodes
+                .iter()
+                .position(|e| e.source == "droid" && e.native_id == id)
+                .unwrap_or_else(|| panic!("{id} is not in the truth"));
+            let e = &truth.episodes[i];
+            let images = bytes_feature(&ex, "steps/observation/exterior_image_1_left");
+            let m = jpeg_metrics(images.iter().map(Vec::as_slice), e.native_fps, &f);
+            assert_eq!(m.frames.len() as u64, e.native_frames, "{id}");
+            let native = rules.detect(&m.frames, m.failure.as_ref(), 0, e.native_frames);
+            let ts: Vec<f64> = (0..e.native_frames)
+                .map(|k| k as f64 / e.native_fps)
+                .collect();
+            let grid = wamdata_manifests::resample::resample(&ts, e.target_fps, 0.5 / e.native_fps)
+                .unwrap();
+            assert_eq!(grid.source_index.len() as u64, e.target_frames, "{id}");
+            out.insert(i, to_target_grid(&native, &grid.source_index));
+        }
+    }
+    out
+}
+
 /// Truth removals the picture rules own (hands and language are other rules).
 fn expected(e: &TruthEpisode) -> Vec<(FrameRange, Reason)> {
     e.removed
@@ -193,6 +246,8 @@ fn vision_rules_match_the_ground_truth() {
             );
         }
     }
+
+    per_episode.extend(droid_findings(&root, &truth, &rules));
 
     let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
     let mut failures = Vec::new();
