@@ -28,14 +28,19 @@ fn mp4s(dir: &Path, out: &mut Vec<PathBuf>, keep: &dyn Fn(&Path) -> bool) {
     }
 }
 
+/// The stream's size (both passes are given it, as the episode manifest gives it to curate).
+fn stream_size(path: &Path) -> Option<(u32, u32)> {
+    VideoReader::open(path, &DecodeOptions::default())
+        .ok()
+        .map(|r| (r.info().width, r.info().height))
+}
+
 /// Frames decoded with the metric settings (RGB24 at the metric plane, strict), no metrics.
-fn decode_only(path: &Path) -> u64 {
-    let info = VideoReader::open(path, &DecodeOptions::default()).map(|r| r.info().clone());
-    let Ok(info) = info else { return 0 };
+fn decode_only(path: &Path, size: (u32, u32)) -> u64 {
     let opts = DecodeOptions {
         threads: 1,
         format: PixelFormat::Rgb24,
-        size: Some(metric_size(info.width, info.height)),
+        size: Some(metric_size(size.0, size.1)),
         strict: true,
     };
     let Ok(mut r) = VideoReader::open(path, &opts) else {
@@ -62,31 +67,39 @@ fn ffmpeg_null(path: &Path) -> Option<f64> {
 }
 
 fn bench(name: &str, files: &[PathBuf]) {
+    let files: Vec<(PathBuf, (u32, u32))> = files
+        .iter()
+        .filter_map(|f| stream_size(f).map(|s| (f.clone(), s)))
+        .collect();
     if files.is_empty() {
         println!("{name}: no videos found, skipped");
         return;
     }
     // Warm the page cache and the decoders once.
-    for f in files {
-        decode_only(f);
+    for (f, s) in &files {
+        decode_only(f, *s);
     }
     let reps = 3;
     let (mut best_dec, mut best_met, mut frames) = (f64::MAX, f64::MAX, 0u64);
     for _ in 0..reps {
         let t = Instant::now();
-        frames = files.iter().map(|f| decode_only(f)).sum();
+        frames = files.iter().map(|(f, s)| decode_only(f, *s)).sum();
         best_dec = best_dec.min(t.elapsed().as_secs_f64());
         let t = Instant::now();
         let m: u64 = files
             .iter()
-            .map(|f| {
-                decode_metrics(f, &DecodeConfig::default()).map_or(0, |m| m.frames.len() as u64)
+            .map(|(f, s)| {
+                let cfg = DecodeConfig {
+                    stream_size: Some(*s),
+                    ..DecodeConfig::default()
+                };
+                decode_metrics(f, &cfg).map_or(0, |m| m.frames.len() as u64)
             })
             .sum();
         best_met = best_met.min(t.elapsed().as_secs_f64());
         assert_eq!(m, frames, "both passes decode the same frames");
     }
-    let ff: Option<f64> = files.iter().map(|f| ffmpeg_null(f)).sum();
+    let ff: Option<f64> = files.iter().map(|(f, _)| ffmpeg_null(f)).sum();
     let fps = |s: f64| frames as f64 / s;
     println!(
         "{name}: {} videos, {frames} frames; decode only {:.0} frames/s, decode + metrics {:.0} frames/s, ratio {:.3}",

@@ -14,11 +14,17 @@ use super::metrics::{FrameMetrics, MetricsComputer, metric_size};
 pub struct DecodeConfig {
     /// Decoder threads (1: run several streams at once instead).
     pub threads: usize,
+    /// The stream's size when known (the episode manifest's camera record has it): saves
+    /// opening the file once more to read it.
+    pub stream_size: Option<(u32, u32)>,
 }
 
 impl Default for DecodeConfig {
     fn default() -> Self {
-        DecodeConfig { threads: 1 }
+        DecodeConfig {
+            threads: 1,
+            stream_size: None,
+        }
     }
 }
 
@@ -95,10 +101,14 @@ pub fn decode_metrics(path: &Path, cfg: &DecodeConfig) -> Result<StreamMetrics, 
         path: path.display().to_string(),
         message,
     };
-    let probe =
-        VideoReader::open(path, &DecodeOptions::default()).map_err(|e| open_err(e.to_string()))?;
-    let (width, height) = (probe.info().width, probe.info().height);
-    drop(probe);
+    let (width, height) = match cfg.stream_size {
+        Some(size) => size,
+        None => {
+            let probe = VideoReader::open(path, &DecodeOptions::default())
+                .map_err(|e| open_err(e.to_string()))?;
+            (probe.info().width, probe.info().height)
+        }
+    };
     let plane = metric_size(width, height);
     let mut reader = VideoReader::open(
         path,

@@ -19,6 +19,8 @@ pub const MAX_METRIC_SIZE: (u32, u32) = (96, 72);
 pub const DARK_LEVEL: u8 = 25;
 /// Luma above this is "saturated" (`sat_frac`).
 pub const SATURATED_LEVEL: u8 = 235;
+/// The widest plane [`MetricsComputer`] accepts (its per-row sums are 32-bit).
+pub const MAX_PLANE_WIDTH: u32 = 4096;
 /// Bins of the luma histogram behind `hist_dist`.
 pub const HIST_BINS: usize = 32;
 
@@ -52,8 +54,13 @@ pub struct MetricsComputer {
 }
 
 impl MetricsComputer {
-    /// A computer for packed RGB24 planes of `width × height`.
+    /// A computer for packed RGB24 planes of `width × height` (`width` ≤ [`MAX_PLANE_WIDTH`]:
+    /// the row sums are 32-bit).
     pub fn new(width: u32, height: u32) -> MetricsComputer {
+        assert!(
+            width <= MAX_PLANE_WIDTH,
+            "metric plane wider than {MAX_PLANE_WIDTH}"
+        );
         let n = width as usize * height as usize;
         MetricsComputer {
             width: width as usize,
@@ -90,22 +97,42 @@ impl MetricsComputer {
         let (mut csum, mut csum2) = (0u64, 0u64);
         let mut ch_sum = [0u64; 3];
         let mut ch_sum2 = [0u64; 3];
-        for (px, y_out) in rgb.chunks_exact(3).zip(self.luma.iter_mut()) {
-            let (r, g, b) = (px[0] as u32, px[1] as u32, px[2] as u32);
-            let y = ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8;
-            *y_out = y;
-            let yu = y as u64;
-            sum += yu;
-            sum2 += yu * yu;
-            dark += (y < DARK_LEVEL) as u32;
-            sat += (y > SATURATED_LEVEL) as u32;
-            hist[(y as usize * HIST_BINS) >> 8] += 1;
-            let c = (r.max(g).max(b) - r.min(g).min(b)) as u64;
-            csum += c;
-            csum2 += c * c;
-            for (k, v) in [r, g, b].into_iter().enumerate() {
-                ch_sum[k] += v as u64;
-                ch_sum2[k] += (v * v) as u64;
+        // Row-wise u32 accumulators (a row of ≤ 96 pixels cannot overflow 255² × 96).
+        for (row, y_row) in rgb
+            .chunks_exact(self.width * 3)
+            .zip(self.luma.chunks_exact_mut(self.width))
+        {
+            let (mut s, mut s2, mut cs, mut cs2) = (0u32, 0u32, 0u32, 0u32);
+            let (mut r1, mut g1, mut b1, mut r2, mut g2, mut b2) =
+                (0u32, 0u32, 0u32, 0u32, 0u32, 0u32);
+            for (px, y_out) in row.chunks_exact(3).zip(y_row.iter_mut()) {
+                let (r, g, b) = (px[0] as u32, px[1] as u32, px[2] as u32);
+                let y = (77 * r + 150 * g + 29 * b + 128) >> 8;
+                *y_out = y as u8;
+                s += y;
+                s2 += y * y;
+                let c = r.max(g).max(b) - r.min(g).min(b);
+                cs += c;
+                cs2 += c * c;
+                r1 += r;
+                g1 += g;
+                b1 += b;
+                r2 += r * r;
+                g2 += g * g;
+                b2 += b * b;
+            }
+            for &y in y_row.iter() {
+                dark += (y < DARK_LEVEL) as u32;
+                sat += (y > SATURATED_LEVEL) as u32;
+                hist[(y as usize * HIST_BINS) >> 8] += 1;
+            }
+            sum += s as u64;
+            sum2 += s2 as u64;
+            csum += cs as u64;
+            csum2 += cs2 as u64;
+            for (k, (a, q)) in [(r1, r2), (g1, g2), (b1, b2)].into_iter().enumerate() {
+                ch_sum[k] += a as u64;
+                ch_sum2[k] += q as u64;
             }
         }
         let nf = n.max(1) as f64;
@@ -170,18 +197,21 @@ fn laplacian_variance(y: &[u8], w: usize, h: usize) -> f64 {
     }
     let (mut s, mut s2, mut n) = (0i64, 0i64, 0i64);
     for r in 1..h - 1 {
+        let (mut rs, mut rs2) = (0i32, 0u32);
         let up = &y[(r - 1) * w..r * w];
         let mid = &y[r * w..(r + 1) * w];
         let down = &y[(r + 1) * w..(r + 2) * w];
         for c in 1..w - 1 {
-            let l = 4 * mid[c] as i64
-                - mid[c - 1] as i64
-                - mid[c + 1] as i64
-                - up[c] as i64
-                - down[c] as i64;
-            s += l;
-            s2 += l * l;
+            let l = 4 * mid[c] as i32
+                - mid[c - 1] as i32
+                - mid[c + 1] as i32
+                - up[c] as i32
+                - down[c] as i32;
+            rs += l;
+            rs2 += (l * l) as u32;
         }
+        s += rs as i64;
+        s2 += rs2 as i64;
         n += (w - 2) as i64;
     }
     let m = s as f64 / n as f64;
@@ -191,9 +221,15 @@ fn laplacian_variance(y: &[u8], w: usize, h: usize) -> f64 {
 /// Mean absolute difference and the cross term `Σ (a − ma)(b − mb)` of two planes.
 fn compare(a: &[u8], b: &[u8], ma: f64, mb: f64) -> (f64, f64) {
     let (mut sad, mut sab) = (0u64, 0u64);
-    for (&x, &y) in a.iter().zip(b) {
-        sad += (x as i32 - y as i32).unsigned_abs() as u64;
-        sab += x as u64 * y as u64;
+    // Chunks of 64 pixels keep u32 partial sums exact (64 × 255² < 2³²).
+    for (ca, cb) in a.chunks(64).zip(b.chunks(64)) {
+        let (mut d, mut p) = (0u32, 0u32);
+        for (&x, &y) in ca.iter().zip(cb) {
+            d += (x as i32 - y as i32).unsigned_abs();
+            p += x as u32 * y as u32;
+        }
+        sad += d as u64;
+        sab += p as u64;
     }
     let n = a.len().max(1) as f64;
     // Σ (a − ma)(b − mb) = Σ ab − n·ma·mb (with ma = Σa / n, mb = Σb / n).

@@ -77,49 +77,68 @@ macro_rules! config {
 
 config! {
     /// `BlackFrames`: mean luma below `max_mean`.
-    BlackFrames { /// Reference: 16. The planted case is mean 6; the dim near miss ≈ 70.
-        max_mean: f32 = 16.0, /// Shortest run removed.
-        min_run: usize = 1 }
+    BlackFrames {
+        /// Reference: 16. The planted case is mean 6; the dim near miss ≈ 70.
+        max_mean: f32 = 16.0,
+        /// Shortest run removed.
+        min_run: usize = 1,
+    }
 }
 config! {
     /// `WhiteFrames`: mean luma above `min_mean` with little texture.
-    WhiteFrames { /// Reference: 240 (the planted flash is 252).
-        min_mean: f32 = 240.0, /// Luma standard deviation below this ("low spread").
-        max_std: f32 = 12.0, /// Shortest run removed.
-        min_run: usize = 1 }
+    WhiteFrames {
+        /// Reference: 240 (the planted flash is 252).
+        min_mean: f32 = 240.0,
+        /// Luma standard deviation below this ("low spread").
+        max_std: f32 = 12.0,
+        /// Shortest run removed.
+        min_run: usize = 1,
+    }
 }
 config! {
     /// `SolidColorFrames`: one colour over the frame (black and white take precedence).
-    SolidColorFrames { /// Luma standard deviation below this (reference: 4).
-        max_std: f32 = 4.0, /// Every RGB channel's standard deviation below this.
-        max_channel_std: f32 = 6.0, /// Shortest run removed.
-        min_run: usize = 1 }
+    SolidColorFrames {
+        /// Luma standard deviation below this (reference: 4).
+        max_std: f32 = 4.0,
+        /// Every RGB channel's standard deviation below this.
+        max_channel_std: f32 = 6.0,
+        /// Shortest run removed.
+        min_run: usize = 1,
+    }
 }
 config! {
     /// `OverExposure`: many saturated pixels, or a mean far above a normal exposure.
-    OverExposure { /// Reference: more than 40 % of pixels above luma 235.
+    OverExposure {
+        /// Reference: more than 40 % of pixels above luma 235.
         min_sat_frac: f32 = 0.4,
         /// Or a mean luma above this. Added because gain 2.4 on the sample's mid-grey scenes
         /// saturates only ≈ 5 % of pixels (mean ≈ 211); the 1.25 near miss has mean ≈ 131.
-        min_mean: f32 = 190.0, /// Shortest run removed.
-        min_run: usize = 3 }
+        min_mean: f32 = 190.0,
+        /// Shortest run removed.
+        min_run: usize = 3,
+    }
 }
 config! {
     /// `UnderExposure`: most pixels dark, or a mean far below a normal exposure (black frames
     /// take precedence).
-    UnderExposure { /// Reference: more than 60 % of pixels below luma 25.
+    UnderExposure {
+        /// Reference: more than 60 % of pixels below luma 25.
         min_dark_frac: f32 = 0.6,
         /// Or a mean luma below this. Added because gain 0.22 on the sample's scenes leaves
         /// only ≈ 2 % of pixels below 25 (mean ≈ 27); the 0.55 near miss has mean ≈ 70.
-        max_mean: f32 = 40.0, /// Shortest run removed.
-        min_run: usize = 3 }
+        max_mean: f32 = 40.0,
+        /// Shortest run removed.
+        min_run: usize = 3,
+    }
 }
 config! {
     /// `ExposureFlicker`: mean luma alternating up and down frame after frame.
-    ExposureFlicker { /// Relative mean-luma change per frame counted as a swing (reference 15 %).
+    ExposureFlicker {
+        /// Relative mean-luma change per frame counted as a swing (reference 15 %).
         min_rel_swing: f32 = 0.15,
         /// Consecutive alternating swings needed (a single step is an exposure change, not flicker).
-        min_alternations: usize = 4 }
+        min_alternations: usize = 4,
+    }
 }
 config! {
     /// `BlurredFrames`: contrast-normalised sharpness (Laplacian variance / luma variance) far
@@ -143,28 +162,42 @@ config! {
     /// extended over neighbours ≤ `extend_max_mad` (hysteresis: the encoder refines a frozen
     /// picture for a few frames), cores at most `max_bridge` frames apart are joined (a key frame
     /// re-encodes the frozen picture), and the run's first picture (the one repeated) is included.
-    FrozenFrames { /// Noise floor. Measured: frozen runs decode at ≤ 0.013; slow real motion ≥ 0.04.
-        core_max_mad: f32 = 0.02, /// Shortest core run (reference: 8 frames).
-        min_run: usize = 8, /// Hysteresis threshold for extending a core.
-        extend_max_mad: f32 = 0.1, /// Largest gap of key-frame refreshes joined inside a run.
-        max_bridge: usize = 2 }
+    FrozenFrames {
+        /// Noise floor (grey levels per frame). Measured on the sample: frozen runs decode at
+        /// ≤ 0.013; slow real motion dips to 0.02 for a frame or two, never for 8 in a row.
+        core_max_mad: f32 = 0.02,
+        /// Shortest core run (reference: 8 frames).
+        min_run: usize = 8,
+        /// Hysteresis threshold for extending a core.
+        extend_max_mad: f32 = 0.1,
+        /// Largest gap of key-frame refreshes joined inside a run.
+        max_bridge: usize = 2,
+    }
 }
 config! {
     /// `DuplicateFrames`: exact repeats of the predecessor recurring with a fixed period (frame
     /// duplication by a rate conversion); isolated repeats are left alone, since encoders emit
     /// them on still content.
-    DuplicateFrames { /// Repeats needed in one periodic group.
-        min_repeats: usize = 4, /// Shortest period (2 is the inter-frame pattern of a GOP-2 stream).
-        min_period: usize = 3, /// Longest period.
-        max_period: usize = 8 }
+    DuplicateFrames {
+        /// Repeats needed in one periodic group.
+        min_repeats: usize = 4,
+        /// Shortest period (2 is the inter-frame pattern of a GOP-2 stream).
+        min_period: usize = 3,
+        /// Longest period.
+        max_period: usize = 8,
+    }
 }
 config! {
     /// `AbruptJump`: a large structural change at one frame whose neighbours change little
     /// (fast continuous motion changes every frame; a jump only one).
-    AbruptJump { /// `struct_change` (1 − NCC) at the jump. Measured: jump 0.94, fast pan ≤ 0.33.
-        min_change: f32 = 0.5, /// Largest `struct_change` of the neighbours.
-        max_neighbour: f32 = 0.15, /// Neighbours looked at on each side.
-        window: usize = 3 }
+    AbruptJump {
+        /// `struct_change` (1 − NCC) at the jump. Measured: jump 0.94, fast pan ≤ 0.33.
+        min_change: f32 = 0.5,
+        /// Largest `struct_change` of the neighbours.
+        max_neighbour: f32 = 0.15,
+        /// Neighbours looked at on each side.
+        window: usize = 3,
+    }
 }
 
 impl VisionRule for BlackFrames {
