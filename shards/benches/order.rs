@@ -84,6 +84,19 @@ fn cpu_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// CPU seconds of the whole process so far (utime + stime of `/proc/self/stat`, 100 ticks/s).
+fn process_cpu_s() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+            let rest = s.rsplit_once(')')?.1;
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            Some((f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?) as f64 / 100.0)
+        })
+        .unwrap_or(0.0)
+}
+
 fn main() {
     let n_windows: u64 = std::env::var("WAMDATA_ORDER_WINDOWS")
         .ok()
@@ -115,21 +128,27 @@ fn main() {
     // Seeks to random positions: cost of the first window after the seek.
     let mut state = 99u64;
     let n_seeks = 2000;
-    let mut worst = 0f64;
-    let t = Instant::now();
+    let mut wall = Vec::with_capacity(n_seeks);
     let mut sink = 0u64;
+    let c0 = cpu_ns();
     for _ in 0..n_seeks {
         let k = rng(&mut state) % order.len();
         let t1 = Instant::now();
         let w = order.iter_from(k).expect("seek").next().expect("window");
-        worst = worst.max(t1.elapsed().as_secs_f64());
+        wall.push(t1.elapsed().as_secs_f64() * 1e6);
         sink ^= w.local;
     }
-    let mean = t.elapsed().as_secs_f64() / n_seeks as f64;
+    // The thread's CPU clock is updated at scheduler ticks, so only its mean is meaningful.
+    let cpu_mean = (cpu_ns() - c0) as f64 / n_seeks as f64 / 1e3;
+    wall.sort_by(f64::total_cmp);
+    let q = |v: &[f64], p: usize| v[(v.len() * p / 100).min(v.len() - 1)];
     println!(
-        "seek to a random position: mean {:.1} µs, worst {:.1} µs over {n_seeks} seeks (limit 10 ms){}",
-        mean * 1e6,
-        worst * 1e6,
+        "seek to a random position ({n_seeks} seeks): mean CPU time {cpu_mean:.1} µs; wall median \
+         {:.1} µs, p99 {:.1} µs, worst {:.1} µs (limit 10 ms; wall includes preemption on a \
+         shared machine){}",
+        q(&wall, 50),
+        q(&wall, 99),
+        q(&wall, 100),
         if sink == u64::MAX { " " } else { "" }
     );
 
@@ -186,14 +205,17 @@ fn main() {
 
     // Full epoch with the exactly-once bitmap and the quality figures.
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let t = Instant::now();
+    let (t, cpu0) = (Instant::now(), process_cpu_s());
     let c = check_epoch(&order, &shards, 3072, threads).expect("check");
     let dt = t.elapsed().as_secs_f64();
+    let dcpu = process_cpu_s() - cpu0;
     println!(
-        "full epoch, {threads} threads, with bitmap: {} windows in {dt:.1} s = {:.1} M windows/s; \
+        "full epoch, {threads} threads, with bitmap: {} windows in {dt:.1} s wall ({dcpu:.1} s CPU) \
+         = {:.1} M windows/s wall, {:.1} M per CPU-second; \
          exactly once: {} (duplicates {}, missing {}, invalid {})",
         c.n_visited,
         c.n_visited as f64 / dt / 1e6,
+        c.n_visited as f64 / dcpu / 1e6,
         c.exactly_once(),
         c.n_duplicates,
         c.n_missing,
