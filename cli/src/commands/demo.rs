@@ -3,7 +3,8 @@
 //! The pipeline is built issue by issue (sample-data → ingest → curate → mix → shard → train →
 //! predict → card). Today: the data contract (the action space, the reason vocabulary and the
 //! table schemas, as the JSON that `wamdata schema ... --json` prints, with its artifact
-//! manifest) and the `small` sample with its ground truth (`sample/`); every later stage is
+//! manifest), the `small` sample with its ground truth (`sample/`) and its episode manifest
+//! (`episodes/`, from the sample's `sources.toml`); every later stage is
 //! reported as not yet available — the demo never pretends a stage ran.
 
 use std::path::PathBuf;
@@ -15,7 +16,7 @@ use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
 use wamdata_manifests::store::Location;
 
 use crate::GlobalArgs;
-use crate::commands::{sample_data, schema};
+use crate::commands::{ingest, sample_data, schema};
 use crate::output;
 use wamdata_sample::Scale;
 
@@ -42,7 +43,6 @@ struct DemoJson {
 
 /// The stages after the contract, in pipeline order, with their status.
 const PENDING: &[(&str, &str)] = &[
-    ("ingest", "not yet available"),
     ("curate", "not yet available"),
     ("mix", "built (`wamdata mix`); runs here once curate exists"),
     ("shard", "not yet available"),
@@ -103,6 +103,37 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
             report.n_files
         ),
         outputs: vec!["sample/".into(), "sample/ground_truth.json".into()],
+    });
+
+    // ingest: the sample's sources.toml → the episode manifest
+    let episodes_dir = args.out.join("episodes");
+    let (ingested, _) = ingest::write(
+        &sample_dir.join("sources.toml"),
+        &episodes_dir.to_string_lossy(),
+        global.quiet,
+    )?;
+    let skipped: Vec<String> = ingested
+        .skipped_sources
+        .iter()
+        .map(|s| s.source.clone())
+        .collect();
+    stages.push(StageJson {
+        stage: "ingest",
+        status: format!(
+            "done: {} episodes, {} rejected{}",
+            ingested.episodes,
+            ingested.rejects,
+            if skipped.is_empty() {
+                String::new()
+            } else {
+                format!(" (skipped, no reader yet: {})", skipped.join(", "))
+            }
+        ),
+        outputs: vec![
+            "episodes/episodes.parquet".into(),
+            "episodes/rejects.parquet".into(),
+            "episodes/signals/".into(),
+        ],
     });
 
     stages.extend(PENDING.iter().map(|(stage, status)| StageJson {

@@ -42,12 +42,26 @@ pub(crate) struct IngestArgs {
 }
 
 pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.config)
-        .with_context(|| format!("cannot read the sources config {}", args.config.display()))?;
-    let config_name = args.config.display().to_string();
+    let (summary, uri) = write(&args.config, &args.out, global.quiet)?;
+    if global.json {
+        return output::print_json(&summary);
+    }
+    output::print(&render(&summary, &uri))?;
+    Ok(())
+}
+
+/// Ingests the sources of `config` into `out` (also used by `wamdata demo`); returns the summary
+/// and the output's URI.
+pub(crate) fn write(
+    config: &std::path::Path,
+    out: &str,
+    quiet: bool,
+) -> anyhow::Result<(IngestSummary, String)> {
+    let text = std::fs::read_to_string(config)
+        .with_context(|| format!("cannot read the sources config {}", config.display()))?;
+    let config_name = config.display().to_string();
     let file = SourcesFile::parse(&text, &config_name)?;
-    let config_dir = args
-        .config
+    let config_dir = config
         .parent()
         .map(|p| {
             if p.as_os_str().is_empty() {
@@ -74,7 +88,7 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         }
     }
 
-    let out = Location::parse(&args.out)?;
+    let out = Location::parse(out)?;
     let written: Mutex<Vec<OutputFile>> = Mutex::new(Vec::new());
     let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), String> {
         let rel = signals_path(&t.episode_id);
@@ -89,7 +103,7 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
             .push(entry);
         Ok(())
     };
-    let bar = Bar::new(global.quiet);
+    let bar = Bar::new(quiet);
     let result = ingest(&sources, &bar, &sink)?;
 
     let episodes_bytes = write_episodes(&result.episodes, EPISODES_FILE)?;
@@ -114,8 +128,7 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         serde_json::to_value(&file)?,
     );
     manifest.inputs = vec![InputDigest {
-        uri: args
-            .config
+        uri: config
             .file_name()
             .map_or_else(String::new, |n| n.to_string_lossy().into()),
         bytes: text.len() as u64,
@@ -136,12 +149,7 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     out.join(EPISODES_FILE)?.write(episodes_bytes)?;
     out.join(REJECTS_FILE)?.write(rejects_bytes)?;
     out.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
-
-    if global.json {
-        return output::print_json(&summary);
-    }
-    output::print(&render(&summary, out.uri()))?;
-    Ok(())
+    Ok((summary, out.uri().to_string()))
 }
 
 /// Signal tables left in a local `signals/` by an earlier run into the same directory are not

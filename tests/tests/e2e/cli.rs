@@ -174,6 +174,14 @@ fn demo_writes_the_contract_and_the_sample_deterministically() {
             .starts_with("done: "),
         "{doc}"
     );
+    assert_eq!(doc["stages"][2]["stage"], "ingest");
+    assert!(
+        doc["stages"][2]["status"]
+            .as_str()
+            .unwrap()
+            .starts_with("done: "),
+        "{doc}"
+    );
     wamdata_ok(&["demo", "--quiet", "--out", b.to_str().unwrap()]);
     for f in [
         "wamdata.json",
