@@ -140,7 +140,11 @@ pub fn tiny_sample(seed: u64) -> PathBuf {
         if dir.join("ground_truth.json").exists() {
             return dir;
         }
-        match std::fs::OpenOptions::new().write(true).create_new(true).open(&lock) {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&lock)
+        {
             Ok(_) => break,
             Err(_) if start.elapsed() > std::time::Duration::from_secs(600) => {
                 let _ = std::fs::remove_file(&lock);
