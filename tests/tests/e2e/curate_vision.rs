@@ -184,6 +184,60 @@ struct Score {
     found: usize,
     matched_truth: usize,
     matched_found: usize,
+    /// Frame counts: found and true, found only, true only (frames within one of a true
+    /// boundary are not counted either way).
+    frames_tp: u64,
+    frames_fp: u64,
+    frames_fn: u64,
+}
+
+/// Adds the frame-level counts of one episode to `scores`.
+fn score_frames(
+    scores: &mut BTreeMap<&'static str, Score>,
+    want: &[(FrameRange, Reason)],
+    found: &[Finding],
+) {
+    let mut reasons: Vec<Reason> = want
+        .iter()
+        .map(|(_, r)| *r)
+        .chain(found.iter().map(|f| f.reason))
+        .collect();
+    reasons.sort();
+    reasons.dedup();
+    for reason in reasons {
+        let truth_r: Vec<FrameRange> = want
+            .iter()
+            .filter(|(_, r)| *r == reason)
+            .map(|(r, _)| *r)
+            .collect();
+        let found_r: Vec<FrameRange> = found
+            .iter()
+            .filter(|f| f.reason == reason)
+            .map(|f| f.range)
+            .collect();
+        let inside =
+            |k: u64, ranges: &[FrameRange]| ranges.iter().any(|r| (r.start..r.end).contains(&k));
+        let end = truth_r
+            .iter()
+            .chain(&found_r)
+            .map(|r| r.end)
+            .max()
+            .unwrap_or(0);
+        let s = scores.entry(reason.code()).or_default();
+        for k in 0..end {
+            let t = inside(k, &truth_r);
+            let f = inside(k, &found_r);
+            let near_boundary = truth_r
+                .iter()
+                .any(|r| k + 1 >= r.start && k <= r.start || k + 1 >= r.end && k <= r.end);
+            match (t, f) {
+                (true, true) => s.frames_tp += 1,
+                (false, true) if !near_boundary => s.frames_fp += 1,
+                (true, false) if !near_boundary => s.frames_fn += 1,
+                _ => {}
+            }
+        }
+    }
 }
 
 #[test]
@@ -294,6 +348,7 @@ fn vision_rules_match_the_ground_truth() {
                 .map(|f| (f.range.start, f.range.end, f.reason.code()))
                 .collect::<Vec<_>>()
         ));
+        score_frames(&mut scores, &want, found);
         let masked = |reason: Reason| CODEC_MASKED.contains(&(e.native_id.as_str(), reason));
         let mut ok_reasons: BTreeMap<Reason, bool> = BTreeMap::new();
         for (r, why) in &want {
@@ -334,21 +389,20 @@ fn vision_rules_match_the_ground_truth() {
         lines.join("\n")
     );
     println!(
-        "\n{:<28} {:>5} {:>5} {:>9} {:>6}",
-        "rule", "truth", "found", "precision", "recall"
+        "\nranges: matched when both boundaries are within 1 frame; frames: those within 1 frame \
+         of a true boundary not counted\n{:<28} {:>5} {:>5} {:>9} {:>6} | {:>9} {:>9} {:>6}",
+        "rule", "truth", "found", "precision", "recall", "frames tp", "precision", "recall"
     );
+    let ratio = |a: u64, b: u64| if b == 0 { 1.0 } else { a as f64 / b as f64 };
     for (code, s) in &scores {
-        let p = if s.found == 0 {
-            1.0
-        } else {
-            s.matched_found as f64 / s.found as f64
-        };
-        let r = if s.truth == 0 {
-            1.0
-        } else {
-            s.matched_truth as f64 / s.truth as f64
-        };
-        println!("{code:<28} {:>5} {:>5} {p:>9.3} {r:>6.3}", s.truth, s.found);
+        let p = ratio(s.matched_found as u64, s.found as u64);
+        let r = ratio(s.matched_truth as u64, s.truth as u64);
+        let fp = ratio(s.frames_tp, s.frames_tp + s.frames_fp);
+        let fr = ratio(s.frames_tp, s.frames_tp + s.frames_fn);
+        println!(
+            "{code:<28} {:>5} {:>5} {p:>9.3} {r:>6.3} | {:>9} {fp:>9.3} {fr:>6.3}",
+            s.truth, s.found, s.frames_tp
+        );
     }
     println!("\ncodec-masked cases (not asserted): {masked_seen:#?}");
     assert!(
