@@ -46,9 +46,14 @@
 //! every rank gets `⌊N/R⌋` windows and the last `N mod R` positions of the epoch are dropped
 //! (reported, never padded, never duplicated); `Uneven` gives the first `N mod R` ranks one more.
 //!
-//! # Measured (synthetic 479,000,000-window set, 40 sources, 100,000 shards)
+//! # Measured (synthetic 479,000,000-window set, 40 sources, 99,980 shards)
 //!
-//! See `docs/shard-order.md` and `cargo bench -p wamdata-shards`; the figures are repeated there.
+//! On the shared 2-core build machine (`cargo bench -p wamdata-shards`; all figures and the
+//! machine's load in `docs/shard-order.md`): the order holds 2.0 MiB (20.5 B per shard); a full
+//! epoch with a one-bit-per-window bitmap proves exactly-once in 26–65 s wall (13.9–18.6 M
+//! windows/s over 2 threads; peak RSS 64 MiB, 57 MiB of it the bitmap); a seek to a random
+//! position costs about 50–70 µs of CPU; the largest per-batch (3,072) source-share deviation is
+//! 0.13 points; no two consecutive windows share a shard (a uniform shuffle: 1.2 × 10⁻⁵ of pairs).
 
 mod check;
 
