@@ -1,4 +1,5 @@
-//! Prints the vision metrics of a video as CSV (a tuning aid).
+//! Prints the vision metrics of a video as CSV and the default rules' findings on stderr (a
+//! tuning aid): `cargo run -p wamdata-curate --example dump_metrics -- FILE.mp4`.
 fn main() {
     let path = std::env::args().nth(1).expect("usage: dump_metrics FILE");
     let m = wamdata_curate::vision::decode::decode_metrics(
@@ -22,6 +23,15 @@ fn main() {
             f.exact_repeat as u8,
             f.hist_dist,
             f.struct_change
+        );
+    }
+    let rules = wamdata_curate::vision::rules::VisionRulesConfig::default().build();
+    for f in rules.detect(&m.frames, m.failure.as_ref(), 0, m.frames.len() as u64) {
+        eprintln!(
+            "finding {}..{} {}",
+            f.range.start,
+            f.range.end,
+            f.reason.code()
         );
     }
     if let Some(e) = &m.failure {

@@ -162,6 +162,12 @@ config! {
     /// extended over neighbours ≤ `extend_max_mad` (hysteresis: the encoder refines a frozen
     /// picture for a few frames), cores at most `max_bridge` frames apart are joined (a key frame
     /// re-encodes the frozen picture), and the run's first picture (the one repeated) is included.
+    ///
+    /// Limitation: after encoding, a fixed camera looking at a still scene decodes like a frozen
+    /// one (the encoder drops the sensor noise; AgiBot's idle spans and mid-episode pause in the
+    /// sample measure 0.000–0.005 over 8+ frames). On robot sources a frozen run is evidence for
+    /// the signal level's cross-check (static state: idle, not a defect; moving state: frozen
+    /// camera), not a removal on its own.
     FrozenFrames {
         /// Noise floor (grey levels per frame). Measured on the sample: frozen runs decode at
         /// ≤ 0.013; slow real motion dips to 0.02 for a frame or two, never for 8 in a row.
