@@ -14,9 +14,13 @@
 //! footage (every other inter frame on the AV1 cameras). Frozen runs are therefore found as runs
 //! of ≥ 8 frames at the noise floor, and duplicates only as periodic exact repeats.
 //!
-//! Not here yet: `HandsOutOfView` and `InvalidLanguage` (egocentric), splicing mid-episode cuts
-//! into segments, the batch runner.
+//! - [`egocentric`]: `HandsOutOfView` (hand-pose confidences from the EgoDex HDF5) and
+//!   `InvalidLanguage`.
+//!
+//! Not here yet: `HandsOutOfView` from projecting the joints through the intrinsics (the
+//! confidences alone are used), splicing mid-episode cuts into segments, the batch runner.
 
 pub mod decode;
+pub mod egocentric;
 pub mod metrics;
 pub mod rules;

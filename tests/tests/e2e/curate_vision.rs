@@ -2,6 +2,7 @@
 //! RoboCOIN and InternData head video is decoded once, each episode's metric rows go through the
 //! default rules, and the findings are matched with the expected `vision.*` removals (same reason,
 //! both boundaries within one frame; for these sources the native grid is the target grid).
+//! Egocentric episodes also get `HandsOutOfView` from their HDF5 hand confidences.
 //! Precision and recall per rule are printed and must be 1.0, and nothing may fire on the clean
 //! and near-miss episodes, except for the cases listed in [`CODEC_MASKED`] (documented there).
 //! DROID's head camera (`exterior_image_1_left`, JPEG per step in the RLDS TFRecords) is scored
@@ -13,6 +14,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use wamdata_curate::vision::decode::{DecodeConfig, StreamMetrics, decode_metrics, jpeg_metrics};
+use wamdata_curate::vision::egocentric::{HandsOutOfView, read_confidences};
 use wamdata_curate::vision::rules::{Finding, VisionRules, VisionRulesConfig, to_target_grid};
 use wamdata_manifests::Reason;
 use wamdata_manifests::curated::FrameRange;
@@ -162,14 +164,12 @@ fn droid_findings(
     out
 }
 
-/// Truth removals the picture rules own (hands and language are other rules).
+/// Truth removals the vision rules own (language drops the whole episode; it is scored by its
+/// unit tests, the annotation coming from ingest's episode manifest).
 fn expected(e: &TruthEpisode) -> Vec<(FrameRange, Reason)> {
     e.removed
         .iter()
-        .filter(|r| {
-            r.reason.code().starts_with("vision.")
-                && !matches!(r.reason, Reason::HandsOutOfView | Reason::InvalidLanguage)
-        })
+        .filter(|r| r.reason.code().starts_with("vision.") && r.reason != Reason::InvalidLanguage)
         .map(|r| (r.frames, r.reason))
         .collect()
 }
@@ -302,6 +302,26 @@ fn vision_rules_match_the_ground_truth() {
     }
 
     per_episode.extend(droid_findings(&root, &truth, &rules));
+    // Egocentric: HandsOutOfView from the HDF5's hand confidences (native = target grid).
+    let hands = HandsOutOfView::default();
+    for (i, e) in truth.episodes.iter().enumerate() {
+        if e.source != "egocentric" || e.outcome == TruthOutcome::Rejected {
+            continue;
+        }
+        let c = read_confidences(
+            &root
+                .join("egocentric")
+                .join(format!("{}.hdf5", e.native_id)),
+        )
+        .unwrap_or_else(|err| panic!("{err}"));
+        assert_eq!(c.frames as u64, e.native_frames, "{}", e.native_id);
+        let found = per_episode.entry(i).or_default();
+        found.extend(hands.detect(&c).into_iter().map(|range| Finding {
+            range,
+            reason: Reason::HandsOutOfView,
+        }));
+        found.sort_by_key(|f| (f.range.start, f.range.end));
+    }
 
     let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
     let mut failures = Vec::new();
