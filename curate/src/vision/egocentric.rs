@@ -195,7 +195,7 @@ impl InvalidLanguage {
             return Some("control characters");
         }
         let lower = t.to_lowercase();
-        if self.placeholders.iter().any(|p| *p == lower)
+        if self.placeholders.contains(&lower)
             || (lower.starts_with('<') && lower.ends_with('>'))
             || (lower.starts_with('{') && lower.ends_with('}'))
         {
