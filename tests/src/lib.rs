@@ -195,3 +195,27 @@ pub fn tree_digest(root: &Path) -> Vec<(String, String)> {
     out.sort();
     out
 }
+
+/// `ffprobe -count_frames` on the first video stream of `path`: the stream's JSON object
+/// (`codec_name`, `width`, `height`, `pix_fmt`, `nb_read_frames`, …). Panics with ffprobe's
+/// message when it fails.
+pub fn ffprobe_stream(path: &Path) -> serde_json::Value {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+        .args([
+            "-show_entries",
+            "stream=codec_name,width,height,pix_fmt,nb_read_frames",
+        ])
+        .args(["-of", "json"])
+        .arg(path)
+        .output()
+        .expect("ffprobe (the FFmpeg CLI, installed by scripts/setup.sh) is required");
+    assert!(
+        out.status.success(),
+        "ffprobe {} failed: {}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("ffprobe prints JSON");
+    v["streams"][0].clone()
+}

@@ -109,29 +109,7 @@ fn python_written_tfrecord_reads_in_rust() {
 
 /// `ffprobe -count_frames` on `path`: (nb_read_frames, codec_name, width, height).
 fn ffprobe(path: &Path) -> (u64, String, u32, u32) {
-    let out = Command::new("ffprobe")
-        .args([
-            "-v",
-            "error",
-            "-count_frames",
-            "-select_streams",
-            "v:0",
-            "-show_entries",
-            "stream=nb_read_frames,codec_name,width,height",
-            "-of",
-            "json",
-        ])
-        .arg(path)
-        .output()
-        .expect("ffprobe (the FFmpeg CLI) is required by this test");
-    assert!(
-        out.status.success(),
-        "ffprobe {} failed: {}",
-        path.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let s = &v["streams"][0];
+    let s = &wamdata_tests::ffprobe_stream(path);
     (
         s["nb_read_frames"].as_str().unwrap().parse().unwrap(),
         s["codec_name"].as_str().unwrap().to_string(),

@@ -3,7 +3,6 @@
 //! (`tests/py/check_sample_lerobot.py`), and by `ffprobe -count_frames`.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use bytes::Bytes;
 use serde_json::{Value, json};
@@ -95,29 +94,7 @@ fn rel(root: &Path, p: &Path) -> String {
 
 /// `ffprobe -count_frames` of the first video stream: (codec, width, height, pix_fmt, frames).
 fn ffprobe(path: &Path) -> (String, u64, u64, String, u64) {
-    let out = Command::new("ffprobe")
-        .args([
-            "-v",
-            "error",
-            "-count_frames",
-            "-select_streams",
-            "v:0",
-            "-show_entries",
-            "stream=codec_name,width,height,pix_fmt,nb_read_frames",
-            "-of",
-            "json",
-        ])
-        .arg(path)
-        .output()
-        .expect("cannot run ffprobe");
-    assert!(
-        out.status.success(),
-        "ffprobe {}: {}",
-        path.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let s = &v["streams"][0];
+    let s = &wamdata_tests::ffprobe_stream(path);
     (
         s["codec_name"].as_str().unwrap().to_string(),
         s["width"].as_u64().unwrap(),
