@@ -97,11 +97,8 @@ pub fn robot_signals(
         for k in 0..2 {
             if arms[k] {
                 t[k] = Some(pose_at(k, i, false));
-                let mut cmd = pose_at(k, (i + 1).min(n - 1), true);
-                if untracked.is_none() {
-                    cmd = pose_at(k, (i + 1).min(n - 1), false);
-                }
-                a[k] = Some(cmd);
+                // the command is the next true pose (never the untracked state)
+                a[k] = Some(pose_at(k, (i + 1).min(n - 1), true));
             }
         }
         truth.push(t);
@@ -370,7 +367,7 @@ pub fn truth_parts(
     let n = ts.len() as u64;
     for p in &case.items {
         let mut native = native_range(ts, p.start_s, p.end_s);
-        let mut strength = p.strength;
+        let strength = p.strength;
         // Idle spans: the expected range is where the true motion is below the static
         // thresholds, from the episode's start (head) or to its end (tail).
         if let (Effect::Static { .. }, Some(flags)) = (p.effect, static_flags) {
@@ -403,9 +400,6 @@ pub fn truth_parts(
         }
         native.end = native.end.min(n);
         let camera = p.camera.and_then(|c| cameras.get(c)).map(|s| s.to_string());
-        if let Effect::Static { .. } = p.effect {
-            strength = p.strength; // measured below by the caller if it has positions
-        }
         let seconds = [
             ts.get(native.start as usize).copied().unwrap_or(0.0),
             ts.get(native.end as usize)
