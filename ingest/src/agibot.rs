@@ -268,14 +268,7 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
     let file_s = path.display().to_string();
     let rej = |field: &str, (reason, m): (Reason, String)| h.reject(reason, &file_s, field, m);
     let f = h5::open(path).map_err(|e| rej("<file>", e))?;
-    let ts = f.dataset("timestamp").map_err(|_| {
-        h.reject(
-            Reason::MissingField,
-            &file_s,
-            "timestamp",
-            "the HDF5 dataset is absent".into(),
-        )
-    })?;
+    let ts = h5::dataset(&f, "timestamp").map_err(|e| rej("timestamp", e))?;
     let (shape, ns) = h5::read_i64(&ts).map_err(|e| rej("timestamp", e))?;
     if shape.len() != 1 {
         return Err(h.reject(

@@ -158,14 +158,7 @@ fn read_hdf5(
     let file_s = path.display().to_string();
     let rej = |field: &str, (reason, m): (Reason, String)| h.reject(reason, &file_s, field, m);
     let f = h5::open(path).map_err(|e| rej("<file>", e))?;
-    let cam = f.dataset("transforms/camera").map_err(|_| {
-        h.reject(
-            Reason::MissingField,
-            &file_s,
-            "transforms/camera",
-            "the HDF5 dataset is absent".into(),
-        )
-    })?;
+    let cam = h5::dataset(&f, "transforms/camera").map_err(|e| rej("transforms/camera", e))?;
     let n = cam.shape().first().copied().unwrap_or(0);
     if n == 0 {
         return Err(h.reject(

@@ -19,6 +19,12 @@ pub fn open(path: &Path) -> Result<hdf5::File, (Reason, String)> {
     hdf5::File::open(path).map_err(|e| (Reason::UnreadableTable, format!("cannot open: {e}")))
 }
 
+/// The dataset at `name`; an absent one is `ingest.missing_field`.
+pub fn dataset(file: &hdf5::File, name: &str) -> Result<hdf5::Dataset, (Reason, String)> {
+    file.dataset(name)
+        .map_err(|_| (Reason::MissingField, "the HDF5 dataset is absent".into()))
+}
+
 /// Every dataset under `group`, with its path relative to the file root (`state/end/position`),
 /// sorted by path.
 pub fn datasets(group: &hdf5::Group) -> Result<Vec<(String, hdf5::Dataset)>, String> {

@@ -157,10 +157,14 @@ pub fn read_tasks_parquet(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, Stri
     )
 }
 
-fn tasks_unguarded(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
-    let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
-    let builder =
-        ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(|e| unreadable(e.to_string()))?;
+/// Opens a metadata table, refusing one that declares more than [`MAX_ENTRIES`] rows before
+/// anything is decoded.
+fn bounded_reader(
+    bytes: Bytes,
+    file: &str,
+) -> Result<ParquetRecordBatchReaderBuilder<Bytes>, InfoError> {
+    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes)
+        .map_err(|e| error(file, Reason::UnreadableTable, e.to_string()))?;
     let rows = builder.metadata().file_metadata().num_rows();
     if usize::try_from(rows).map_or(true, |r| r > MAX_ENTRIES) {
         return Err(error(
@@ -169,6 +173,12 @@ fn tasks_unguarded(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, In
             format!("declares {rows} rows"),
         ));
     }
+    Ok(builder)
+}
+
+fn tasks_unguarded(bytes: Bytes, file: &str) -> Result<BTreeMap<u64, String>, InfoError> {
+    let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
+    let builder = bounded_reader(bytes, file)?;
     let schema = builder.schema().clone();
     let text_col = ["task", "__index_level_0__"]
         .into_iter()
@@ -308,16 +318,7 @@ fn episodes_v3_unguarded(
 ) -> Result<Vec<EpisodeMetaV3>, InfoError> {
     use arrow_array::{Float64Array, ListArray};
     let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
-    let builder =
-        ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(|e| unreadable(e.to_string()))?;
-    let rows = builder.metadata().file_metadata().num_rows();
-    if usize::try_from(rows).map_or(true, |r| r > MAX_ENTRIES) {
-        return Err(error(
-            file,
-            Reason::AbsurdSize,
-            format!("declares {rows} rows"),
-        ));
-    }
+    let builder = bounded_reader(bytes, file)?;
     let schema = builder.schema().clone();
     let ints = [
         "episode_index",
