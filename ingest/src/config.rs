@@ -316,6 +316,16 @@ impl SourceConfig {
         }
     }
 
+    /// Replaces the root as written (a staged local copy of a remote root, say).
+    pub fn set_root(&mut self, root: String) {
+        match self {
+            SourceConfig::Lerobot(c) => c.root = root,
+            SourceConfig::Agibot(c) => c.root = root,
+            SourceConfig::Egodex(c) => c.root = root,
+            SourceConfig::DroidRlds(c) => c.root = root,
+        }
+    }
+
     /// The `kind` key.
     pub fn kind(&self) -> &'static str {
         match self {

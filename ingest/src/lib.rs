@@ -14,9 +14,7 @@
 //! Built: LeRobot v2.0/v2.1/v3.0 ([`lerobot`]), AgiBot World native ([`agibot`]), EgoDex
 //! ([`egodex`]), DROID RLDS TFRecords without TensorFlow ([`droid`]), the parallel runner
 //! ([`run`]), the built-in index maps ([`presets`]).
-//! The ROS1 bag v2.0 container ([`rosbag1`]: connections, uncompressed chunks, messages, chunk
-//! infos) reads, but is not yet a source (no topic mapping). Not yet: ROS1 bags as sources,
-//! bz2/lz4 chunks, ROS2 MCAP/sqlite3.
+//! ROS bags as sources ([`rosbag`], containers in `wamdata_media::bag`) are being added.
 
 pub mod agibot;
 pub mod config;
@@ -25,7 +23,7 @@ pub mod egodex;
 pub mod h5;
 pub mod lerobot;
 pub mod presets;
-pub mod rosbag1;
+pub mod rosbag;
 pub mod run;
 pub mod source;
 /// Resampling on timestamps lives in the contract crate (the sample generator computes its

@@ -5,6 +5,7 @@
 //! JPEG through the `image` crate, and TFRecord framing with tf.train.Example messages (prost).
 //! No stage logic and no manifests: ingest probes, curate and shards decode, sample-data encodes.
 
+pub mod bag;
 mod error;
 pub mod example;
 pub mod jpeg;

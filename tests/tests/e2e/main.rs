@@ -1,14 +1,18 @@
 //! End-to-end tests: one binary, a module per topic. Fixtures the tests need are made by the
 //! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
 
+mod bad_inputs;
 mod card;
 mod cli;
 mod curate_job;
 mod curate_signal;
 mod curate_vision;
+mod faults;
 mod h5_python;
 mod ingest;
 mod ingest_droid;
+mod ingest_remote;
+mod ingest_ros;
 mod lerobot_v30;
 mod media_formats;
 mod mix;
