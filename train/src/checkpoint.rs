@@ -90,6 +90,10 @@ pub struct CheckpointRecord {
     pub rng: Rng,
     /// The checkpoint this run was initialised from (`--init`), if any.
     pub init_from: Option<String>,
+    /// The mean action of the training windows seen so far, per dataset (the held-out
+    /// evaluation's baseline); empty in checkpoints written before it was recorded.
+    #[serde(default)]
+    pub train_action_means: crate::data::ChunkMeans,
     /// BLAKE3 of `model.safetensors`, hex.
     pub model_blake3: String,
     /// BLAKE3 of `optimizer.safetensors`, hex.

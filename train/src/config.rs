@@ -97,6 +97,11 @@ pub struct ModelConfig {
     pub mask: MaskMode,
     /// RoPE base.
     pub rope_theta: f64,
+    /// Besides the proprioception context token (cross-attention, SPEC §7), add a projection of
+    /// the proprioception to every action token's input: the chunk of an absolute-pose action
+    /// space starts at the state, and this direct path lets a small model learn that within
+    /// one short epoch. `false` keeps the state in the cross-attention context only.
+    pub state_to_actions: bool,
     /// Seed of the weight initialisation.
     pub init_seed: u64,
 }
@@ -111,6 +116,7 @@ impl Default for ModelConfig {
             patch: [1, 4, 4],
             mask: MaskMode::Mutual,
             rope_theta: 100.0,
+            state_to_actions: true,
             init_seed: 0x5EED_0003,
         }
     }
@@ -247,12 +253,58 @@ impl Default for InferenceConfig {
 /// out for the evaluation. `wamdata demo` can write it to a file and pass it as `--config`.
 pub const DEMO_TOML: &str = "[data]\nholdout_fraction = 0.25\n[optim]\nlr = 1e-3\n";
 
+/// Where the model runs, as parsed from `device`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeviceSpec {
+    /// The CPU (candle's CPU backend).
+    Cpu,
+    /// CUDA device `N`.
+    Cuda(usize),
+}
+
+/// Parses `cpu`, `cuda` or `cuda:N`.
+pub fn parse_device(s: &str) -> Result<DeviceSpec, String> {
+    match s {
+        "cpu" => Ok(DeviceSpec::Cpu),
+        "cuda" => Ok(DeviceSpec::Cuda(0)),
+        _ => match s.strip_prefix("cuda:").map(str::parse::<usize>) {
+            Some(Ok(n)) => Ok(DeviceSpec::Cuda(n)),
+            _ => Err(format!("'{s}' is not a device (cpu, cuda or cuda:N)")),
+        },
+    }
+}
+
+/// The candle device of `spec` (a `device` string). `cuda:N` needs a build with the `cuda`
+/// feature of `wamdata-train` and a CUDA device `N`; otherwise the error says which is missing.
+pub fn open_device(spec: &str) -> Result<candle_core::Device, TrainError> {
+    match parse_device(spec).map_err(|m| TrainError::new("device", m))? {
+        DeviceSpec::Cpu => Ok(candle_core::Device::Cpu),
+        DeviceSpec::Cuda(n) => {
+            if !candle_core::utils::cuda_is_available() {
+                return Err(TrainError::new(
+                    "device",
+                    format!(
+                        "'{spec}': this build has no CUDA support; rebuild with the `cuda` \
+                         feature (cargo build --release -p wamdata-cli --features cuda) or use \
+                         device = \"cpu\""
+                    ),
+                ));
+            }
+            candle_core::Device::new_cuda(n)
+                .map_err(|e| TrainError::new("device", format!("'{spec}': {e}")))
+        }
+    }
+}
+
 /// `train.toml`. Unknown fields are refused; every field has a default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// Seed of the noise and timestep draws.
     pub seed: u64,
+    /// Where the model runs: `cpu` (the default) or `cuda:N` (`cuda` = `cuda:0`; needs a build
+    /// with the `cuda` feature of `wamdata-train`). The same code path runs on both.
+    pub device: String,
     /// Windows per step.
     pub batch_size: usize,
     /// Stop after this many steps (the schedule still spans the whole epoch); none: one epoch.
@@ -283,6 +335,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
             seed: 0,
+            device: "cpu".into(),
             batch_size: 4,
             max_steps: None,
             checkpoint_every: 100,
@@ -313,6 +366,9 @@ impl TrainConfig {
         let bad = |field: &str, m: String| Err(TrainError::new(file, format!("{field}: {m}")));
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1".into());
+        }
+        if let Err(m) = parse_device(&self.device) {
+            return bad("device", m);
         }
         if self.checkpoint_every == 0 {
             return bad("checkpoint_every", "must be at least 1".into());
@@ -401,5 +457,20 @@ mod tests {
         assert_eq!((demo.optim.lr, demo.data.holdout_fraction), (1e-3, 0.25));
         let e = TrainConfig::from_toml("[model]\nd_model = 30\n", "t.toml").unwrap_err();
         assert!(e.to_string().contains("model.d_model"), "{e}");
+        let e = TrainConfig::from_toml("device = \"gpu\"\n", "t.toml").unwrap_err();
+        assert!(e.to_string().contains("t.toml: device"), "{e}");
+    }
+
+    #[test]
+    fn devices_parse_and_cuda_needs_the_feature() {
+        assert_eq!(parse_device("cpu"), Ok(DeviceSpec::Cpu));
+        assert_eq!(parse_device("cuda"), Ok(DeviceSpec::Cuda(0)));
+        assert_eq!(parse_device("cuda:3"), Ok(DeviceSpec::Cuda(3)));
+        assert!(parse_device("cuda:x").is_err() && parse_device("").is_err());
+        assert!(matches!(open_device("cpu"), Ok(candle_core::Device::Cpu)));
+        if !candle_core::utils::cuda_is_available() {
+            let e = open_device("cuda:0").unwrap_err().to_string();
+            assert!(e.contains("no CUDA support") && e.contains("cuda"), "{e}");
+        }
     }
 }

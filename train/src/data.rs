@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 
 use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
 use wamdata_manifests::action_space::ACTION_DIM;
 use wamdata_shards::Window;
 use wamdata_shards::index::DatasetStats;
@@ -97,6 +98,85 @@ impl Normalization {
                     format!("no normalisation statistics for {source}/{sub_dataset}"),
                 )
             })
+    }
+}
+
+/// The mean action of one dataset's training chunks, per slot, in slot units: the
+/// mean-action baseline of the held-out evaluation (the model is compared with what could be
+/// learnt from the same training windows, not with statistics that include the held-out
+/// episodes). Accumulated over every valid value of every training window's chunk, in the
+/// order the windows are trained on, and checkpointed (resume continues the sums exactly).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChunkMean {
+    /// Source.
+    pub source: String,
+    /// Sub-dataset.
+    pub sub_dataset: String,
+    /// Training windows accumulated.
+    pub n_windows: u64,
+    /// Per slot (80): the sum of the valid values.
+    pub sum: Vec<f64>,
+    /// Per slot (80): the number of valid values.
+    pub count: Vec<u64>,
+}
+
+impl ChunkMean {
+    /// The mean of `slot`, if it had a valid value.
+    pub fn mean(&self, slot: usize) -> Option<f64> {
+        match (self.sum.get(slot), self.count.get(slot)) {
+            (Some(&s), Some(&c)) if c > 0 => Some(s / c as f64),
+            _ => None,
+        }
+    }
+}
+
+/// [`ChunkMean`] of every dataset trained on, sorted by (source, sub-dataset).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ChunkMeans(pub Vec<ChunkMean>);
+
+impl ChunkMeans {
+    /// Adds one training window's chunk.
+    pub fn add(&mut self, w: &Window) {
+        let p = &w.provenance;
+        let i = match self.0.binary_search_by(|m| {
+            (m.source.as_str(), m.sub_dataset.as_str()).cmp(&(&p.source, &p.sub_dataset))
+        }) {
+            Ok(i) => i,
+            Err(i) => {
+                self.0.insert(
+                    i,
+                    ChunkMean {
+                        source: p.source.clone(),
+                        sub_dataset: p.sub_dataset.clone(),
+                        n_windows: 0,
+                        sum: vec![0.0; ACTION_DIM],
+                        count: vec![0; ACTION_DIM],
+                    },
+                );
+                i
+            }
+        };
+        let m = &mut self.0[i];
+        m.n_windows += 1;
+        for (k, (&x, &v)) in w.actions.iter().zip(&w.action_mask).enumerate() {
+            let slot = k % ACTION_DIM;
+            if v != 0 && x.is_finite() && slot < m.sum.len() && slot < m.count.len() {
+                m.sum[slot] += f64::from(x);
+                m.count[slot] += 1;
+            }
+        }
+    }
+
+    /// The dataset's means, if it was trained on.
+    pub fn get(&self, source: &str, sub_dataset: &str) -> Option<&ChunkMean> {
+        self.0
+            .binary_search_by(|m| {
+                (m.source.as_str(), m.sub_dataset.as_str()).cmp(&(source, sub_dataset))
+            })
+            .ok()
+            .map(|i| &self.0[i])
     }
 }
 

@@ -15,7 +15,8 @@
 //! - [`trainer`]: the loop over one epoch of the shard order, metrics, exact resume, `--init`;
 //! - [`checkpoint`]: atomic self-contained checkpoints (safetensors + `checkpoint.json`);
 //! - [`predict`]: synchronised Euler denoising and the held-out evaluation against the
-//!   mean-action baseline.
+//!   mean-action baseline;
+//! - [`native`]: predicted chunks back to native units through the inverse index map.
 //!
 //! `docs/train.md` describes the run directory, the config and the scale-out boundary.
 
@@ -25,6 +26,7 @@ pub mod data;
 pub mod encoder;
 pub mod error;
 pub mod model;
+pub mod native;
 pub mod objective;
 pub mod optim;
 pub mod predict;

@@ -10,6 +10,8 @@
 //!   modulated by the stream's AdaLN (shift, scale, gate) from its timestep, the first latent
 //!   frame's tokens with t = 1. Separate weights per stream (MM-DiT style), shared attention.
 //! - **Heads**: linear velocity heads per stream, after a final AdaLN.
+//! - **State path** (`model.state_to_actions`, on by default): a projection of the
+//!   proprioception added to every action token's input, besides the context token.
 //!
 //! AdaLN modulations and heads start at zero (adaLN-Zero), so a fresh model is the identity
 //! with zero velocity. Weights are created from `model.init_seed` by name, independent of
@@ -127,7 +129,7 @@ impl Params {
                     ),
                 ));
             }
-            v.set(&t.to_dtype(DType::F32)?)?;
+            v.set(&t.to_dtype(DType::F32)?.to_device(v.device())?)?;
         }
         Ok(())
     }
@@ -420,6 +422,7 @@ pub struct WamModel {
     action_in: Linear,
     text_in: Linear,
     proprio_in: Linear,
+    state_to_actions: Option<Linear>,
     t_video: TimeEmbed,
     t_action: TimeEmbed,
     blocks: Vec<(StreamBlock, StreamBlock)>,
@@ -443,6 +446,11 @@ impl WamModel {
         let action_in = p.linear("action_in", 2 * shape.action_dim, d, false, dev)?;
         let text_in = p.linear("text_in", shape.text_dim, d, false, dev)?;
         let proprio_in = p.linear("proprio_in", 2 * shape.action_dim, d, false, dev)?;
+        let state_to_actions = if config.state_to_actions {
+            Some(p.linear("state_to_actions", 2 * shape.action_dim, d, false, dev)?)
+        } else {
+            None
+        };
         let t_video = TimeEmbed::new(&mut p, "t_video", d, dev)?;
         let t_action = TimeEmbed::new(&mut p, "t_action", d, dev)?;
         let mut blocks = Vec::new();
@@ -483,6 +491,7 @@ impl WamModel {
             action_in,
             text_in,
             proprio_in,
+            state_to_actions,
             t_video,
             t_action,
             blocks,
@@ -551,6 +560,9 @@ impl WamModel {
         let mut xv = self.video_in.forward(&input.video)?;
         let am = Tensor::cat(&[&input.action, &input.action_mask], D::Minus1)?;
         let mut xa = self.action_in.forward(&am)?;
+        if let Some(s) = &self.state_to_actions {
+            xa = xa.broadcast_add(&s.forward(&input.proprio)?.unsqueeze(1)?)?;
+        }
         let ctx = Tensor::cat(
             &[
                 &self.text_in.forward(&input.text)?,

@@ -148,7 +148,7 @@ impl AdamW {
                         format!("tensor {name} has the wrong shape"),
                     ));
                 }
-                *x = s.to_dtype(DType::F32)?;
+                *x = s.to_dtype(DType::F32)?.to_device(x.device())?;
             }
         }
         self.t = t;

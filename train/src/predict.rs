@@ -16,6 +16,7 @@ use crate::data::{Batcher, Normalization, held_out};
 use crate::encoder::{HashedNgramEncoder, PatchEncoder};
 use crate::error::{Result, TrainError};
 use crate::model::{ModelInput, WamModel};
+use crate::native::{IndexMaps, NativeChunk, to_native};
 use crate::objective::inference_schedule;
 use crate::rng::Rng;
 use crate::trainer::build;
@@ -34,6 +35,7 @@ pub struct Predictor {
     device: Device,
     /// Euler steps N (`inference.steps` of the record unless overridden).
     pub steps: usize,
+    index_maps: IndexMaps,
 }
 
 /// A predicted action chunk.
@@ -47,6 +49,11 @@ pub struct Prediction {
     pub actions: Vec<Vec<f64>>,
     /// The same chunk normalised (the model's space), all 80 slots per step, masked ones 0.
     pub normalized: Vec<Vec<f32>>,
+    /// The chunk's validity, `H` rows of 80 (0/1), as recorded with the window.
+    pub mask: Vec<Vec<u8>>,
+    /// The chunk in native units through the dataset's inverse index map (SPEC §3), when the
+    /// predictor knows the map ([`Predictor::set_index_maps`]).
+    pub native: Option<NativeChunk>,
 }
 
 /// Errors of a predicted chunk against the window's recorded one.
@@ -54,8 +61,12 @@ pub struct Prediction {
 pub struct ChunkError {
     /// Mean squared error of the model over valid values, normalised units.
     pub model_mse: f64,
-    /// Mean squared error of the mean-action baseline, normalised units.
+    /// Mean squared error of the mean-action baseline (the mean of the dataset's training
+    /// chunks, recorded in the checkpoint), normalised units.
     pub baseline_mse: f64,
+    /// The same with the shard index's mean (computed over every stored episode, the
+    /// held-out ones included: an optimistic baseline), normalised units.
+    pub index_mean_mse: f64,
     /// Valid values compared.
     pub n_values: usize,
 }
@@ -73,8 +84,13 @@ pub struct EvalReport {
     pub n_values: usize,
     /// Model MSE (normalised units), pooled over values.
     pub model_mse: f64,
-    /// Mean-action baseline MSE, pooled.
+    /// Mean-action baseline MSE (the training chunks' mean per dataset and slot), pooled.
     pub baseline_mse: f64,
+    /// The index statistics' mean as the baseline (includes the held-out episodes), pooled.
+    pub index_mean_mse: f64,
+    /// Where the baseline's means come from: `training windows` (recorded in the checkpoint)
+    /// or `index statistics` (a checkpoint without the record).
+    pub baseline: String,
     /// Denoised samples averaged per prediction.
     pub samples: usize,
     /// Euler steps per denoising.
@@ -86,10 +102,17 @@ pub struct EvalReport {
 }
 
 impl Predictor {
-    /// Loads the checkpoint `path` names (a run directory or a checkpoint directory).
+    /// Loads the checkpoint `path` names (a run directory or a checkpoint directory) onto the
+    /// CPU.
     pub fn load(path: &Path) -> Result<Predictor> {
-        let dev = Device::Cpu;
-        let l = checkpoint::load(path, &dev)?;
+        Predictor::load_on(path, "cpu")
+    }
+
+    /// Loads the checkpoint onto `device` (`cpu`, `cuda` or `cuda:N`, as `device` in
+    /// `train.toml`; a checkpoint trained on one device predicts on any).
+    pub fn load_on(path: &Path, device: &str) -> Result<Predictor> {
+        let dev = crate::config::open_device(device)?;
+        let l = checkpoint::load(path, &Device::Cpu)?;
         let r = &l.record;
         let gsh = r.geometry;
         // The canvas the weights were trained for follows from the grid (checked per window).
@@ -109,7 +132,14 @@ impl Predictor {
             text,
             model,
             device: dev,
+            index_maps: IndexMaps::new(),
         })
+    }
+
+    /// The index maps predictions are converted back to native units through (none by
+    /// default: predictions stay in slot units).
+    pub fn set_index_maps(&mut self, maps: IndexMaps) {
+        self.index_maps = maps;
     }
 
     fn batcher(&self) -> Batcher<'_> {
@@ -155,19 +185,42 @@ impl Predictor {
         let (an, _) = self.norm.get(&p.source, &p.sub_dataset)?;
         let valid: Vec<usize> = (0..ACTION_DIM).filter(|&s| mask[s] != 0.0).collect();
         let names = slots();
+        // Norm⁻¹ for every valid value (masked values stay 0).
+        let slot_rows: Vec<[f64; ACTION_DIM]> = norm_rows
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let mut row = [0f64; ACTION_DIM];
+                for (s, x) in row.iter_mut().enumerate() {
+                    if mask[k * ACTION_DIM + s] != 0.0 {
+                        *x = an.denormalize(s, f64::from(r[s]));
+                    }
+                }
+                row
+            })
+            .collect();
+        let native = match self.index_maps.get(&p.source, &p.sub_dataset) {
+            Some(map) => Some(to_native(
+                map,
+                &format!("{}/{} episode {}", p.source, p.sub_dataset, p.episode_id),
+                &slot_rows,
+                &mask,
+            )?),
+            None => None,
+        };
         Ok(Prediction {
             slot_names: valid.iter().map(|&s| names[s].name.clone()).collect(),
-            actions: norm_rows
+            actions: slot_rows
                 .iter()
-                .map(|r| {
-                    valid
-                        .iter()
-                        .map(|&s| an.denormalize(s, f64::from(r[s])))
-                        .collect()
-                })
+                .map(|r| valid.iter().map(|&s| r[s]).collect())
                 .collect(),
             slots: valid,
             normalized: norm_rows,
+            mask: mask
+                .chunks(ACTION_DIM)
+                .map(|r| r.iter().map(|&x| u8::from(x != 0.0)).collect())
+                .collect(),
+            native,
         })
     }
 
@@ -229,7 +282,11 @@ impl Predictor {
         let p = &w.provenance;
         let (an, _) = self.norm.get(&p.source, &p.sub_dataset)?;
         let clip = self.norm.clip();
-        let (mut em, mut eb, mut n) = (0f64, 0f64, 0usize);
+        let trained = self
+            .record
+            .train_action_means
+            .get(&p.source, &p.sub_dataset);
+        let (mut em, mut eb, mut ei, mut n) = (0f64, 0f64, 0f64, 0usize);
         for (k, row) in pred.normalized.iter().enumerate() {
             for s in 0..ACTION_DIM {
                 let i = k * ACTION_DIM + s;
@@ -237,9 +294,13 @@ impl Predictor {
                     continue;
                 }
                 let truth = f64::from(a[i]);
-                let mean = an.normalize(s, an.mean[s], clip);
+                let index_mean = an.normalize(s, an.mean[s], clip);
+                let mean = trained
+                    .and_then(|t| t.mean(s))
+                    .map_or(index_mean, |x| an.normalize(s, x, clip));
                 em += (f64::from(row[s]) - truth).powi(2);
                 eb += (mean - truth).powi(2);
+                ei += (index_mean - truth).powi(2);
                 n += 1;
             }
         }
@@ -247,6 +308,7 @@ impl Predictor {
         Ok(ChunkError {
             model_mse: em / d,
             baseline_mse: eb / d,
+            index_mean_mse: ei / d,
             n_values: n,
         })
     }
@@ -286,7 +348,8 @@ impl Predictor {
         }
         let k = max_windows.clamp(1, cands.len());
         let mut episodes = std::collections::BTreeSet::new();
-        let (mut em, mut eb, mut n, mut nw, mut better) = (0f64, 0f64, 0usize, 0usize, 0usize);
+        let (mut em, mut eb, mut ei, mut n, mut nw, mut better) =
+            (0f64, 0f64, 0f64, 0usize, 0usize, 0usize);
         for i in 0..k {
             let wr = cands[i * cands.len() / k];
             let w = set
@@ -304,6 +367,7 @@ impl Predictor {
             ));
             em += e.model_mse * e.n_values as f64;
             eb += e.baseline_mse * e.n_values as f64;
+            ei += e.index_mean_mse * e.n_values as f64;
             n += e.n_values;
             nw += 1;
             if e.model_mse < e.baseline_mse {
@@ -318,6 +382,12 @@ impl Predictor {
             n_values: n,
             model_mse: em / d,
             baseline_mse: eb / d,
+            index_mean_mse: ei / d,
+            baseline: if self.record.train_action_means.0.is_empty() {
+                "index statistics".into()
+            } else {
+                "training windows".into()
+            },
             n_model_better: better,
             samples: samples.max(1),
             steps: self.steps.max(1),

@@ -22,7 +22,7 @@ use crate::checkpoint::{
     self, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointRecord, METRICS_FILE, ShardSetRef,
 };
 use crate::config::TrainConfig;
-use crate::data::{Batcher, Normalization, held_out};
+use crate::data::{Batcher, ChunkMeans, Normalization, held_out};
 use crate::encoder::{HashedNgramEncoder, PatchEncoder};
 use crate::error::{Result, TrainError};
 use crate::model::{ModelShape, WamModel};
@@ -245,7 +245,8 @@ pub fn layer_init_config(
 /// Trains (module docs). Writes `config.toml`, `metrics.jsonl` and checkpoints under
 /// `opts.out`.
 pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSummary> {
-    let dev = Device::Cpu;
+    // Checkpoints are read onto the CPU; the run's device is chosen once its config is known.
+    let host = Device::Cpu;
     let sp = opts.shards.display().to_string();
     let set =
         Arc::new(ShardSet::open(&opts.shards).map_err(|e| TrainError::new(&sp, e.to_string()))?);
@@ -264,7 +265,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             (c.clone(), None, None)
         }
         Start::Resume(c) => {
-            let loaded = checkpoint::load(out, &dev)?;
+            let loaded = checkpoint::load(out, &host)?;
             let r = &loaded.record;
             let rp = loaded
                 .dir
@@ -291,7 +292,12 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 ));
             }
             if let Some(c) = c {
-                let skip = ["max_steps", "checkpoint_every", "keep_checkpoints"];
+                let skip = [
+                    "max_steps",
+                    "checkpoint_every",
+                    "keep_checkpoints",
+                    "device",
+                ];
                 if let Some(k) = first_difference(c, &r.config, &skip) {
                     return Err(TrainError::new(
                         &rp,
@@ -306,6 +312,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 rc.max_steps = c.max_steps;
                 rc.checkpoint_every = c.checkpoint_every;
                 rc.keep_checkpoints = c.keep_checkpoints;
+                rc.device = c.device.clone();
             }
             (rc, Some(loaded), None)
         }
@@ -319,7 +326,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                     "already holds a run; choose another --out",
                 ));
             }
-            let loaded = checkpoint::load(ck, &dev)?;
+            let loaded = checkpoint::load(ck, &host)?;
             let c = layer_init_config(&loaded.record.config, config_toml.as_ref())?;
             (c, None, Some(loaded))
         }
@@ -328,6 +335,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         cfg.max_steps = Some(m);
     }
     cfg.validate("config")?;
+    let dev = crate::config::open_device(&cfg.device)?;
     let g = &index.geometry;
     let (t, h, w) = (
         g.frames as usize,
@@ -364,6 +372,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
     };
     let mut step = 0u64;
     let mut init_from = None;
+    let mut means = ChunkMeans::default();
     let reader = match &resume {
         Some(l) => {
             let f = l.dir.join(checkpoint::MODEL_FILE).display().to_string();
@@ -372,6 +381,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             opt.load(&l.optimizer, l.record.optimizer_t, &f)?;
             rng = l.record.rng;
             step = l.record.step;
+            means = l.record.train_action_means.clone();
             init_from = l.record.init_from.clone();
             WindowReader::resume(set.clone(), rcfg, &l.record.position)
         }
@@ -414,7 +424,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         patch: cfg.model.patch[1],
         device: &dev,
     };
-    let record = |step: u64, pos, rng: Rng, opt_t| CheckpointRecord {
+    let record = |step: u64, pos, rng: Rng, opt_t, means: &ChunkMeans| CheckpointRecord {
         format: CHECKPOINT_FORMAT.into(),
         format_version: CHECKPOINT_VERSION,
         step,
@@ -436,6 +446,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         position: pos,
         rng,
         init_from: init_from.clone(),
+        train_action_means: means.clone(),
         model_blake3: String::new(),
         optimizer_blake3: String::new(),
     };
@@ -459,6 +470,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 Some(Err(e)) => return Err(TrainError::new(&sp, e.to_string())),
                 Some(Ok(s)) => {
                     if !held.contains(&s.window.provenance.episode_id) {
+                        means.add(&s.window);
                         windows.push(s.window);
                     }
                 }
@@ -513,7 +525,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         if step.is_multiple_of(cfg.checkpoint_every) || step == end {
             let dir = checkpoint::save(
                 out,
-                record(step, pos, rng, opt.t),
+                record(step, pos, rng, opt.t, &means),
                 &model.params().tensors(),
                 &opt.state(),
                 cfg.keep_checkpoints,

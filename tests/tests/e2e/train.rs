@@ -330,5 +330,64 @@ fn train_resume_is_exact_and_predict_denoises() {
     .unwrap();
     assert!(e["n_windows"].as_u64().unwrap() >= 1, "{e}");
     assert!(e["baseline_mse"].as_f64().unwrap() > 0.0, "{e}");
+    assert!(e["index_mean_mse"].as_f64().unwrap() > 0.0, "{e}");
+    assert_eq!(e["baseline"], "training windows", "{e}");
     assert!(e["model_mse"].as_f64().unwrap().is_finite(), "{e}");
+
+    // Native units: with the sources.toml the data was ingested with, the chunk is converted
+    // back through the dataset's inverse index map, one set of native fields per step.
+    let sources = tiny_sample(0).join("sources.toml");
+    let n: Value = serde_json::from_str(&wamdata_ok(&[
+        "predict",
+        "--ckpt",
+        full.to_str().unwrap(),
+        "--shards",
+        shards.to_str().unwrap(),
+        "--window",
+        &k.to_string(),
+        "--sources",
+        sources.to_str().unwrap(),
+    ]))
+    .unwrap();
+    assert_eq!(n["prediction"]["actions"], p["prediction"]["actions"]);
+    let native = &n["prediction"]["native"];
+    assert!(
+        native["index_map_id"]
+            .as_str()
+            .is_some_and(|s| !s.is_empty()),
+        "{n}"
+    );
+    let steps = native["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), horizon);
+    let fields = steps[0].as_object().unwrap();
+    assert!(!fields.is_empty(), "{n}");
+    for v in fields.values().flat_map(|c| c.as_array().unwrap()) {
+        assert!(v.is_null() || v.as_f64().unwrap().is_finite(), "{n}");
+    }
+    assert_eq!(n["prediction"]["mask"].as_array().unwrap().len(), horizon);
+    assert!(p["prediction"]["native"].is_null(), "{p}");
+}
+
+/// The acceptance of issue 12, too heavy for CI (one full epoch of the default model: minutes on
+/// 2 cores): `wamdata demo` (sample, every stage, one epoch with `DEMO_TOML`, the held-out
+/// evaluation) and its predicted chunks beat the mean-action baseline of the training windows.
+/// Run with `cargo nextest run -p wamdata-tests --test e2e train:: --run-ignored only`.
+#[test]
+#[ignore = "trains a full epoch (minutes)"]
+fn one_epoch_of_the_demo_beats_the_mean_action_baseline() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    wamdata_ok(&["--quiet", "demo", "--out", out.to_str().unwrap()]);
+    let e: Value =
+        serde_json::from_slice(&std::fs::read(out.join("run/eval.json")).unwrap()).unwrap();
+    assert_eq!(e["baseline"], "training windows", "{e}");
+    assert!(e["n_windows"].as_u64().unwrap() >= 20, "{e}");
+    let (m, b) = (
+        e["model_mse"].as_f64().unwrap(),
+        e["baseline_mse"].as_f64().unwrap(),
+    );
+    assert!(
+        m < b,
+        "model MSE {m} does not beat the mean-action baseline {b}: {e}"
+    );
 }
