@@ -1,13 +1,13 @@
 //! ROS1 bag v2.0 reading (FORMATS.md §7), without the ROS libraries: the record framing,
-//! connection records, uncompressed chunks, message data and chunk infos. This is the container
-//! layer only; the topic mapping that turns a bag into an episode (a `Source`) is not built yet.
+//! connection records, chunks (uncompressed, `bz2` and `lz4`), message data, index data and
+//! chunk infos. This is the container layer; [`super::Bag`] opens any bag through it.
 //!
 //! ```text
 //! "#ROSBAG V2.0\n"
 //! record := u32 header_len | header | u32 data_len | data
 //! header := { u32 field_len | name '=' value }*
 //! op 0x03 bag header (index_pos, conn_count, chunk_count), data padding
-//! op 0x05 chunk (compression, size), data = records (0x07 connection, 0x02 message data)
+//! op 0x05 chunk (compression none|bz2|lz4, size), data = records (0x07 connection, 0x02 message)
 //! op 0x04 index data (ver, conn, count), data = count × (time, offset)
 //! op 0x07 connection (conn, topic), data = connection header (topic, type, md5sum,
 //!                                           message_definition, callerid, latching)
@@ -17,99 +17,25 @@
 //!
 //! Times are `u32 sec | u32 nsec`, read as nanoseconds. Every length is bounded before anything
 //! is allocated for it ([`MAX_HEADER_LEN`], [`MAX_DATA_LEN`]) and buffers grow only as bytes
-//! arrive, so a corrupt or hostile length costs at most the bytes the file holds. Chunks
-//! compressed with bz2 or lz4 are [`BagErrorKind::UnsupportedCompression`] (no codec yet). The
-//! chunk infos are checked against the messages found ([`Bag::check_index`]).
+//! arrive (a decompressed chunk grows up to its declared `size`, never beyond), so a corrupt or
+//! hostile length costs at most the bytes the file holds. `lz4` chunks are LZ4 *frames*, as
+//! `roslz4` and the Python `rosbags` write them; `bz2` chunks are bzip2 streams.
+//!
+//! [`Ros1Reader`] streams a bag chunk by chunk (one decompressed chunk in memory at a time);
+//! [`read_index`] reads the bag header and the index section at `index_pos` without touching the
+//! chunks; [`read_bag`] reads a whole (small) bag into memory.
 
-use std::collections::BTreeMap;
-use std::io::Read;
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::{Read, Seek, SeekFrom};
+
+use super::{BagError, BagErrorKind, Location};
 
 /// The first 13 bytes of a v2.0 bag.
 pub const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 /// The largest record header read.
 pub const MAX_HEADER_LEN: u32 = 1 << 20;
-/// The largest record data read (a chunk, a message).
+/// The largest record data read (a chunk, compressed or not; a message).
 pub const MAX_DATA_LEN: u32 = 1 << 30;
-
-/// A bag that cannot be read: where, and what is wrong.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("at byte {offset}: {kind}")]
-pub struct BagError {
-    /// Byte offset of the record at fault (inside a chunk: the chunk's offset plus the record's
-    /// offset in the uncompressed data).
-    pub offset: u64,
-    /// What is wrong.
-    pub kind: BagErrorKind,
-}
-
-/// What is wrong with a bag.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum BagErrorKind {
-    /// The file does not start with `#ROSBAG V2.0`.
-    #[error("not a ROS1 v2.0 bag (the file starts with {0:?})")]
-    NotABag(String),
-    /// The file ends inside a record.
-    #[error("truncated: {what} needs {needed} bytes, {got} left")]
-    Truncated {
-        /// The part being read.
-        what: &'static str,
-        /// Bytes needed.
-        needed: u64,
-        /// Bytes present.
-        got: u64,
-    },
-    /// A length beyond its bound.
-    #[error("{what} declares {len} bytes, beyond the bound of {max}")]
-    TooLong {
-        /// The part.
-        what: &'static str,
-        /// The declared length.
-        len: u64,
-        /// The bound.
-        max: u64,
-    },
-    /// A record header that does not parse.
-    #[error("bad record header: {0}")]
-    BadHeader(String),
-    /// A required header field is missing or has the wrong size.
-    #[error("op {op:#04x} record: field '{field}' is missing or malformed")]
-    BadField {
-        /// The record's op.
-        op: u8,
-        /// The field.
-        field: &'static str,
-    },
-    /// An op code this version does not define (or one not allowed where it is).
-    #[error("unexpected op {op:#04x} {place}")]
-    UnexpectedOp {
-        /// The op.
-        op: u8,
-        /// Where (`at the top level`, `inside a chunk`).
-        place: &'static str,
-    },
-    /// A chunk compression without a codec here.
-    #[error(
-        "chunk compression '{0}' is not supported (only 'none'); decompress the bag with `rosbag decompress`"
-    )]
-    UnsupportedCompression(String),
-    /// The chunk's data length differs from its declared uncompressed size.
-    #[error("chunk declares {declared} uncompressed bytes but holds {got}")]
-    ChunkSize {
-        /// The declared size.
-        declared: u64,
-        /// The data length.
-        got: u64,
-    },
-    /// A message names a connection no connection record declares.
-    #[error("message of unknown connection {0}")]
-    UnknownConnection(u32),
-    /// The chunk infos disagree with the messages read.
-    #[error("index mismatch: {0}")]
-    IndexMismatch(String),
-    /// I/O failed.
-    #[error("i/o: {0}")]
-    Io(String),
-}
 
 /// A connection (a topic with its type) of the bag.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -139,6 +65,8 @@ pub struct Message {
     pub time_ns: u64,
     /// The serialised message (ROS1 serialisation).
     pub data: Vec<u8>,
+    /// Byte offset of the chunk record holding it.
+    pub chunk_pos: u64,
 }
 
 /// One chunk info record.
@@ -154,7 +82,55 @@ pub struct ChunkInfo {
     pub counts: BTreeMap<u32, u32>,
 }
 
-/// A whole bag read into memory.
+/// The bag header record's fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BagHeader {
+    /// Byte offset of the index section (the first record after the last chunk); 0 in a bag
+    /// whose recording never finished.
+    pub index_pos: u64,
+    /// Connections the index declares.
+    pub conn_count: u32,
+    /// Chunks the index declares.
+    pub chunk_count: u32,
+}
+
+/// The bag header and the index section: connections and chunk infos, read without the chunks.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Ros1Index {
+    /// The bag header.
+    pub header: BagHeader,
+    /// Connections by id.
+    pub connections: BTreeMap<u32, Connection>,
+    /// The chunk infos, in file order.
+    pub chunk_infos: Vec<ChunkInfo>,
+}
+
+impl Ros1Index {
+    /// Messages per connection id, as the chunk infos count them.
+    pub fn message_counts(&self) -> BTreeMap<u32, u64> {
+        let mut out: BTreeMap<u32, u64> = self.connections.keys().map(|&c| (c, 0)).collect();
+        for ci in &self.chunk_infos {
+            for (&c, &n) in &ci.counts {
+                *out.entry(c).or_default() += u64::from(n);
+            }
+        }
+        out
+    }
+
+    /// Whether the index is complete: as many connections and chunk infos as the bag header
+    /// declares, and every chunk info's connections declared.
+    pub fn is_complete(&self) -> bool {
+        self.header.index_pos != 0
+            && self.connections.len() as u64 == u64::from(self.header.conn_count)
+            && self.chunk_infos.len() as u64 == u64::from(self.header.chunk_count)
+            && self
+                .chunk_infos
+                .iter()
+                .all(|ci| ci.counts.keys().all(|c| self.connections.contains_key(c)))
+    }
+}
+
+/// A whole bag read into memory (small bags and tests; [`Ros1Reader`] streams).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Bag {
     /// Connections by id.
@@ -305,7 +281,7 @@ fn read_exact_bounded(
     len: u32,
     what: &'static str,
 ) -> Result<Vec<u8>, BagErrorKind> {
-    let mut buf = Vec::with_capacity((len as usize).min(16 << 20));
+    let mut buf = Vec::with_capacity((len as usize).min(1 << 20));
     r.take(u64::from(len))
         .read_to_end(&mut buf)
         .map_err(|e| BagErrorKind::Io(e.to_string()))?;
@@ -319,10 +295,15 @@ fn read_exact_bounded(
     Ok(buf)
 }
 
-/// One framed record: its header fields, op, data and framed size; `None` at a clean end.
-type Record = (Fields, u8, Vec<u8>, u64);
+/// One framed record: its header fields, op, data and framed size.
+struct Record {
+    fields: Fields,
+    op: u8,
+    data: Vec<u8>,
+    size: u64,
+}
 
-/// Reads one framed record.
+/// Reads one framed record; `None` at a clean end.
 fn read_record(r: &mut impl Read) -> Result<Option<Record>, BagErrorKind> {
     let mut len = [0u8; 4];
     let got = read_full(r, &mut len)?;
@@ -368,7 +349,12 @@ fn read_record(r: &mut impl Read) -> Result<Option<Record>, BagErrorKind> {
     }
     let data = read_exact_bounded(r, data_len, "record data")?;
     let size = 8 + u64::from(header_len) + u64::from(data_len);
-    Ok(Some((fields, op, data, size)))
+    Ok(Some(Record {
+        fields,
+        op,
+        data,
+        size,
+    }))
 }
 
 fn connection(fields: &Fields, data: &[u8]) -> Result<Connection, BagErrorKind> {
@@ -388,151 +374,382 @@ fn connection(fields: &Fields, data: &[u8]) -> Result<Connection, BagErrorKind> 
     })
 }
 
-/// Reads a whole bag from `r`.
-pub fn read_bag(mut r: impl Read) -> Result<Bag, BagError> {
-    let mut magic = [0u8; 13];
-    let got = read_full(&mut r, &mut magic).map_err(|kind| BagError { offset: 0, kind })?;
-    if magic[..got] != MAGIC[..got.min(MAGIC.len())] || got < MAGIC.len() {
-        return Err(BagError {
-            offset: 0,
-            kind: BagErrorKind::NotABag(String::from_utf8_lossy(&magic[..got]).into_owned()),
+fn chunk_info(fields: &Fields, data: &[u8]) -> Result<ChunkInfo, BagErrorKind> {
+    const OP: u8 = 0x06;
+    let chunk_pos = field_u64(fields, OP, "chunk_pos")?;
+    let start_ns = field_time(fields, OP, "start_time")?;
+    let end_ns = field_time(fields, OP, "end_time")?;
+    let count = field_u32(fields, OP, "count")?;
+    if data.len() as u64 != 8 * u64::from(count) {
+        return Err(BagErrorKind::BadField {
+            op: OP,
+            field: "count",
         });
     }
-    let mut bag = Bag::default();
-    let mut offset = MAGIC.len() as u64;
-    let mut saw_header = false;
-    loop {
-        let at = offset;
-        let err = |kind| BagError { offset: at, kind };
-        let Some((fields, op, data, size)) = read_record(&mut r).map_err(err)? else {
-            break;
-        };
-        offset += size;
-        match op {
-            0x03 => {
-                bag.chunk_count = field_u32(&fields, op, "chunk_count").map_err(err)?;
-                bag.conn_count = field_u32(&fields, op, "conn_count").map_err(err)?;
-                field_u64(&fields, op, "index_pos").map_err(err)?;
-                saw_header = true;
-            }
-            _ if !saw_header => {
-                return Err(err(BagErrorKind::UnexpectedOp {
-                    op,
-                    place: "before the bag header",
-                }));
-            }
-            0x05 => {
-                let compression = field_str(&fields, op, "compression").map_err(err)?;
-                let size = field_u32(&fields, op, "size").map_err(err)?;
-                if compression != "none" {
-                    return Err(err(BagErrorKind::UnsupportedCompression(compression)));
-                }
-                if data.len() as u64 != u64::from(size) {
-                    return Err(err(BagErrorKind::ChunkSize {
-                        declared: size.into(),
-                        got: data.len() as u64,
-                    }));
-                }
-                read_chunk(&mut bag, &data, at)?;
-                bag.n_chunks += 1;
-            }
-            0x07 => {
-                let c = connection(&fields, &data).map_err(err)?;
-                bag.connections.insert(c.id, c);
-            }
-            0x04 => {
-                field_u32(&fields, op, "conn").map_err(err)?;
-            }
-            0x06 => {
-                let chunk_pos = field_u64(&fields, op, "chunk_pos").map_err(err)?;
-                let start_ns = field_time(&fields, op, "start_time").map_err(err)?;
-                let end_ns = field_time(&fields, op, "end_time").map_err(err)?;
-                let count = field_u32(&fields, op, "count").map_err(err)?;
-                if data.len() as u64 != 8 * u64::from(count) {
-                    return Err(err(BagErrorKind::BadField { op, field: "count" }));
-                }
-                let counts = data
-                    .chunks_exact(8)
-                    .map(|c| {
-                        (
-                            u32::from_le_bytes([c[0], c[1], c[2], c[3]]),
-                            u32::from_le_bytes([c[4], c[5], c[6], c[7]]),
-                        )
-                    })
-                    .collect();
-                bag.chunk_infos.push(ChunkInfo {
-                    chunk_pos,
-                    start_ns,
-                    end_ns,
-                    counts,
-                });
-            }
-            0x02 => {
-                return Err(err(BagErrorKind::UnexpectedOp {
-                    op,
-                    place: "outside a chunk",
-                }));
-            }
-            _ => {
-                return Err(err(BagErrorKind::UnexpectedOp {
-                    op,
-                    place: "at the top level",
-                }));
-            }
-        }
-    }
-    if !saw_header {
-        return Err(BagError {
-            offset,
-            kind: BagErrorKind::Truncated {
-                what: "the bag header record",
-                needed: 1,
-                got: 0,
-            },
-        });
-    }
-    for m in &bag.messages {
-        if !bag.connections.contains_key(&m.conn) {
-            return Err(BagError {
-                offset,
-                kind: BagErrorKind::UnknownConnection(m.conn),
-            });
-        }
-    }
-    Ok(bag)
+    let counts = data
+        .chunks_exact(8)
+        .map(|c| {
+            (
+                u32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                u32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+            )
+        })
+        .collect();
+    Ok(ChunkInfo {
+        chunk_pos,
+        start_ns,
+        end_ns,
+        counts,
+    })
 }
 
-/// The records of one uncompressed chunk (connections and messages).
-fn read_chunk(bag: &mut Bag, data: &[u8], chunk_at: u64) -> Result<(), BagError> {
-    let mut cur = data;
-    loop {
-        let at = chunk_at + (data.len() - cur.len()) as u64;
-        let err = |kind| BagError { offset: at, kind };
-        let Some((fields, op, body, _)) = read_record(&mut cur).map_err(err)? else {
-            return Ok(());
+/// Decompresses a chunk's data to exactly `size` bytes.
+fn decompress_chunk(compression: &str, data: Vec<u8>, size: u32) -> Result<Vec<u8>, BagErrorKind> {
+    let bad = |codec: &'static str, e: std::io::Error| BagErrorKind::BadCompression {
+        codec,
+        message: e.to_string(),
+    };
+    let mut out = Vec::with_capacity((size as usize).min(16 << 20));
+    // One byte more than declared, to tell a chunk longer than its `size` from an exact one.
+    let limit = u64::from(size) + 1;
+    match compression {
+        "none" => out = data,
+        "bz2" => {
+            bzip2::read::MultiBzDecoder::new(data.as_slice())
+                .take(limit)
+                .read_to_end(&mut out)
+                .map_err(|e| bad("bz2", e))?;
+        }
+        "lz4" => {
+            let dec = lz4::Decoder::new(data.as_slice()).map_err(|e| bad("lz4", e))?;
+            dec.take(limit)
+                .read_to_end(&mut out)
+                .map_err(|e| bad("lz4", e))?;
+        }
+        other => return Err(BagErrorKind::UnsupportedCompression(other.to_string())),
+    }
+    if out.len() as u64 != u64::from(size) {
+        return Err(BagErrorKind::ChunkSize {
+            declared: size.into(),
+            got: out.len() as u64,
+        });
+    }
+    Ok(out)
+}
+
+fn err_at(offset: u64) -> impl Fn(BagErrorKind) -> BagError {
+    move |kind| BagError::new(Location::Byte(offset), kind)
+}
+
+/// Reads the magic and the bag header record (the first record of a v2.0 bag); returns the
+/// header and the offset after it.
+fn read_header(r: &mut impl Read) -> Result<(BagHeader, u64), BagError> {
+    let mut magic = [0u8; 13];
+    let got = read_full(r, &mut magic).map_err(err_at(0))?;
+    if got < MAGIC.len() || magic[..] != *MAGIC {
+        let kind = if magic.starts_with(b"#ROSBAG V") {
+            BagErrorKind::UnsupportedVersion(format!(
+                "ROS1 bag {} (only V2.0 is read)",
+                String::from_utf8_lossy(&magic[8..got]).trim()
+            ))
+        } else {
+            BagErrorKind::NotABag(String::from_utf8_lossy(&magic[..got]).into_owned())
         };
-        match op {
+        return Err(BagError::new(Location::Byte(0), kind));
+    }
+    let at = MAGIC.len() as u64;
+    let err = err_at(at);
+    let rec = read_record(r).map_err(&err)?.ok_or_else(|| {
+        err(BagErrorKind::Truncated {
+            what: "the bag header record",
+            needed: 1,
+            got: 0,
+        })
+    })?;
+    if rec.op != 0x03 {
+        return Err(err(BagErrorKind::UnexpectedOp {
+            op: rec.op,
+            place: "before the bag header",
+        }));
+    }
+    let header = BagHeader {
+        index_pos: field_u64(&rec.fields, rec.op, "index_pos").map_err(&err)?,
+        conn_count: field_u32(&rec.fields, rec.op, "conn_count").map_err(&err)?,
+        chunk_count: field_u32(&rec.fields, rec.op, "chunk_count").map_err(&err)?,
+    };
+    Ok((header, at + rec.size))
+}
+
+/// Reads the bag header and the index section (connection and chunk info records at
+/// `index_pos`), without reading any chunk. `file_len` bounds `index_pos`. An index that is
+/// missing (`index_pos` 0) or cut short gives an error; callers fall back to a scan
+/// ([`Ros1Reader`]) then.
+pub fn read_index<R: Read + Seek>(r: &mut R, file_len: u64) -> Result<Ros1Index, BagError> {
+    let (header, data_start) = read_header(r)?;
+    let mut index = Ros1Index {
+        header,
+        ..Ros1Index::default()
+    };
+    if header.index_pos < data_start || header.index_pos >= file_len {
+        return Err(BagError::new(
+            Location::Byte(MAGIC.len() as u64),
+            BagErrorKind::IndexMismatch(format!(
+                "the bag header's index_pos {} is outside the file's records ({data_start}..{file_len}): the bag has no index",
+                header.index_pos
+            )),
+        ));
+    }
+    r.seek(SeekFrom::Start(header.index_pos))
+        .map_err(|e| BagError::new(Location::Byte(header.index_pos), e.into()))?;
+    let mut offset = header.index_pos;
+    let mut r = std::io::BufReader::new(r);
+    loop {
+        let err = err_at(offset);
+        let Some(rec) = read_record(&mut r).map_err(&err)? else {
+            break;
+        };
+        offset += rec.size;
+        match rec.op {
             0x07 => {
-                let c = connection(&fields, &body).map_err(err)?;
-                bag.connections.insert(c.id, c);
+                let c = connection(&rec.fields, &rec.data).map_err(&err)?;
+                index.connections.insert(c.id, c);
             }
-            0x02 => {
-                let conn = field_u32(&fields, op, "conn").map_err(err)?;
-                let time_ns = field_time(&fields, op, "time").map_err(err)?;
-                bag.messages.push(Message {
-                    conn,
-                    time_ns,
-                    data: body,
-                });
-            }
-            _ => {
+            0x06 => index
+                .chunk_infos
+                .push(chunk_info(&rec.fields, &rec.data).map_err(&err)?),
+            op => {
                 return Err(err(BagErrorKind::UnexpectedOp {
                     op,
-                    place: "inside a chunk",
+                    place: "in the index section",
                 }));
             }
         }
     }
+    Ok(index)
+}
+
+/// The decompressed records of the chunk being read.
+struct ChunkCursor {
+    pos: u64,
+    data: Vec<u8>,
+    at: usize,
+    counts: BTreeMap<u32, u32>,
+}
+
+/// Streams the messages of a ROS1 bag in file order, one decompressed chunk in memory at a
+/// time. After the first error it yields nothing more.
+pub struct Ros1Reader<R: Read> {
+    r: R,
+    header: BagHeader,
+    offset: u64,
+    chunk: Option<ChunkCursor>,
+    /// Per-connection message counts of the last chunk read, for its index data records.
+    last_counts: BTreeMap<u32, u32>,
+    connections: BTreeMap<u32, Connection>,
+    chunk_infos: Vec<ChunkInfo>,
+    skip: BTreeSet<u64>,
+    n_chunks: u32,
+    done: bool,
+}
+
+impl<R: Read> Ros1Reader<R> {
+    /// Reads the magic and the bag header; the reader then stands at the first chunk.
+    pub fn new(mut r: R) -> Result<Self, BagError> {
+        let (header, offset) = read_header(&mut r)?;
+        Ok(Ros1Reader {
+            r,
+            header,
+            offset,
+            chunk: None,
+            last_counts: BTreeMap::new(),
+            connections: BTreeMap::new(),
+            chunk_infos: Vec::new(),
+            skip: BTreeSet::new(),
+            n_chunks: 0,
+            done: false,
+        })
+    }
+
+    /// Chunks at these byte offsets are read past without being decompressed (their messages
+    /// are not wanted: the caller knows from the chunk infos).
+    pub fn skip_chunks(mut self, chunk_pos: BTreeSet<u64>) -> Self {
+        self.skip = chunk_pos;
+        self
+    }
+
+    /// The bag header.
+    pub fn header(&self) -> BagHeader {
+        self.header
+    }
+
+    /// The connections seen so far (in chunks and in the index section).
+    pub fn connections(&self) -> &BTreeMap<u32, Connection> {
+        &self.connections
+    }
+
+    /// The chunk infos seen so far (the index section, after the last chunk).
+    pub fn chunk_infos(&self) -> &[ChunkInfo] {
+        &self.chunk_infos
+    }
+
+    /// Chunk records read so far.
+    pub fn n_chunks(&self) -> u32 {
+        self.n_chunks
+    }
+
+    /// The next message, `Ok(None)` at the end of the bag.
+    pub fn next_message(&mut self) -> Result<Option<Message>, BagError> {
+        if self.done {
+            return Ok(None);
+        }
+        let r = self.next_inner();
+        if !matches!(r, Ok(Some(_))) {
+            self.done = true;
+        }
+        r
+    }
+
+    fn next_inner(&mut self) -> Result<Option<Message>, BagError> {
+        loop {
+            if let Some(c) = &mut self.chunk {
+                let mut cur = &c.data[c.at..];
+                let before = cur.len();
+                let at = c.pos + c.at as u64;
+                let err = err_at(at);
+                let rec = read_record(&mut cur).map_err(&err)?;
+                c.at += before - cur.len();
+                let Some(rec) = rec else {
+                    self.last_counts = std::mem::take(&mut c.counts);
+                    self.chunk = None;
+                    continue;
+                };
+                match rec.op {
+                    0x07 => {
+                        let conn = connection(&rec.fields, &rec.data).map_err(&err)?;
+                        self.connections.insert(conn.id, conn);
+                    }
+                    0x02 => {
+                        let conn = field_u32(&rec.fields, rec.op, "conn").map_err(&err)?;
+                        let time_ns = field_time(&rec.fields, rec.op, "time").map_err(&err)?;
+                        if !self.connections.contains_key(&conn) {
+                            return Err(err(BagErrorKind::UnknownConnection(conn)));
+                        }
+                        *c.counts.entry(conn).or_default() += 1;
+                        return Ok(Some(Message {
+                            conn,
+                            time_ns,
+                            data: rec.data,
+                            chunk_pos: c.pos,
+                        }));
+                    }
+                    op => {
+                        return Err(err(BagErrorKind::UnexpectedOp {
+                            op,
+                            place: "inside a chunk",
+                        }));
+                    }
+                }
+                continue;
+            }
+            let at = self.offset;
+            let err = err_at(at);
+            let Some(rec) = read_record(&mut self.r).map_err(&err)? else {
+                return Ok(None);
+            };
+            self.offset += rec.size;
+            match rec.op {
+                0x05 => {
+                    let compression =
+                        field_str(&rec.fields, rec.op, "compression").map_err(&err)?;
+                    let size = field_u32(&rec.fields, rec.op, "size").map_err(&err)?;
+                    self.n_chunks += 1;
+                    if self.skip.contains(&at) {
+                        self.last_counts.clear();
+                        continue;
+                    }
+                    let data = decompress_chunk(&compression, rec.data, size).map_err(&err)?;
+                    // offsets inside the chunk: the chunk's offset plus the record's offset in
+                    // the uncompressed data
+                    self.chunk = Some(ChunkCursor {
+                        pos: at,
+                        data,
+                        at: 0,
+                        counts: BTreeMap::new(),
+                    });
+                }
+                0x04 => {
+                    let conn = field_u32(&rec.fields, rec.op, "conn").map_err(&err)?;
+                    let count = field_u32(&rec.fields, rec.op, "count").map_err(&err)?;
+                    if rec.data.len() as u64 != 12 * u64::from(count) {
+                        return Err(err(BagErrorKind::BadField {
+                            op: rec.op,
+                            field: "count",
+                        }));
+                    }
+                    // A skipped chunk's counts are unknown; a read one's must agree.
+                    if !self.last_counts.is_empty()
+                        && self.last_counts.get(&conn).copied().unwrap_or(0) != count
+                    {
+                        return Err(err(BagErrorKind::IndexMismatch(format!(
+                            "index data counts {count} messages of connection {conn}, the chunk before holds {}",
+                            self.last_counts.get(&conn).copied().unwrap_or(0)
+                        ))));
+                    }
+                }
+                0x07 => {
+                    let conn = connection(&rec.fields, &rec.data).map_err(&err)?;
+                    self.connections.insert(conn.id, conn);
+                }
+                0x06 => self
+                    .chunk_infos
+                    .push(chunk_info(&rec.fields, &rec.data).map_err(&err)?),
+                0x02 => {
+                    return Err(err(BagErrorKind::UnexpectedOp {
+                        op: rec.op,
+                        place: "outside a chunk",
+                    }));
+                }
+                op => {
+                    return Err(err(BagErrorKind::UnexpectedOp {
+                        op,
+                        place: "at the top level",
+                    }));
+                }
+            }
+        }
+    }
+
+    /// Registers connections known beforehand (from the index), so that chunks whose own
+    /// connection records were skipped still resolve.
+    pub fn with_connections(mut self, connections: BTreeMap<u32, Connection>) -> Self {
+        self.connections = connections;
+        self
+    }
+}
+
+impl<R: Read> Iterator for Ros1Reader<R> {
+    type Item = Result<Message, BagError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_message().transpose()
+    }
+}
+
+/// Reads a whole bag from `r` into memory.
+pub fn read_bag(r: impl Read) -> Result<Bag, BagError> {
+    let mut reader = Ros1Reader::new(r)?;
+    let mut messages = Vec::new();
+    while let Some(m) = reader.next_message()? {
+        messages.push(m);
+    }
+    Ok(Bag {
+        connections: reader.connections.clone(),
+        messages,
+        chunk_infos: reader.chunk_infos.clone(),
+        chunk_count: reader.header.chunk_count,
+        conn_count: reader.header.conn_count,
+        n_chunks: reader.n_chunks,
+    })
 }
 
 #[cfg(test)]
@@ -596,6 +813,23 @@ mod tests {
         let m = bag.topic_messages("/my_temperature").next().unwrap();
         let frame_len = u32::from_le_bytes(m.data[12..16].try_into().unwrap()) as usize;
         assert_eq!(m.data.len(), 16 + frame_len + 16);
+    }
+
+    /// The index section alone gives the same connections and counts as reading every chunk.
+    #[test]
+    fn the_index_section_agrees_with_the_chunks() {
+        let b = fixture();
+        let mut cur = std::io::Cursor::new(&b);
+        let index = read_index(&mut cur, b.len() as u64).unwrap_or_else(|e| panic!("{e}"));
+        assert!(index.is_complete());
+        let bag = read_bag(b.as_slice()).unwrap();
+        assert_eq!(index.connections, bag.connections);
+        assert_eq!(index.chunk_infos, bag.chunk_infos);
+        let mut read: BTreeMap<u32, u64> = BTreeMap::new();
+        for m in &bag.messages {
+            *read.entry(m.conn).or_default() += 1;
+        }
+        assert_eq!(index.message_counts(), read);
     }
 
     fn record(fields: &[(&str, &[u8])], data: &[u8]) -> Vec<u8> {
@@ -702,10 +936,18 @@ mod tests {
         assert_eq!(bag.messages[1].time_ns, 2_000_000_007);
         assert_eq!(bag.messages[0].data, b"payload");
         assert_eq!(bag.connections[&0].msg_type, "sensor_msgs/JointState");
+        // 'lz4' data that is not an LZ4 frame
         let e = read_bag(small_bag("lz4").as_slice()).unwrap_err();
-        assert_eq!(e.kind, BagErrorKind::UnsupportedCompression("lz4".into()));
-        assert!(e.to_string().contains("lz4"), "{e}");
+        assert!(
+            matches!(e.kind, BagErrorKind::BadCompression { codec: "lz4", .. }),
+            "{e}"
+        );
+        let e = read_bag(small_bag("zip").as_slice()).unwrap_err();
+        assert_eq!(e.kind, BagErrorKind::UnsupportedCompression("zip".into()));
+        assert!(e.to_string().contains("zip"), "{e}");
         let e = read_bag(&b"#ROSBAG V1.2\n"[..]).unwrap_err();
+        assert!(matches!(e.kind, BagErrorKind::UnsupportedVersion(_)), "{e}");
+        let e = read_bag(&b"not a bag at all"[..]).unwrap_err();
         assert!(matches!(e.kind, BagErrorKind::NotABag(_)), "{e}");
         // a header length of 2^31: a bound error, nothing allocated
         let mut b = MAGIC.to_vec();
@@ -721,6 +963,33 @@ mod tests {
             bag.check_index(),
             Err(BagErrorKind::IndexMismatch(_))
         ));
+    }
+
+    /// lz4 frames and bz2 streams as chunk data, with a size that must match exactly.
+    #[test]
+    fn compressed_chunks_decompress_to_their_declared_size() {
+        let payload: Vec<u8> = (0..5000u32).map(|i| (i % 251) as u8).collect();
+        let mut lz = lz4::EncoderBuilder::new().build(Vec::new()).unwrap();
+        std::io::Write::write_all(&mut lz, &payload).unwrap();
+        let (lz, r) = lz.finish();
+        r.unwrap();
+        let got = decompress_chunk("lz4", lz.clone(), payload.len() as u32).unwrap();
+        assert_eq!(got, payload);
+        let e = decompress_chunk("lz4", lz, payload.len() as u32 - 1).unwrap_err();
+        assert!(matches!(e, BagErrorKind::ChunkSize { .. }), "{e}");
+        let mut bz = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::fast());
+        std::io::Write::write_all(&mut bz, &payload).unwrap();
+        let bz = bz.finish().unwrap();
+        let got = decompress_chunk("bz2", bz.clone(), payload.len() as u32).unwrap();
+        assert_eq!(got, payload);
+        let e = decompress_chunk("bz2", bz[..bz.len() / 2].to_vec(), 5000).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                BagErrorKind::BadCompression { .. } | BagErrorKind::ChunkSize { .. }
+            ),
+            "{e}"
+        );
     }
 
     /// Cut at every byte and flipped bytes of the real bag: an error or a bag, never a panic.
