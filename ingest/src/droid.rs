@@ -5,10 +5,12 @@
 //!
 //! - **Listing** walks each shard's framing: it reads the 12-byte header of every record (length
 //!   and its CRC) and seeks over the payload, so it never reads an episode's data. A record whose
-//!   length CRC fails, whose length is over the bound, or that runs past the end of the file ends
-//!   the shard's framing: it is listed as a reject (`ingest.bad_checksum`,
-//!   `ingest.absurd_size`, `ingest.truncated_file`) naming the file and the record, and the
-//!   records before it still read. Handles carry the native id `<shard file>#<record index>`
+//!   length CRC fails is listed as a reject (`ingest.bad_checksum`) and the listing resumes at
+//!   the next intact record (`wamdata_media::tfrecord::resync`: a valid length CRC and a valid
+//!   payload CRC), so one damaged length field hides no other episode; a record whose length is
+//!   over the bound or that runs past the end of the file ends the shard's framing
+//!   (`ingest.absurd_size`, `ingest.truncated_file`). Each reject names the file and the record,
+//!   and the records before it still read. Handles carry the native id `<shard file>#<record index>`
 //!   until the record is read.
 //! - **Reading** one record checks its payload CRC (`ingest.bad_checksum` naming the file and
 //!   the record; the other records of the file are unaffected), parses the Example and takes the
@@ -181,17 +183,36 @@ impl DroidRldsSource {
             let stored = u32::from_le_bytes(header[8..].try_into().unwrap_or_default());
             let computed = masked_crc32c(&len_bytes);
             if stored != computed {
+                // the framing is lost here: look for the next intact record, so that one damaged
+                // length field does not hide the rest of the shard
+                let next =
+                    wamdata_media::tfrecord::resync(&mut f, pos + 1, file_len, MAX_RECORD_LEN)
+                        .ok()
+                        .flatten();
+                let after = match next {
+                    Some(q) => format!(
+                        "the next intact record starts at byte {q}: the records from there are \
+                         listed (the damaged bytes count as this one record)"
+                    ),
+                    None => "no intact record follows: the rest of the shard cannot be read".into(),
+                };
                 out.push(broken(
                     index,
                     Reason::BadChecksum,
                     field,
                     format!(
                         "record {index} at byte {pos}: length crc mismatch (stored {stored:#010x}, \
-                         computed {computed:#010x}); the framing is lost, the rest of the shard \
-                         cannot be read"
+                         computed {computed:#010x}); {after}"
                     ),
                 ));
-                return;
+                match next {
+                    Some(q) => {
+                        pos = q;
+                        index += 1;
+                        continue;
+                    }
+                    None => return,
+                }
             }
             let len = u64::from_le_bytes(len_bytes);
             if len > MAX_RECORD_LEN {

@@ -9,6 +9,8 @@
 //! and `camera/intrinsic` (3,3) repeated per frame as width 9 (row-major). Language: with
 //! `llm_type == "reversible"`, `llm_description` or `llm_description2` per
 //! `which_llm_description`; otherwise `llm_description`; empty when absent (cleaning decides).
+//! Attributes are read as h5py writes them (`str` or `bytes`); one whose bytes are not UTF-8
+//! rejects the episode (`ingest.invalid_metadata`, the attribute as the field).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -227,7 +229,19 @@ fn read_hdf5(
             },
         );
     }
-    let language = language(&|k| h5::attr_string(&f, k));
+    // an attribute that is there but not text rejects the episode, naming it (an empty or
+    // absent one is left to the cleaning stage's InvalidLanguage)
+    let bad_attr: std::cell::RefCell<Option<EpisodeReject>> = std::cell::RefCell::new(None);
+    let language = language(&|k| match h5::attr_text(&f, k) {
+        Ok(v) => v,
+        Err(e) => {
+            bad_attr.borrow_mut().get_or_insert_with(|| rej(k, e));
+            None
+        }
+    });
+    if let Some(r) = bad_attr.into_inner() {
+        return Err(r);
+    }
     let timestamps = (0..n).map(|i| i as f64 / fps).collect();
     Ok((NativeSignals { timestamps, fields }, language))
 }

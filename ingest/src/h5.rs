@@ -117,16 +117,74 @@ pub fn read_i64(ds: &hdf5::Dataset) -> Result<(Vec<usize>, Vec<i64>), (Reason, S
     Ok((shape, v))
 }
 
-/// A string attribute (h5py writes str as variable-length UTF-8; bytes as ASCII; an integer is
-/// given as its decimal text); `None` when absent or of another type.
+/// The longest string attribute read, in bytes (a language annotation is a sentence; a bound
+/// against a corrupt type).
+pub const MAX_ATTR_BYTES: usize = 4096;
+
+/// A string attribute (h5py writes `str` as variable-length UTF-8, `bytes` as fixed-length
+/// ASCII, `np.bytes_` arrays as variable-length ASCII); an integer is given as its decimal text.
+/// `Ok(None)` when absent or of another type; an error when its bytes are not UTF-8
+/// (`ingest.invalid_metadata`) or it is longer than [`MAX_ATTR_BYTES`] (`ingest.absurd_size`),
+/// the message naming the attribute and the first bad byte.
+pub fn attr_text(loc: &hdf5::Location, name: &str) -> Result<Option<String>, (Reason, String)> {
+    use hdf5::types::{FixedAscii, FixedUnicode};
+    let Ok(a) = loc.attr(name) else {
+        return Ok(None);
+    };
+    let Ok(td) = a.dtype().and_then(|t| t.to_descriptor()) else {
+        return Ok(None);
+    };
+    let bytes: Vec<u8> = match td {
+        TypeDescriptor::VarLenUnicode => match a.read_scalar::<VarLenUnicode>() {
+            Ok(s) => s.as_bytes().to_vec(),
+            Err(_) => return Ok(None),
+        },
+        TypeDescriptor::VarLenAscii => match a.read_scalar::<VarLenAscii>() {
+            Ok(s) => s.as_bytes().to_vec(),
+            Err(_) => return Ok(None),
+        },
+        TypeDescriptor::FixedAscii(n) | TypeDescriptor::FixedUnicode(n) => {
+            if n > MAX_ATTR_BYTES {
+                return Err((
+                    Reason::AbsurdSize,
+                    format!(
+                        "attribute '{name}' is a string of {n} bytes, beyond the bound of \
+                         {MAX_ATTR_BYTES}"
+                    ),
+                ));
+            }
+            let read = if matches!(td, TypeDescriptor::FixedAscii(_)) {
+                a.read_scalar::<FixedAscii<MAX_ATTR_BYTES>>()
+                    .map(|s| s.as_bytes().to_vec())
+            } else {
+                a.read_scalar::<FixedUnicode<MAX_ATTR_BYTES>>()
+                    .map(|s| s.as_bytes().to_vec())
+            };
+            match read {
+                Ok(b) => b,
+                Err(_) => return Ok(None),
+            }
+        }
+        TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
+            // a number where a string was expected (`which_llm_description = 2`)
+            return Ok(a.read_scalar::<i64>().ok().map(|v| v.to_string()));
+        }
+        _ => return Ok(None),
+    };
+    match String::from_utf8(bytes) {
+        Ok(s) => Ok(Some(s)),
+        Err(e) => {
+            let at = e.utf8_error().valid_up_to();
+            let byte = e.as_bytes()[at];
+            Err((
+                Reason::InvalidMetadata,
+                format!("attribute '{name}' is not UTF-8 text: byte 0x{byte:02x} at offset {at}"),
+            ))
+        }
+    }
+}
+
+/// [`attr_text`] without the error: `None` when absent, of another type or not UTF-8.
 pub fn attr_string(loc: &hdf5::Location, name: &str) -> Option<String> {
-    let a = loc.attr(name).ok()?;
-    if let Ok(s) = a.read_scalar::<VarLenUnicode>() {
-        return Some(s.as_str().to_string());
-    }
-    if let Ok(s) = a.read_scalar::<VarLenAscii>() {
-        return Some(s.as_str().to_string());
-    }
-    // a number where a string was expected (`which_llm_description = 2`)
-    a.read_scalar::<i64>().ok().map(|v| v.to_string())
+    attr_text(loc, name).ok().flatten()
 }

@@ -53,7 +53,9 @@ impl RecordSpan {
 
     /// Byte offset just past the record (after its payload CRC).
     pub fn record_end(&self) -> u64 {
-        self.offset + self.len + FOOTER_LEN
+        self.offset
+            .saturating_add(self.len)
+            .saturating_add(FOOTER_LEN)
     }
 }
 
@@ -445,6 +447,73 @@ pub fn read_record_at(
         }
         Step::Fatal(kind, _) => Err(err(kind)),
     }
+}
+
+/// After a record whose length CRC fails (the framing is lost), finds the start of the next
+/// intact record at or after byte `from`: the first offset whose 8 length bytes match their
+/// stored CRC, whose length is at most `max_len` and fits the file's `file_len` bytes, and whose
+/// payload matches its payload CRC (checked by streaming, nothing is allocated from the length).
+/// `Ok(None)` when no intact record follows. The scan reads the rest of the file once; a chance
+/// match needs two 32-bit CRCs to agree.
+pub fn resync(
+    r: &mut (impl Read + Seek),
+    from: u64,
+    file_len: u64,
+    max_len: u64,
+) -> io::Result<Option<u64>> {
+    const CHUNK: usize = 1 << 20;
+    let h = HEADER_LEN as usize;
+    let mut buf = vec![0u8; CHUNK + h];
+    let mut base = from;
+    while base.saturating_add(HEADER_LEN) <= file_len {
+        r.seek(SeekFrom::Start(base))?;
+        let want = usize::try_from(file_len - base).map_or(buf.len(), |n| n.min(buf.len()));
+        let got = read_full(r, &mut buf[..want])?;
+        if got < h {
+            break;
+        }
+        for i in 0..=got - h {
+            let lb: [u8; 8] = buf[i..i + 8].try_into().unwrap_or_default();
+            let stored = u32::from_le_bytes(buf[i + 8..i + 12].try_into().unwrap_or_default());
+            if masked_crc32c(&lb) != stored {
+                continue;
+            }
+            let q = base + i as u64;
+            let len = u64::from_le_bytes(lb);
+            let fits = len <= max_len
+                && q.checked_add(HEADER_LEN + FOOTER_LEN)
+                    .and_then(|e| e.checked_add(len))
+                    .is_some_and(|e| e <= file_len);
+            if fits && payload_crc_matches(r, q, len)? {
+                return Ok(Some(q));
+            }
+        }
+        base += (got - h + 1) as u64;
+    }
+    Ok(None)
+}
+
+/// Whether the payload of the record at `start` (length `len`, in the file) matches its CRC.
+fn payload_crc_matches(r: &mut (impl Read + Seek), start: u64, len: u64) -> io::Result<bool> {
+    r.seek(SeekFrom::Start(start + HEADER_LEN))?;
+    let mut crc = 0u32;
+    let mut left = len;
+    let mut buf = vec![0u8; 64 << 10];
+    while left > 0 {
+        let n = usize::try_from(left).map_or(buf.len(), |l| l.min(buf.len()));
+        let got = read_full(r, &mut buf[..n])?;
+        if got < n {
+            return Ok(false);
+        }
+        crc = crc32c::crc32c_append(crc, &buf[..n]);
+        left -= n as u64;
+    }
+    let mut footer = [0u8; FOOTER_LEN as usize];
+    if read_full(r, &mut footer)? < footer.len() {
+        return Ok(false);
+    }
+    let masked = crc.rotate_right(15).wrapping_add(MASK_DELTA);
+    Ok(u32::from_le_bytes(footer) == masked)
 }
 
 impl TfRecordError {

@@ -25,6 +25,10 @@ use crate::error::{MediaError, MediaErrorKind};
 /// The largest width or height accepted for encoding or as a decode target size.
 pub const MAX_DIMENSION: u32 = 16384;
 
+/// How much longer than twice its packets' span a container may declare itself, in seconds,
+/// before [`probe`] calls its header corrupt (a video whose header declares 10^12 frames).
+pub const MAX_DURATION_SLACK_S: f64 = 10.0;
+
 /// The smallest width and height SVT-AV1 1.4 (Debian 12's) accepts.
 pub const AV1_MIN_DIMENSION: u32 = 64;
 
@@ -636,6 +640,12 @@ struct Opened {
 /// Opens the container and reads the best video stream's description (no decoding).
 fn open_input(path: &Path) -> Result<Opened, MediaError> {
     init();
+    if std::fs::metadata(path).is_ok_and(|m| m.is_file() && m.len() == 0) {
+        return Err(MediaError::at(
+            path,
+            MediaErrorKind::Corrupt("the file is empty (0 bytes)".to_string()),
+        ));
+    }
     // FFmpeg's message for a missing file is "No such file or directory"; say what it was.
     let input = format::input(path)
         .map_err(|e| MediaError::at(path, MediaErrorKind::Open(e.to_string())))?;
@@ -757,6 +767,32 @@ pub fn probe(path: &Path) -> Result<VideoInfo, MediaError> {
     }
     let mut info = opened.info;
     info.frames = count;
+    // A header that declares far more time than the packets span is corrupt (a patched
+    // `mdhd`/`mvhd` or Matroska Duration): say so rather than carry a duration nothing holds.
+    // The bound is loose (twice the span plus 10 s) so that an audio track or an edit list
+    // that outlasts the video a little never trips it.
+    if let (Some(first), Some(end)) = (first_pts, end_pts) {
+        let span_s = (end - first).max(0) as f64 * rational_f64(opened.time_base);
+        let declared_s = info.duration_s;
+        if declared_s.is_finite() && declared_s > 2.0 * span_s + MAX_DURATION_SLACK_S {
+            let rate = if info.fps > 0.0 {
+                format!(
+                    " (about {:.3e} frames at {} fps)",
+                    declared_s * info.fps,
+                    info.fps
+                )
+            } else {
+                String::new()
+            };
+            return Err(MediaError::at(
+                path,
+                MediaErrorKind::Corrupt(format!(
+                    "the header declares a duration of {declared_s:.6e} s{rate} but its \
+                     {count} frames span {span_s:.3} s: the header is corrupt"
+                )),
+            ));
+        }
+    }
     if opened.stream_duration <= 0
         && let (Some(first), Some(end)) = (first_pts, end_pts)
     {

@@ -83,7 +83,8 @@ fn read_file(p: &Path) -> Result<Vec<u8>, ShardError> {
     std::fs::read(p).map_err(|e| ShardError::new(p.display().to_string(), e.to_string()))
 }
 
-/// Reads and checks `index.json` of the shard set at `root`.
+/// Reads and checks `index.json` of the shard set at `root`: its format and version, and that
+/// every file it names is a plain relative path inside the set.
 pub fn read_index(root: &Path) -> Result<ShardSetIndex, ShardError> {
     let p = root.join(INDEX_JSON);
     let ps = p.display().to_string();
@@ -104,7 +105,130 @@ pub fn read_index(root: &Path) -> Result<ShardSetIndex, ShardError> {
             ),
         ));
     }
+    for file in index
+        .shards
+        .iter()
+        .map(|s| s.file.as_str())
+        .chain([index.segments.file.as_str()])
+    {
+        let plain = !file.is_empty()
+            && Path::new(file)
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !plain {
+            return Err(ShardError::new(
+                &ps,
+                format!(
+                    "file '{file}' is not a relative path inside the shard set ('..', absolute \
+                     and empty paths are refused)"
+                ),
+            ));
+        }
+    }
     Ok(index)
+}
+
+/// The most bytes one decoded window may take (`T × width × height × 3`): a bound against a
+/// corrupt `index.json` (the recipe's 33 × 384 × 320 × 3 is 12 MiB).
+pub const MAX_WINDOW_BYTES: u64 = 1 << 28;
+
+/// The largest clip length, video stride and action horizon accepted from `index.json`.
+pub const MAX_GEOMETRY_VALUE: u32 = 4096;
+
+/// Checks the values of `index.json` the reader computes sizes and offsets from: the geometry
+/// (every stride positive, nothing absurd), the canvas, the phases, the vector width.
+fn check_index(index: &ShardSetIndex, file: &str) -> Result<(), ShardError> {
+    let bad = |m: String| ShardError::new(file, m);
+    let g = &index.geometry;
+    g.validate().map_err(|m| bad(format!("geometry: {m}")))?;
+    for (name, v) in [
+        ("frames", g.frames),
+        ("video_stride", g.video_stride),
+        ("window_stride", g.window_stride),
+        ("action_horizon", g.action_horizon),
+        ("action_stride", g.action_stride),
+    ] {
+        if v > MAX_GEOMETRY_VALUE {
+            return Err(bad(format!(
+                "geometry.{name} {v} is beyond the bound of {MAX_GEOMETRY_VALUE}"
+            )));
+        }
+    }
+    let (w, h) = (index.canvas.width, index.canvas.height);
+    let max = wamdata_media::video::MAX_DIMENSION;
+    if !(1..=max).contains(&w) || !(1..=max).contains(&h) {
+        return Err(bad(format!(
+            "canvas {w}x{h} is outside 1..={max} on a side"
+        )));
+    }
+    let window = u64::from(g.frames) * u64::from(w) * u64::from(h) * 3;
+    if window > MAX_WINDOW_BYTES {
+        return Err(bad(format!(
+            "a window of {} frames of {w}x{h} takes {window} bytes, beyond the bound of \
+             {MAX_WINDOW_BYTES}",
+            g.frames
+        )));
+    }
+    let phases = index.frame_phases;
+    if phases == 0 || phases > g.video_stride.max(1) {
+        return Err(bad(format!(
+            "frame_phases {phases} is outside 1..={} (the video stride)",
+            g.video_stride.max(1)
+        )));
+    }
+    if let FrameCodecConfig::H264 { gop, .. } = &index.frame_codec
+        && !(1..=MAX_GEOMETRY_VALUE).contains(gop)
+    {
+        return Err(bad(format!(
+            "frame_codec.gop {gop} is outside 1..={MAX_GEOMETRY_VALUE}"
+        )));
+    }
+    if index.action_dim as usize != ACTION_DIM {
+        return Err(bad(format!(
+            "action_dim {} is not {ACTION_DIM}",
+            index.action_dim
+        )));
+    }
+    Ok(())
+}
+
+/// Checks that a segment's block, frame table and signal arrays lie inside its shard file of
+/// `shard_bytes` bytes (so no length read from the index is allocated beyond the file).
+fn check_block(r: &SegmentRecord, shard_bytes: u64) -> Result<(), String> {
+    let end = r
+        .block_offset
+        .checked_add(r.block_bytes)
+        .filter(|&e| r.block_offset >= SHARD_HEADER_LEN && e <= shard_bytes)
+        .ok_or_else(|| {
+            format!(
+                "block {}+{} lies outside the shard's {shard_bytes} bytes",
+                r.block_offset, r.block_bytes
+            )
+        })?;
+    let table = r
+        .n_frames
+        .checked_add(1)
+        .and_then(|n| n.checked_mul(8))
+        .filter(|&t| t <= r.block_bytes)
+        .ok_or_else(|| {
+            format!(
+                "the frame table of {} frames does not fit the block of {} bytes",
+                r.n_frames, r.block_bytes
+            )
+        })?;
+    let signals = r
+        .n_frames
+        .checked_mul(crate::block::SIGNAL_BYTES_PER_FRAME as u64)
+        .and_then(|b| r.signals_offset.checked_add(b))
+        .filter(|&e| r.signals_offset >= r.block_offset + table && e <= end)
+        .ok_or_else(|| {
+            format!(
+                "the signal arrays at {} for {} frames lie outside the block {}..{end}",
+                r.signals_offset, r.n_frames, r.block_offset
+            )
+        })?;
+    let _ = signals;
+    Ok(())
 }
 
 impl ShardSet {
@@ -113,6 +237,7 @@ impl ShardSet {
     /// are opened on first use.
     pub fn open(root: &Path) -> Result<ShardSet, ShardError> {
         let index = read_index(root)?;
+        check_index(&index, &root.join(INDEX_JSON).display().to_string())?;
         let pq = root.join(INDEX_PARQUET);
         let pqs = pq.display().to_string();
         let bytes = read_file(&pq)?;
@@ -151,7 +276,15 @@ impl ShardSet {
                         ),
                     ));
                 }
-                windows += r.n_windows;
+                check_block(r, entry.bytes).map_err(|m| {
+                    bad(
+                        i,
+                        format!("episode {}: {m} (shard {})", r.episode_id, entry.file),
+                    )
+                })?;
+                windows = windows
+                    .checked_add(r.n_windows)
+                    .ok_or_else(|| bad(i, "the window count overflows".into()))?;
                 i += 1;
             }
             if windows != entry.n_windows {
@@ -255,6 +388,14 @@ impl ShardSet {
             if &header[..8] != SHARD_MAGIC {
                 return Err("not a wamdata shard (bad magic)".into());
             }
+            let len = f.metadata().map_err(|e| e.to_string())?.len();
+            if len != self.index.shards[shard].bytes {
+                return Err(format!(
+                    "the file holds {len} bytes, index.json records {} (truncated or replaced? \
+                     run wamdata shard verify)",
+                    self.index.shards[shard].bytes
+                ));
+            }
             Ok(f)
         });
         f.as_ref()
@@ -263,6 +404,17 @@ impl ShardSet {
 
     fn read_at(&self, shard: usize, off: u64, len: u64) -> Result<Vec<u8>, ShardError> {
         let f = self.file(shard)?;
+        // never allocate beyond the file (its size was checked against index.json on opening)
+        let size = self.index.shards[shard].bytes;
+        if off.checked_add(len).is_none_or(|end| end > size) {
+            return Err(ShardError::new(
+                self.root
+                    .join(&self.index.shards[shard].file)
+                    .display()
+                    .to_string(),
+                format!("{len} bytes at {off} lie beyond the file's {size} bytes"),
+            ));
+        }
         let mut buf = vec![0u8; len as usize];
         f.read_exact_at(&mut buf, off).map_err(|e| {
             ShardError::new(

@@ -326,19 +326,23 @@ def egodex_hdf5(path, n=FRAMES, language="Fold the towel in half.", drop=None, l
         f.attrs["task"] = "fold_towel"
 
 
+EGODEX_FRAMES = 140  # more than a clip window's span (129), so the fine episodes are kept
+
+
 def egodex_context(out):
     root = os.path.join(out, "egodex")
     task = os.path.join(root, "part1/fold_towel")
+    n = EGODEX_FRAMES
     for k in range(6):
-        ffmpeg_video(os.path.join(task, f"{k}.mp4"), seed=k)
-    egodex_hdf5(os.path.join(task, "0.hdf5"))
-    egodex_hdf5(os.path.join(task, "1.hdf5"), drop="transforms/camera")
-    egodex_hdf5(os.path.join(task, "2.hdf5"), language="")
-    egodex_hdf5(os.path.join(task, "3.hdf5"), lang_bytes=b"Fold the \xff\xfe towel")
-    egodex_hdf5(os.path.join(task, "4.hdf5"))
-    egodex_hdf5(os.path.join(task, "5.hdf5"), lang_bytes=b"Fold the towel twice.")
+        ffmpeg_video(os.path.join(task, f"{k}.mp4"), frames=n, seed=k)
+    egodex_hdf5(os.path.join(task, "0.hdf5"), n=n)
+    egodex_hdf5(os.path.join(task, "1.hdf5"), n=n, drop="transforms/camera")
+    egodex_hdf5(os.path.join(task, "2.hdf5"), n=n, language="")
+    egodex_hdf5(os.path.join(task, "3.hdf5"), n=n, lang_bytes=b"Fold the \xff\xfe towel")
+    egodex_hdf5(os.path.join(task, "4.hdf5"), n=n)
+    egodex_hdf5(os.path.join(task, "5.hdf5"), n=n, lang_bytes=b"Fold the towel twice.")
     # 4.mp4: index first (faststart), the frame data cut after 60%: probes, does not decode
-    ffmpeg_video(os.path.join(task, "4.mp4"), seed=4, faststart=True)
+    ffmpeg_video(os.path.join(task, "4.mp4"), frames=n, seed=4, faststart=True)
     p = os.path.join(task, "4.mp4")
     with open(p, "rb") as f:
         b = f.read()

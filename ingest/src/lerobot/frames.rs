@@ -152,8 +152,13 @@ fn read_unguarded(
         reason,
         message,
     };
-    let unreadable =
-        |e: parquet::errors::ParquetError| err("<file>", Reason::UnreadableTable, e.to_string());
+    let unreadable = |e: parquet::errors::ParquetError| {
+        err(
+            "<file>",
+            Reason::UnreadableTable,
+            format!("not a readable Parquet file: {e}"),
+        )
+    };
     let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(unreadable)?;
     let rows = builder.metadata().file_metadata().num_rows();
     if !(0..=MAX_FRAMES).contains(&rows) {
