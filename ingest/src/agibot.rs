@@ -18,11 +18,19 @@
 //! state rows ("dirty tasks") is a reject. Timestamps are int64 nanoseconds, jittery: native
 //! fps is the mean rate over the episode, and resampling to the target fps is on the
 //! timestamps.
+//!
+//! Sub-task segments: each entry's `label_info.action_config` list (`start_frame`, `end_frame`,
+//! `action_text`, `skill`) becomes the episode's [`SubTask`]s ([`episode_sub_tasks`]), the native
+//! range as labelled (half-open: consecutive segments share the boundary value) and the same range
+//! on the target-fps grid (the target frames whose native sample lies in it). An entry without
+//! `label_info` or `action_config` has none; a list that is not a list of segments with
+//! non-negative integer frames inside the episode is an `ingest.invalid_metadata` reject naming
+//! the task file and the segment's field.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use wamdata_manifests::episode::CameraRole;
+use wamdata_manifests::episode::{CameraRole, MAX_SUB_TASKS, SubTask};
 use wamdata_manifests::index_map::IndexMap;
 use wamdata_manifests::reason::Reason;
 
@@ -220,7 +228,7 @@ impl Source for AgiBotSource {
             };
             cameras.push(camera_ref(*role, cam, &p, &v, 0.0, end, v.frames));
         }
-        assemble(
+        let episode = assemble(
             EpisodeParts {
                 common: &self.common,
                 handle: h,
@@ -233,8 +241,111 @@ impl Source for AgiBotSource {
                 signal_file: file,
             },
             native,
-        )
+        )?;
+        // malformed sub-task labels reject the episode here, where a caller of `read` sees it
+        episode_sub_tasks(h, &episode)?;
+        Ok(episode)
     }
+}
+
+/// The sub-task segments of an episode this source read (see the module docs); other sources'
+/// episodes have none. `episode` is what [`Source::read`] returned for `handle`: its signal
+/// table's `native_index` puts the labelled native ranges on the target-fps grid. A reject names
+/// the task_info JSON beside the episode's `proprio_stats/` tree.
+pub fn episode_sub_tasks(
+    handle: &EpisodeHandle,
+    episode: &IngestedEpisode,
+) -> Result<Vec<SubTask>, EpisodeReject> {
+    let Locator::AgiBot {
+        task_id,
+        task_entry: Some(entry),
+        ..
+    } = &handle.locator
+    else {
+        return Ok(Vec::new());
+    };
+    // native_signal_uri = <root>/proprio_stats/<task>/<episode>/proprio_stats.h5
+    let task_file = Path::new(&episode.record.native_signal_uri)
+        .ancestors()
+        .nth(4)
+        .map(|root| root.join("task_info").join(format!("task_{task_id}.json")))
+        .map_or_else(
+            || format!("task_info/task_{task_id}.json"),
+            |p| p.display().to_string(),
+        );
+    let task_file = task_file.as_str();
+    let Some(config) = entry.get("label_info").and_then(|l| l.get("action_config")) else {
+        return Ok(Vec::new());
+    };
+    if config.is_null() {
+        return Ok(Vec::new());
+    }
+    let bad = |field: String, message: String| {
+        handle.reject(Reason::InvalidMetadata, task_file, &field, message)
+    };
+    let list = config.as_array().ok_or_else(|| {
+        bad(
+            "label_info.action_config".into(),
+            "is not a list of segments".into(),
+        )
+    })?;
+    if list.len() > MAX_SUB_TASKS {
+        return Err(handle.reject(
+            Reason::AbsurdSize,
+            task_file,
+            "label_info.action_config",
+            format!(
+                "{} segments is beyond the bound {MAX_SUB_TASKS}",
+                list.len()
+            ),
+        ));
+    }
+    let n = episode.record.num_frames;
+    let native_index = &episode.signals.native_index;
+    let mut out = Vec::with_capacity(list.len());
+    for (i, seg) in list.iter().enumerate() {
+        let at = |k: &str| format!("label_info.action_config[{i}].{k}");
+        let frame = |k: &str| -> Result<u64, EpisodeReject> {
+            seg.get(k).and_then(|v| v.as_u64()).ok_or_else(|| {
+                bad(
+                    at(k),
+                    format!(
+                        "is {}, a non-negative integer frame index is needed",
+                        seg.get(k).map_or("missing".to_string(), |v| v.to_string())
+                    ),
+                )
+            })
+        };
+        let text = |k: &str| -> Result<String, EpisodeReject> {
+            match seg.get(k) {
+                None | Some(serde_json::Value::Null) => Ok(String::new()),
+                Some(serde_json::Value::String(s)) => Ok(s.trim().to_string()),
+                Some(v) => Err(bad(at(k), format!("is {v}, a string is needed"))),
+            }
+        };
+        let (start, end) = (frame("start_frame")?, frame("end_frame")?);
+        if start > end {
+            return Err(bad(
+                at("end_frame"),
+                format!("{end} is before the segment's start_frame {start}"),
+            ));
+        }
+        if end > n {
+            return Err(bad(
+                at("end_frame"),
+                format!("{end} is beyond the episode's {n} frames"),
+            ));
+        }
+        out.push(SubTask {
+            native_start_frame: start,
+            native_end_frame: end,
+            start_frame: native_index.partition_point(|&k| k < start) as u64,
+            end_frame: native_index.partition_point(|&k| k < end) as u64,
+            text: text("action_text")?,
+            skill: text("skill")?,
+        });
+    }
+    Ok(out)
 }
 
 /// `a` then `b` as one text, a full stop between them when `a` has no final punctuation.

@@ -1,9 +1,10 @@
 //! The batch runner: every listed episode of every source read in parallel (rayon), each ending
 //! in the episode rows or the reject rows, sorted by episode id so the output does not depend
-//! on the thread count.
+//! on the thread count. Sub-task segments (AgiBot `label_info.action_config`) are collected beside
+//! the rows ([`IngestRun::sub_tasks`]) for the episode table's `sub_tasks` column.
 
 use rayon::prelude::*;
-use wamdata_manifests::episode::EpisodeRecord;
+use wamdata_manifests::episode::{EpisodeRecord, SubTask, SubTasks};
 use wamdata_manifests::id::EpisodeId;
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::reason::Reason;
@@ -19,6 +20,8 @@ pub struct IngestRun {
     pub episodes: Vec<EpisodeRecord>,
     /// Reject rows, sorted by id.
     pub rejects: Vec<RejectRecord>,
+    /// Sub-task segments of the kept episodes that have any, by episode id.
+    pub sub_tasks: SubTasks,
     /// Target frames not covered by a native sample within half a native period, summed.
     pub uncovered_frames: u64,
 }
@@ -52,20 +55,24 @@ pub fn ingest(
     }
     progress.start("ingest", handles.len() as u64);
     enum Out {
-        Kept(Box<EpisodeRecord>, u64),
+        Kept(Box<EpisodeRecord>, u64, Vec<SubTask>),
         Rejected(RejectRecord),
     }
     let outs: Vec<Result<Out, IngestError>> = handles
         .par_iter()
         .map(|(i, h)| {
             let s = &sources[*i];
-            let r = match s.read(h) {
-                Ok(ep) => {
+            let read = s.read(h).and_then(|ep| {
+                let subs = crate::agibot::episode_sub_tasks(h, &ep)?;
+                Ok((ep, subs))
+            });
+            let r = match read {
+                Ok((ep, subs)) => {
                     sink(&ep.signals).map_err(|message| IngestError::Sink {
                         episode: ep.record.episode_id.to_string(),
                         message,
                     })?;
-                    Out::Kept(Box::new(ep.record), ep.uncovered_frames)
+                    Out::Kept(Box::new(ep.record), ep.uncovered_frames, subs)
                 }
                 Err(rej) => Out::Rejected(RejectRecord {
                     episode_id: EpisodeId::derive(s.name(), &rej.native_id).unwrap_or_else(|_| {
@@ -88,8 +95,12 @@ pub fn ingest(
     let mut run = IngestRun::default();
     for o in outs {
         match o? {
-            Out::Kept(r, u) => {
+            Out::Kept(r, u, subs) => {
                 run.uncovered_frames += u;
+                if !subs.is_empty() {
+                    // a duplicate id keeps the first row's segments (the later row is a reject)
+                    run.sub_tasks.entry(r.episode_id.clone()).or_insert(subs);
+                }
                 run.episodes.push(*r);
             }
             Out::Rejected(r) => run.rejects.push(r),
@@ -172,6 +183,9 @@ pub struct IngestSummary {
     pub rejects_by_reason: std::collections::BTreeMap<String, u64>,
     /// Sources not ingested.
     pub skipped_sources: Vec<SkippedSource>,
+    /// Remote roots staged into the local cache before reading (absent when none).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub staged_roots: Vec<crate::stage::StageReport>,
 }
 
 impl IngestRun {
@@ -238,6 +252,7 @@ impl IngestRun {
             sub_datasets,
             rejects_by_reason: by_reason,
             skipped_sources,
+            staged_roots: Vec::new(),
         }
     }
 }

@@ -5,8 +5,28 @@
 //! stage indexes. URIs are absolute paths or URLs as resolved (and path-checked) at ingest, except
 //! `signals_uri`, which is relative to the directory of the episode table.
 //!
+//! Why absolute: video and native files are referenced in place, never copied, so the manifest
+//! must find them from wherever it is read; an absolute path (or URL) does, a path relative to the
+//! episode table would break as soon as the manifest directory is moved or copied to another
+//! machine. The cost is that two ingests of the same data found under different directories
+//! differ in bytes (the determinism promise is: same inputs *at the same place*, same config →
+//! byte-identical output). Everything the manifest writes itself (`signals_uri`) is relative, so
+//! the output directory moves freely as long as the source data stays where it was ingested from.
+//!
+//! Sub-task segments (schema version 2): `sub_tasks` is a list per episode of labelled segments
+//! (AgiBot World `label_info.action_config`), each with the native frame range as labelled
+//! (`native_start_frame`, `native_end_frame`, half-open) and the same range on the target-fps
+//! grid (`start_frame`, `end_frame`, half-open: the target frames whose native sample lies in the
+//! native range), plus the segment's `text` and `skill`. An episode without labels has an empty
+//! list. Version-1 files (no column) still read; their episodes have no recorded sub-tasks. The
+//! segments travel beside [`EpisodeRecord`] as [`SubTasks`] (by episode id):
+//! [`write_episodes_with_sub_tasks`] writes them, [`read_sub_tasks`] reads them back, and
+//! [`read_episodes`] / [`write_episodes`] keep their signatures for the stages that do not use
+//! them.
+//!
 //! Rows are written sorted by `episode_id`, so the file does not depend on enumeration order.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, RecordBatch};
@@ -17,11 +37,14 @@ use serde::{Deserialize, Serialize};
 use crate::id::EpisodeId;
 use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
 
-/// Identity of the episode table.
+/// Identity of the episode table (version 2 added `sub_tasks`; version 1 files still read).
 pub const EPISODES_TABLE: TableSpec = TableSpec {
     name: "episodes",
-    version: 1,
+    version: 2,
 };
+
+/// The most sub-task segments one episode may carry (a bound on labels read from a dataset).
+pub const MAX_SUB_TASKS: usize = 100_000;
 
 /// The file name of the episode table inside an episode-manifest directory.
 pub const EPISODES_FILE: &str = "episodes.parquet";
@@ -229,6 +252,76 @@ impl EpisodeRecord {
     }
 }
 
+/// One labelled sub-task segment of an episode (AgiBot World `label_info.action_config`).
+///
+/// Both ranges are half-open. The native range is the label as the dataset gives it (AgiBot's
+/// consecutive segments share their boundary value, so its `end_frame` reads as exclusive); the
+/// target range holds the target-fps frames whose native sample (`native_index` of the signal
+/// table) lies in the native range, so a later stage can cut the signal table and the video by it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SubTask {
+    /// First native frame of the segment (the dataset's own frame index).
+    pub native_start_frame: u64,
+    /// End native frame, exclusive, as labelled.
+    pub native_end_frame: u64,
+    /// First frame on the target-fps grid.
+    pub start_frame: u64,
+    /// End frame on the target-fps grid, exclusive (`start_frame` when no target frame falls in
+    /// the segment).
+    pub end_frame: u64,
+    /// What the robot does in the segment (AgiBot `action_text`; may be empty).
+    pub text: String,
+    /// The skill label (AgiBot `skill`, e.g. `Pick`; may be empty).
+    pub skill: String,
+}
+
+impl SubTask {
+    /// Checks the segment against its episode's frame counts.
+    pub fn validate(&self, record: &EpisodeRecord) -> Result<(), String> {
+        if self.native_start_frame > self.native_end_frame {
+            return Err(format!(
+                "sub-task '{}': native start frame {} is after its end {}",
+                self.text, self.native_start_frame, self.native_end_frame
+            ));
+        }
+        if self.native_end_frame > record.num_frames {
+            return Err(format!(
+                "sub-task '{}': native end frame {} is beyond the episode's {} frames",
+                self.text, self.native_end_frame, record.num_frames
+            ));
+        }
+        if self.start_frame > self.end_frame || self.end_frame > record.num_target_frames {
+            return Err(format!(
+                "sub-task '{}': target frames {}..{} are not inside 0..{}",
+                self.text, self.start_frame, self.end_frame, record.num_target_frames
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Sub-task segments by episode (episodes without segments may be absent).
+pub type SubTasks = BTreeMap<EpisodeId, Vec<SubTask>>;
+
+fn sub_task_fields() -> Fields {
+    Fields::from(vec![
+        Field::new("native_start_frame", DataType::Int64, false),
+        Field::new("native_end_frame", DataType::Int64, false),
+        Field::new("start_frame", DataType::Int64, false),
+        Field::new("end_frame", DataType::Int64, false),
+        Field::new("text", DataType::Utf8, false),
+        Field::new("skill", DataType::Utf8, false),
+    ])
+}
+
+fn sub_task_item() -> FieldRef {
+    Arc::new(Field::new(
+        "item",
+        DataType::Struct(sub_task_fields()),
+        false,
+    ))
+}
+
 fn camera_fields() -> Fields {
     Fields::from(vec![
         Field::new("role", DataType::Utf8, false),
@@ -281,6 +374,7 @@ pub fn episodes_schema() -> SchemaRef {
             Field::new("native_fields", DataType::List(string_item()), false),
             Field::new("index_map_id", DataType::Utf8, false),
             Field::new("frame", DataType::Utf8, false),
+            Field::new("sub_tasks", DataType::List(sub_task_item()), false),
         ],
     ))
 }
@@ -304,10 +398,71 @@ fn to_i64(v: u64) -> i64 {
     i64::try_from(v).unwrap_or(i64::MAX)
 }
 
-/// Builds the episode table (validated, sorted by id, ids unique) as a record batch.
+/// Builds the episode table (validated, sorted by id, ids unique) as a record batch, with no
+/// sub-task segments.
 pub fn episodes_to_batch(records: &[EpisodeRecord], file: &str) -> Result<RecordBatch, TableError> {
+    episodes_to_batch_with_sub_tasks(records, &SubTasks::new(), file)
+}
+
+/// [`episodes_to_batch`] with each episode's sub-task segments; a segment of an episode that is
+/// not among `records`, or one outside its episode's frames, is an error.
+pub fn episodes_to_batch_with_sub_tasks(
+    records: &[EpisodeRecord],
+    sub_tasks: &SubTasks,
+    file: &str,
+) -> Result<RecordBatch, TableError> {
     let rows = table::sorted_rows(records, file, |r| &r.episode_id, EpisodeRecord::validate)?;
     let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
+    let invalid = |row: usize, episode: &str, message: String| {
+        TableError::new(
+            file,
+            TableErrorKind::Invalid {
+                row,
+                episode: episode.to_string(),
+                message,
+            },
+        )
+    };
+    let no_sub_tasks: Vec<SubTask> = Vec::new();
+    let mut subs: Vec<&[SubTask]> = Vec::with_capacity(rows.len());
+    for (row, r) in rows.iter().enumerate() {
+        let s = sub_tasks.get(&r.episode_id).unwrap_or(&no_sub_tasks);
+        if s.len() > MAX_SUB_TASKS {
+            return Err(invalid(
+                row,
+                r.episode_id.as_str(),
+                format!("{} sub-tasks is beyond the bound {MAX_SUB_TASKS}", s.len()),
+            ));
+        }
+        for t in s {
+            t.validate(r)
+                .map_err(|m| invalid(row, r.episode_id.as_str(), m))?;
+        }
+        subs.push(s);
+    }
+    if let Some(id) = sub_tasks
+        .keys()
+        .find(|id| rows.binary_search_by(|r| r.episode_id.cmp(*id)).is_err())
+    {
+        return Err(invalid(
+            0,
+            id.as_str(),
+            "sub-tasks given for an episode that is not in the table".into(),
+        ));
+    }
+    let all_subs: Vec<&SubTask> = subs.iter().flat_map(|s| s.iter()).collect();
+    let sub_struct = table::struct_of(
+        &sub_task_fields(),
+        vec![
+            table::int64(all_subs.iter().map(|t| to_i64(t.native_start_frame))),
+            table::int64(all_subs.iter().map(|t| to_i64(t.native_end_frame))),
+            table::int64(all_subs.iter().map(|t| to_i64(t.start_frame))),
+            table::int64(all_subs.iter().map(|t| to_i64(t.end_frame))),
+            table::utf8(all_subs.iter().map(|t| t.text.as_str())),
+            table::utf8(all_subs.iter().map(|t| t.skill.as_str())),
+        ],
+    )
+    .map_err(arrow)?;
     let cams: Vec<&CameraRef> = rows.iter().flat_map(|r| &r.cameras).collect();
     let camera_struct = table::struct_of(
         &camera_fields(),
@@ -378,13 +533,95 @@ pub fn episodes_to_batch(records: &[EpisodeRecord], file: &str) -> Result<Record
         .map_err(arrow)?,
         table::utf8(rows.iter().map(|r| r.index_map_id.as_str())),
         table::utf8(rows.iter().map(|r| r.frame.as_str())),
+        table::list_of(&sub_task_item(), subs.iter().map(|s| s.len()), sub_struct)
+            .map_err(arrow)?,
     ];
     RecordBatch::try_new(episodes_schema(), columns).map_err(|e| arrow(e.to_string()))
 }
 
-/// Serialises the episode table to Parquet bytes.
+/// Serialises the episode table to Parquet bytes (no sub-task segments).
 pub fn write_episodes(records: &[EpisodeRecord], file: &str) -> Result<Vec<u8>, TableError> {
     table::write_parquet(&episodes_to_batch(records, file)?, file)
+}
+
+/// Serialises the episode table with each episode's sub-task segments to Parquet bytes.
+pub fn write_episodes_with_sub_tasks(
+    records: &[EpisodeRecord],
+    sub_tasks: &SubTasks,
+    file: &str,
+) -> Result<Vec<u8>, TableError> {
+    table::write_parquet(
+        &episodes_to_batch_with_sub_tasks(records, sub_tasks, file)?,
+        file,
+    )
+}
+
+/// Reads the sub-task segments of an episode table (only `episode_id` and `sub_tasks` are read).
+/// Episodes without segments are absent from the map; a version-1 table (no column) gives an
+/// empty map.
+pub fn read_sub_tasks(bytes: Bytes, file: &str) -> Result<SubTasks, TableError> {
+    let batches = match table::read_parquet(
+        bytes,
+        EPISODES_TABLE,
+        file,
+        Some(&["episode_id", "sub_tasks"]),
+    ) {
+        Ok(b) => b,
+        // a version-1 table has no such column: no recorded sub-tasks
+        Err(e) if matches!(&e.kind, TableErrorKind::MissingColumn(c) if c == "sub_tasks") => {
+            return Ok(SubTasks::new());
+        }
+        Err(e) => return Err(e),
+    };
+    let mut out = SubTasks::new();
+    for batch in batches {
+        let c = Columns::of_batch(&batch, file);
+        let id = c.utf8("episode_id")?;
+        let list = c.list("sub_tasks", &sub_task_item())?;
+        let st = list_struct(&list);
+        let sc = Columns::of_struct(&st, file);
+        let (ns, ne, s0, s1, text, skill) = (
+            sc.int64("native_start_frame")?,
+            sc.int64("native_end_frame")?,
+            sc.int64("start_frame")?,
+            sc.int64("end_frame")?,
+            sc.utf8("text")?,
+            sc.utf8("skill")?,
+        );
+        for row in 0..batch.num_rows() {
+            let eid = id.value(row);
+            let r = list_range(&list, row);
+            if r.is_empty() {
+                continue;
+            }
+            if r.len() > MAX_SUB_TASKS {
+                return Err(TableError::new(
+                    file,
+                    TableErrorKind::Invalid {
+                        row,
+                        episode: eid.to_string(),
+                        message: format!("{} sub-tasks is beyond the bound", r.len()),
+                    },
+                ));
+            }
+            let mut segs = Vec::with_capacity(r.len());
+            for j in r {
+                let u = |a: &arrow_array::Int64Array, col: &str| {
+                    u64_of(a.value(j), row, &format!("sub_tasks.{col}"), eid, file)
+                };
+                segs.push(SubTask {
+                    native_start_frame: u(&ns, "native_start_frame")?,
+                    native_end_frame: u(&ne, "native_end_frame")?,
+                    start_frame: u(&s0, "start_frame")?,
+                    end_frame: u(&s1, "end_frame")?,
+                    text: text.value(j).to_string(),
+                    skill: skill.value(j).to_string(),
+                });
+            }
+            out.insert(EpisodeId::from_stored(eid), segs);
+        }
+    }
+    Ok(out)
 }
 
 fn u64_of(v: i64, row: usize, column: &str, id: &str, file: &str) -> Result<u64, TableError> {

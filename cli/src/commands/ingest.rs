@@ -6,12 +6,26 @@
 //! byte-identical whatever the thread count. A source of a kind without a reader is skipped
 //! with a warning and listed under `skipped_sources` (none today: every `SourceConfig` kind
 //! builds); any other source-level failure (a missing root, an unreadable info.json) stops the
-//! run. Signal tables
-//! of an earlier run into the same local directory that this run did not write are removed.
+//! run.
+//!
+//! The output directory: a local `--out` is built in a temporary sibling directory
+//! (`.<name>.ingest-<pid>`) and renamed into place when complete, so a failed or killed run never
+//! leaves a half-written or half-replaced manifest. An existing `--out` is replaced only when it
+//! is empty or an earlier `wamdata ingest` output (its `wamdata.json` says so); any other
+//! non-empty directory is refused unless `--force`. The old directory is moved aside, the new one
+//! renamed in, then the old one removed: a crash between the two renames leaves `--out` absent
+//! and both trees beside it, never a mix. An object-store `--out` has no directory rename: its
+//! objects are written in place (each one atomically, `wamdata.json` last), the same refusal
+//! applies, and objects of an earlier run that this run does not write are left there.
+//!
+//! Remote roots (`root = "s3://…"`, `gs://`, `az://`, `https://`, `file://`) are staged into
+//! `--cache` (default `$XDG_CACHE_HOME/wamdata/stage`) by `wamdata_ingest::stage` before the
+//! sources are built; `wamdata.json` keeps the config as written (the URLs) and lists each staged
+//! root as an input (its URL, total bytes and the BLAKE3 of its listing).
 //!
 //! `--json` prints the `IngestSummary` of `wamdata_ingest::run`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use anyhow::Context;
@@ -19,10 +33,11 @@ use clap::Args;
 use wamdata_ingest::config::SourcesFile;
 use wamdata_ingest::run::{IngestSummary, SkippedSource, ingest};
 use wamdata_ingest::source::{Source, SourceErrorKind, signals_path};
+use wamdata_ingest::stage::{StageReport, default_cache_dir, is_remote_root, stage_root};
 use wamdata_manifests::artifact::{
     ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
-use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE, write_episodes};
+use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE, write_episodes_with_sub_tasks};
 use wamdata_manifests::rejects::{REJECTS_FILE, REJECTS_TABLE, write_rejects};
 use wamdata_manifests::signals::{SIGNALS_TABLE, write_signals};
 use wamdata_manifests::store::Location;
@@ -37,13 +52,36 @@ pub(crate) struct IngestArgs {
     /// The sources config (TOML; roots are relative to it).
     #[arg(long, value_name = "FILE")]
     config: PathBuf,
-    /// The episode-manifest directory to write.
+    /// The episode-manifest directory to write (replaced as a whole when complete).
     #[arg(long, value_name = "DIR")]
     out: String,
+    /// Replace `--out` even when it is a non-empty directory that is not an earlier ingest output.
+    #[arg(long)]
+    force: bool,
+    /// Where remote roots are staged (default: $XDG_CACHE_HOME/wamdata/stage, else
+    /// ~/.cache/wamdata/stage). Staged objects whose size matches are reused.
+    #[arg(long, value_name = "DIR")]
+    cache: Option<PathBuf>,
+}
+
+/// How `write_with` runs.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct IngestOptions {
+    /// No progress bar.
+    pub quiet: bool,
+    /// Replace a non-empty `--out` that is not an earlier ingest output.
+    pub force: bool,
+    /// The staging cache for remote roots.
+    pub cache: Option<PathBuf>,
 }
 
 pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
-    let (summary, uri) = write(&args.config, &args.out, global.quiet)?;
+    let options = IngestOptions {
+        quiet: global.quiet,
+        force: args.force,
+        cache: args.cache.clone(),
+    };
+    let (summary, uri) = write_with(&args.config, &args.out, &options)?;
     if global.json {
         return output::print_json(&summary);
     }
@@ -54,9 +92,25 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 /// Ingests the sources of `config` into `out` (also used by `wamdata demo`); returns the summary
 /// and the output's URI.
 pub(crate) fn write(
-    config: &std::path::Path,
+    config: &Path,
     out: &str,
     quiet: bool,
+) -> anyhow::Result<(IngestSummary, String)> {
+    write_with(
+        config,
+        out,
+        &IngestOptions {
+            quiet,
+            ..IngestOptions::default()
+        },
+    )
+}
+
+/// [`write`] with every option.
+pub(crate) fn write_with(
+    config: &Path,
+    out: &str,
+    options: &IngestOptions,
 ) -> anyhow::Result<(IngestSummary, String)> {
     let text = std::fs::read_to_string(config)
         .with_context(|| format!("cannot read the sources config {}", config.display()))?;
@@ -72,15 +126,47 @@ pub(crate) fn write(
             }
         })
         .unwrap_or_else(|| PathBuf::from("."));
+
+    // the output is checked before any work, so a refusal costs nothing
+    let final_out = Location::parse(out)?;
+    let target = OutputTarget::prepare(&final_out, options.force)?;
+
+    let bar = Bar::new(options.quiet);
+    let mut staged: Vec<StageReport> = Vec::new();
     let mut sources: Vec<Box<dyn Source>> = Vec::new();
     let mut skipped = Vec::new();
     for s in &file.sources {
+        let mut s = s.clone();
+        let common = s.common();
+        if is_remote_root(&common.root) {
+            let cache = match &options.cache {
+                Some(c) => c.clone(),
+                None => default_cache_dir().ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "source '{}' has a remote root but neither --cache nor \
+                         $XDG_CACHE_HOME / $HOME is set; pass --cache DIR",
+                        common.name
+                    )
+                })?,
+            };
+            let report = stage_root(&common.name, s.kind(), &common.root, &cache, &bar)?;
+            tracing::info!(
+                source = %common.name,
+                url = %common.root,
+                local = %report.local_root.display(),
+                fetched = report.fetched_objects,
+                reused = report.reused_objects,
+                "remote root staged"
+            );
+            s.set_root(report.local_root.display().to_string());
+            staged.push(report);
+        }
         match s.build(&config_dir) {
             Ok(src) => sources.push(src),
             Err(e) if e.kind == SourceErrorKind::Unsupported => {
                 tracing::warn!("skipping: {e}");
                 skipped.push(SkippedSource {
-                    source: s.common().name,
+                    source: common.name,
                     kind: s.kind().to_string(),
                     message: e.message.clone(),
                 });
@@ -89,13 +175,13 @@ pub(crate) fn write(
         }
     }
 
-    let out = Location::parse(out)?;
+    let work = target.work();
     let written: Mutex<Vec<OutputFile>> = Mutex::new(Vec::new());
     let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), String> {
         let rel = signals_path(&t.episode_id);
         let bytes = write_signals(t, &rel).map_err(|e| e.to_string())?;
         let entry = OutputFile::of(&rel, &bytes).table(SIGNALS_TABLE, t.len() as u64);
-        out.join(&rel)
+        work.join(&rel)
             .and_then(|l| l.write(bytes))
             .map_err(|e| e.to_string())?;
         written
@@ -104,12 +190,13 @@ pub(crate) fn write(
             .push(entry);
         Ok(())
     };
-    let bar = Bar::new(quiet);
     let result = ingest(&sources, &bar, &sink)?;
 
-    let episodes_bytes = write_episodes(&result.episodes, EPISODES_FILE)?;
+    let episodes_bytes =
+        write_episodes_with_sub_tasks(&result.episodes, &result.sub_tasks, EPISODES_FILE)?;
     let rejects_bytes = write_rejects(&result.rejects, REJECTS_FILE)?;
-    let summary = result.summary(skipped);
+    let mut summary = result.summary(skipped);
+    summary.staged_roots = staged.clone();
     let mut outputs = written
         .into_inner()
         .map_err(|_| anyhow::anyhow!("a worker panicked"))?;
@@ -135,6 +222,12 @@ pub(crate) fn write(
         bytes: text.len() as u64,
         blake3: digest(text.as_bytes()),
     }];
+    // a staged root: its URL (the provenance), its bytes, the digest of what was listed
+    manifest.inputs.extend(staged.iter().map(|r| InputDigest {
+        uri: r.url.clone(),
+        bytes: r.bytes,
+        blake3: r.listing_blake3.clone(),
+    }));
     manifest.outputs = outputs;
     let counts = [
         ("episodes", summary.episodes),
@@ -142,36 +235,170 @@ pub(crate) fn write(
         ("frames", summary.frames),
         ("uncovered_frames", summary.uncovered_frames),
         ("skipped_sources", summary.skipped_sources.len() as u64),
+        (
+            "sub_tasks",
+            result.sub_tasks.values().map(|v| v.len() as u64).sum(),
+        ),
     ];
     for (k, v) in counts {
         manifest.counts.insert(k.into(), v);
     }
-    remove_stale_signals(&out, &manifest.outputs)?;
-    out.join(EPISODES_FILE)?.write(episodes_bytes)?;
-    out.join(REJECTS_FILE)?.write(rejects_bytes)?;
-    out.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
-    Ok((summary, out.uri().to_string()))
+    work.join(EPISODES_FILE)?.write(episodes_bytes)?;
+    work.join(REJECTS_FILE)?.write(rejects_bytes)?;
+    work.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
+    target.commit()?;
+    Ok((summary, final_out.uri().to_string()))
 }
 
-/// Signal tables left in a local `signals/` by an earlier run into the same directory are not
-/// part of this manifest: they are removed so the directory holds exactly what `wamdata.json`
-/// lists.
-fn remove_stale_signals(out: &Location, outputs: &[OutputFile]) -> anyhow::Result<()> {
-    let Some(dir) = out.as_local().map(|d| d.join("signals")) else {
-        return Ok(());
-    };
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        return Ok(());
-    };
-    let keep: std::collections::BTreeSet<&str> = outputs.iter().map(|o| o.path.as_str()).collect();
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if name.ends_with(".parquet") && !keep.contains(format!("signals/{name}").as_str()) {
-            std::fs::remove_file(e.path())
-                .with_context(|| format!("cannot remove the stale {}", e.path().display()))?;
+/// Where the output is built and how it is put in place (see the module docs).
+enum OutputTarget {
+    /// A local directory: built in `work`, a sibling of `dir`, renamed into place by `commit`.
+    Local {
+        dir: PathBuf,
+        work: Location,
+        work_dir: PathBuf,
+        committed: bool,
+    },
+    /// An object-store prefix, written in place.
+    Remote(Location),
+}
+
+/// Whether `wamdata.json` bytes say the directory is a `wamdata ingest` output.
+fn is_ingest_output(bytes: &[u8]) -> bool {
+    ArtifactManifest::from_json_bytes(bytes, ARTIFACT_FILE)
+        .is_ok_and(|m| m.kind == ArtifactKind::Episodes && m.producer.command == "ingest")
+}
+
+fn refuse(uri: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "--out {uri} is not empty and is not an earlier `wamdata ingest` output (no ingest \
+         wamdata.json in it); pass --force to replace it, or choose another directory"
+    )
+}
+
+impl OutputTarget {
+    fn prepare(out: &Location, force: bool) -> anyhow::Result<OutputTarget> {
+        let Some(dir) = out.as_local() else {
+            let names = out.list().unwrap_or_default();
+            if !names.is_empty() && !force {
+                let ours = out
+                    .join(ARTIFACT_FILE)
+                    .and_then(|l| l.read())
+                    .is_ok_and(|b| is_ingest_output(&b));
+                if !ours {
+                    return Err(refuse(out.uri()));
+                }
+            }
+            return Ok(OutputTarget::Remote(out.clone()));
+        };
+        match std::fs::metadata(dir) {
+            Ok(m) if !m.is_dir() => {
+                anyhow::bail!("--out {} exists and is not a directory", dir.display())
+            }
+            Ok(_) => {
+                let empty = std::fs::read_dir(dir)
+                    .with_context(|| format!("cannot list --out {}", dir.display()))?
+                    .next()
+                    .is_none();
+                let ours =
+                    std::fs::read(dir.join(ARTIFACT_FILE)).is_ok_and(|b| is_ingest_output(&b));
+                if !empty && !ours && !force {
+                    return Err(refuse(&dir.display().to_string()));
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => {
+                return Err(e).with_context(|| format!("cannot read --out {}", dir.display()));
+            }
+        }
+        let (parent, name) = match (dir.parent(), dir.file_name()) {
+            (Some(p), Some(n)) => (p.to_path_buf(), n.to_string_lossy().into_owned()),
+            _ => anyhow::bail!(
+                "--out {} has no parent directory to build it in",
+                dir.display()
+            ),
+        };
+        std::fs::create_dir_all(&parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+        let work_dir = parent.join(format!(".{name}.ingest-{}", std::process::id()));
+        if work_dir.exists() {
+            // left by a killed run that had this process id
+            std::fs::remove_dir_all(&work_dir)
+                .with_context(|| format!("cannot remove the stale {}", work_dir.display()))?;
+        }
+        std::fs::create_dir(&work_dir)
+            .with_context(|| format!("cannot create {}", work_dir.display()))?;
+        let work = Location::parse(&work_dir.display().to_string())?;
+        Ok(OutputTarget::Local {
+            dir: dir.to_path_buf(),
+            work,
+            work_dir,
+            committed: false,
+        })
+    }
+
+    /// Where the files are written.
+    fn work(&self) -> Location {
+        match self {
+            OutputTarget::Local { work, .. } => work.clone(),
+            OutputTarget::Remote(l) => l.clone(),
         }
     }
-    Ok(())
+
+    /// Puts the complete output in place.
+    fn commit(mut self) -> anyhow::Result<()> {
+        let OutputTarget::Local {
+            dir,
+            work_dir,
+            committed,
+            ..
+        } = &mut self
+        else {
+            return Ok(());
+        };
+        let old = work_dir.with_file_name(
+            work_dir
+                .file_name()
+                .map(|n| n.to_string_lossy().replace(".ingest-", ".replaced-"))
+                .unwrap_or_default(),
+        );
+        let had_old = match std::fs::rename(&*dir, &old) {
+            Ok(()) => true,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => false,
+            Err(e) => {
+                return Err(e)
+                    .with_context(|| format!("cannot move the earlier {} aside", dir.display()));
+            }
+        };
+        if let Err(e) = std::fs::rename(&*work_dir, &*dir) {
+            if had_old {
+                let _ = std::fs::rename(&old, &*dir);
+            }
+            return Err(e).with_context(|| {
+                format!("cannot rename {} to {}", work_dir.display(), dir.display())
+            });
+        }
+        *committed = true;
+        if had_old {
+            std::fs::remove_dir_all(&old)
+                .with_context(|| format!("cannot remove the replaced {}", old.display()))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for OutputTarget {
+    fn drop(&mut self) {
+        if let OutputTarget::Local {
+            work_dir,
+            committed: false,
+            ..
+        } = self
+        {
+            // a failed run leaves nothing behind (the earlier output is untouched)
+            let _ = std::fs::remove_dir_all(&*work_dir);
+        }
+    }
 }
 
 fn render(s: &IngestSummary, out: &str) -> String {
@@ -234,6 +461,17 @@ fn render(s: &IngestSummary, out: &str) -> String {
             .map(|(k, v)| vec![k.clone(), thousands(*v)])
             .collect();
         text.push_str(&output::table(&["reject reason", "episodes"], &rows, &[1]));
+    }
+    for r in &s.staged_roots {
+        text.push_str(&format!(
+            "staged {} ({} objects, {} bytes; {} fetched, {} reused) → {}\n",
+            r.url,
+            thousands(r.objects),
+            thousands(r.bytes),
+            thousands(r.fetched_objects),
+            thousands(r.reused_objects),
+            r.local_root.display()
+        ));
     }
     for k in &s.skipped_sources {
         text.push_str(&format!(
