@@ -118,9 +118,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 (tm - truth).powi(2),
                 (hold - truth).powi(2),
             ];
-            for j in 0..3 {
-                tot[j] += errs[j];
-                e.0[j] += errs[j];
+            for ((t, pe), x) in tot.iter_mut().zip(e.0.iter_mut()).zip(errs) {
+                *t += x;
+                *pe += x;
             }
             n += 1;
             e.1 += 1;

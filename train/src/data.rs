@@ -141,7 +141,8 @@ impl ChunkMeans {
     pub fn add(&mut self, w: &Window) {
         let p = &w.provenance;
         let i = match self.0.binary_search_by(|m| {
-            (m.source.as_str(), m.sub_dataset.as_str()).cmp(&(&p.source, &p.sub_dataset))
+            (m.source.as_str(), m.sub_dataset.as_str())
+                .cmp(&(p.source.as_str(), p.sub_dataset.as_str()))
         }) {
             Ok(i) => i,
             Err(i) => {
