@@ -2,9 +2,22 @@
 //! URLs (`s3://`, `gs://`, `az://`, `https://`) share one code path. Local is the tested default.
 //!
 //! The API is synchronous (stages are rayon-parallel, not async); a small shared tokio runtime
-//! drives the object store underneath. Writes are atomic: the local backend stages the bytes
-//! under a temporary name and renames it into place, object stores publish an object only when
-//! its upload completes, so a partial file is never visible under its final name.
+//! drives the object store underneath. Writes are atomic: a local write stages the bytes under
+//! a temporary name and renames it into place, object stores publish an object only when its
+//! upload completes, so a partial file is never visible under its final name.
+//!
+//! # Local staging files
+//!
+//! A local write of `dir/name` stages its bytes in `dir/name#<n>` (the smallest free `n ≥ 1`,
+//! created exclusively), the name `object_store`'s own local backend uses and that
+//! [`Location::list`] hides. The writer holds an exclusive advisory lock (`flock`) on its staging
+//! file until the rename, so a staging file nobody holds a lock on was left by a writer that
+//! died (SIGKILL, power loss, `object_store`'s own staging file): the next write of the same
+//! name removes such files before and after its own, and a failed write (disk full, `EFBIG`)
+//! removes its own. A killed run that is rerun therefore leaves no staging file behind for the
+//! names it writes again. Concurrent writers of one name never remove each other's files.
+//! The bytes are not `fsync`ed (as in `object_store`): atomicity holds against killed
+//! processes; durability across a power loss is not promised for these files.
 //!
 //! Credentials for remote stores come from the environment (`AWS_*`, `GOOGLE_*`, `AZURE_*`), as
 //! `object_store`'s builders read them.
@@ -43,6 +56,15 @@ pub enum StoreErrorKind {
     /// Any other backend error.
     #[error("{0}")]
     Backend(#[source] object_store::Error),
+    /// A local file-system operation failed (disk full, file too large, permissions, …).
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done (`writing`, `renaming the staging file into place`, …).
+        what: &'static str,
+        /// The operating-system error.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 fn runtime() -> &'static tokio::runtime::Runtime {
@@ -250,9 +272,19 @@ impl Location {
         Ok(self.size()?.is_some())
     }
 
-    /// Writes the object atomically (temporary name, then rename; parents are created).
+    /// Writes the object atomically (temporary name, then rename; parents are created). A local
+    /// write stages the bytes in a locked `name#<n>` and removes staging files of dead writers of
+    /// the same name (module docs); on failure nothing is left under either name, and an object
+    /// that existed before keeps its old bytes.
     pub fn write(&self, bytes: impl Into<Bytes>) -> Result<(), StoreError> {
-        let payload = PutPayload::from(bytes.into());
+        let bytes = bytes.into();
+        if let Some(dest) = &self.local {
+            return write_local(dest, &bytes).map_err(|(what, source)| StoreError {
+                uri: self.uri.clone(),
+                kind: StoreErrorKind::Io { what, source },
+            });
+        }
+        let payload = PutPayload::from(bytes);
         runtime().block_on(async {
             self.store
                 .put(&self.path, payload)
@@ -284,6 +316,122 @@ impl Location {
         out.sort();
         Ok(out)
     }
+}
+
+/// The staging name `dest#n` of a local write.
+pub fn staging_path(dest: &FsPath, n: u32) -> PathBuf {
+    let mut s = dest.as_os_str().to_owned();
+    s.push(format!("#{n}"));
+    PathBuf::from(s)
+}
+
+/// Whether `name` (a file name) is a staging name: `…#<digits>`.
+pub fn is_staging_name(name: &str) -> bool {
+    name.rsplit_once('#')
+        .is_some_and(|(_, n)| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The most staging names a write tries (a bound, not a limit met in practice: a name has one
+/// staging file per concurrent writer).
+const MAX_STAGING: u32 = 4096;
+
+type IoFail = (&'static str, std::io::Error);
+
+/// Whether the open file `f` is the file `path` names now.
+fn is_same_file(f: &std::fs::File, path: &FsPath) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (f.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (f, path);
+        true
+    }
+}
+
+/// Removes the staging file `path` if no live writer holds its lock (module docs); whether it
+/// is gone. For sweeping a directory of staging files a killed run left behind.
+pub fn remove_stale_staging(path: &FsPath) -> bool {
+    let Ok(f) = std::fs::File::open(path) else {
+        return !path.exists();
+    };
+    match f.try_lock() {
+        Ok(()) => is_same_file(&f, path) && std::fs::remove_file(path).is_ok(),
+        Err(_) => false,
+    }
+}
+
+/// Creates and locks a fresh staging file for `dest`, removing stale ones on the way.
+fn create_staging(dest: &FsPath) -> Result<(std::fs::File, PathBuf, u32), IoFail> {
+    let mut n = 1;
+    let mut made_parent = false;
+    while n <= MAX_STAGING {
+        let path = staging_path(dest, n);
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+        {
+            Ok(f) => match f.try_lock() {
+                // A sweeper may have removed the file between the create and the lock.
+                Ok(()) if is_same_file(&f, &path) => return Ok((f, path, n)),
+                Ok(()) => n += 1,
+                // A sweeper holds it and is removing it.
+                Err(std::fs::TryLockError::WouldBlock) => n += 1,
+                // No advisory locks on this file system: stage without one.
+                Err(std::fs::TryLockError::Error(_)) => return Ok((f, path, n)),
+            },
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                if !remove_stale_staging(&path) {
+                    n += 1;
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && !made_parent => {
+                let parent = dest.parent().unwrap_or(FsPath::new("."));
+                std::fs::create_dir_all(parent).map_err(|e| ("creating the directory", e))?;
+                made_parent = true;
+            }
+            Err(e) => return Err(("creating the staging file", e)),
+        }
+    }
+    Err((
+        "creating the staging file",
+        std::io::Error::other(format!(
+            "{MAX_STAGING} staging files of this name exist and are in use"
+        )),
+    ))
+}
+
+/// The local write of [`Location::write`].
+fn write_local(dest: &FsPath, bytes: &[u8]) -> Result<(), IoFail> {
+    use std::io::Write;
+    let (mut f, staging, n) = create_staging(dest)?;
+    let r = f
+        .write_all(bytes)
+        .map_err(|e| ("writing", e))
+        .and_then(|()| {
+            std::fs::rename(&staging, dest).map_err(|e| ("renaming the staging file into place", e))
+        });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&staging);
+    }
+    drop(f);
+    // Stale staging files above ours (several writers killed at once).
+    let mut k = n + 1;
+    while k <= MAX_STAGING {
+        let p = staging_path(dest, k);
+        if !p.exists() {
+            break;
+        }
+        remove_stale_staging(&p);
+        k += 1;
+    }
+    r
 }
 
 /// Lexical normalisation of an absolute path (`a/./b/../c` → `a/c`), no filesystem access.
@@ -329,6 +477,57 @@ mod tests {
         // file:// URLs reach the same files.
         let url = format!("file://{}", dir.path().join("a/b/c.bin").display());
         assert_eq!(Location::parse(&url).unwrap().read().unwrap().len(), 11);
+    }
+
+    #[test]
+    fn stale_staging_files_are_removed_and_live_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("t.json");
+        let loc = Location::parse(dest.to_str().unwrap()).unwrap();
+        // What killed writers leave: #1 and #3 unlocked (dead), #2 held by a live writer.
+        std::fs::write(staging_path(&dest, 1), b"partial").unwrap();
+        let live = std::fs::File::create(staging_path(&dest, 2)).unwrap();
+        live.lock().unwrap();
+        std::fs::write(staging_path(&dest, 3), b"partial").unwrap();
+        loc.write(Bytes::from_static(b"{}")).unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"{}");
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(names, vec!["t.json", "t.json#2"], "the live one is kept");
+        assert_eq!(
+            Location::parse(dir.path().to_str().unwrap())
+                .unwrap()
+                .list()
+                .unwrap(),
+            vec!["t.json"],
+            "list hides staging names"
+        );
+        drop(live);
+        loc.write(Bytes::from_static(b"[]")).unwrap();
+        assert!(!staging_path(&dest, 2).exists(), "now stale, removed");
+        assert!(is_staging_name("a.parquet#12"));
+        assert!(!is_staging_name("a.parquet#"));
+        assert!(!is_staging_name("a#b"));
+    }
+
+    #[test]
+    fn a_failed_write_names_the_file_and_keeps_the_old_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("sub");
+        std::fs::create_dir_all(dest.join("x")).unwrap();
+        // A directory stands where the file should go: the rename fails.
+        let loc = Location::parse(dest.join("x").to_str().unwrap()).unwrap();
+        let e = loc.write(Bytes::from_static(b"abc")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("sub/x") && msg.contains("renaming"), "{msg}");
+        assert!(
+            !staging_path(&dest.join("x"), 1).exists(),
+            "no staging file left"
+        );
+        assert!(dest.join("x").is_dir());
     }
 
     #[test]

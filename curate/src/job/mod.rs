@@ -710,7 +710,8 @@ fn clean_episode(
     Ok(())
 }
 
-/// Staging files (`name#123`) a killed writer left in a local output directory.
+/// Staging files (`name#123`) a killed writer left in a local output directory; a staging file
+/// a live writer (a concurrent task) holds is kept ([`wamdata_manifests::store`]).
 fn remove_staging_files(dir: &std::path::Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
@@ -721,12 +722,8 @@ fn remove_staging_files(dir: &std::path::Path) {
             remove_staging_files(&p);
             continue;
         }
-        let name = e.file_name().to_string_lossy().into_owned();
-        if let Some((_, suffix)) = name.rsplit_once('#')
-            && !suffix.is_empty()
-            && suffix.bytes().all(|b| b.is_ascii_digit())
-        {
-            let _ = std::fs::remove_file(&p);
+        if wamdata_manifests::store::is_staging_name(&e.file_name().to_string_lossy()) {
+            wamdata_manifests::store::remove_stale_staging(&p);
         }
     }
 }
