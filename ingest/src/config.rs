@@ -5,7 +5,7 @@
 //! ```toml
 //! [[source]]
 //! name = "robocoin"              # [a-z][a-z0-9_]*, part of every episode id
-//! kind = "lerobot"               # lerobot | agibot | egodex | droid_rlds
+//! kind = "lerobot"               # lerobot | agibot | egodex | droid_rlds | rosbag
 //! type = "real"                  # human | real | sim
 //! root = "robocoin"              # relative to the config file, or absolute
 //! target_fps = 30                # the recipe rate, signals resampled on timestamps
@@ -22,6 +22,10 @@
 //! Camera roles: `head` is required; `wrist_left` / `wrist_right` are the wrist views; any other
 //! key is kept as an `other` view under that role name. A LeRobot source without `[[source.dataset]]`
 //! entries ingests every directory under its root that holds `meta/info.json`.
+//!
+//! `kind = "rosbag"` (ROS1 `.bag` files, ROS2 bag directories, bare `.mcap` files under the
+//! root) takes a topic mapping instead of camera names: see [`RosbagSourceConfig`] and
+//! [`crate::rosbag`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -35,6 +39,7 @@ use crate::agibot::AgiBotSource;
 use crate::droid::DroidRldsSource;
 use crate::egodex::EgoDexSource;
 use crate::lerobot::source::{LeRobotDataset, LeRobotSource};
+use crate::rosbag::RosbagSource;
 use crate::source::{Source, SourceError};
 
 /// The whole `sources.toml`: a list of `[[source]]` tables.
@@ -76,6 +81,8 @@ pub enum SourceConfig {
     Egodex(EgoDexSourceConfig),
     /// DROID as RLDS TFRecords of `tf.train.Example`s.
     DroidRlds(DroidRldsSourceConfig),
+    /// ROS1 bags and ROS2 bags (MCAP, sqlite3) with a topic mapping.
+    Rosbag(RosbagSourceConfig),
 }
 
 /// The keys every source shares (a view, not a serde type).
@@ -186,6 +193,187 @@ common_keys! {
         #[serde(default)]
         native_fps: Option<f64>,
     }
+}
+
+common_keys! {
+    /// `kind = "rosbag"`: a directory of robot logs — ROS1 `.bag` files, ROS2 bag directories
+    /// (`metadata.yaml` beside `*.mcap` or `*.db3`) and bare `.mcap` files, found anywhere under
+    /// `root` and listed sorted by their path relative to it (the native id; `#<k>` appended
+    /// when a bag is split). See [`crate::rosbag`] for the reading rules.
+    ///
+    /// ```toml
+    /// [[source]]
+    /// name = "lab"
+    /// kind = "rosbag"
+    /// type = "real"
+    /// root = "bags"
+    /// target_fps = 10
+    /// frame = "lab_base"
+    /// sub_dataset = "lab"                 # a fixed name, or "dataset": the bag's parent directory
+    /// embodiment = "franka"
+    /// cameras = { head = "/camera/head/compressed" }   # role → Image / CompressedImage topic
+    /// clock = { topic = "/camera/head/compressed" }    # default: the head camera; or { rate_hz = 15 }
+    /// time = "header"                     # "header" (message stamps, the default) | "log"
+    /// max_skew_s = 0.05                   # nearest sample farther than this: slots masked
+    /// max_missing_fraction = 0.2          # a signal missing on more clock frames: a reject
+    /// language = { topic = "/instruction" }            # std_msgs/String, or { text = "…" }
+    /// split = { topic = "/episode_start" }             # optional: each message starts an episode
+    ///
+    /// [[source.signal]]                   # sensor_msgs/JointState → /joint_states/position, …
+    /// topic = "/joint_states"
+    /// joints = ["j1", "j2", "finger"]     # component order of the native fields
+    ///
+    /// [[source.signal]]                   # geometry_msgs/PoseStamped → /ee_pose/position, …/orientation
+    /// topic = "/ee_pose"
+    ///
+    /// [[source.signal]]                   # tf2_msgs/TFMessage → tool/position, tool/orientation
+    /// topic = "/tf"
+    /// parent = "base_link"
+    /// child = "tool0"
+    /// name = "tool"
+    ///
+    /// [source.index_map]                  # over those native fields, as for every source
+    /// id = "lab.franka.v1"
+    /// frame = "lab_base"
+    /// [[source.index_map.state]]
+    /// field = "/ee_pose/position"
+    /// to = "right.position"
+    /// [[source.index_map.state]]
+    /// field = "/ee_pose/orientation"
+    /// to = "right.rotation"
+    /// convert = { kind = "quaternion", order = "xyzw" }
+    /// [[source.index_map.state]]
+    /// field = "/joint_states/position"
+    /// components = [2]
+    /// to = "right.gripper"
+    /// convert = { kind = "gripper", min = 0.0, max = 0.04 }
+    /// ```
+    RosbagSourceConfig {
+        /// Camera roles → image topics (`sensor_msgs/Image` or `sensor_msgs/CompressedImage`);
+        /// `head` is required.
+        cameras: CamerasConfig,
+        /// Index map over the native fields the signal topics give.
+        index_map: IndexMapRef,
+        /// Embodiment name (default: the source name).
+        #[serde(default)]
+        embodiment: Option<String>,
+        /// The topics read as signals, in the order their fields are named.
+        #[serde(default)]
+        signal: Vec<SignalTopicConfig>,
+        /// Where the instruction comes from (default: none, the empty string).
+        #[serde(default)]
+        language: Option<LanguageConfig>,
+        /// The native frame clock (default: the head camera's topic).
+        #[serde(default)]
+        clock: Option<ClockConfig>,
+        /// Which time of a message aligns it (default `header`).
+        #[serde(default)]
+        time: TimeBasis,
+        /// The largest distance, seconds, from a clock frame to the sample it takes (default 0.05).
+        #[serde(default)]
+        max_skew_s: Option<f64>,
+        /// The largest fraction of clock frames a signal may miss before the episode is
+        /// rejected (default 0.1; the frames it misses are masked).
+        #[serde(default)]
+        max_missing_fraction: Option<f64>,
+        /// The episode split rule (default: one bag is one episode).
+        #[serde(default)]
+        split: Option<SplitConfig>,
+    }
+}
+
+/// One signal topic of a `rosbag` source: its message type (found in the bag) decides the
+/// native fields it gives, named `<name>/<field>`.
+///
+/// - `sensor_msgs/JointState`: `joints` (required) names the joints in component order;
+///   fields `position`, and `velocity` / `effort` when every message has them for all joints.
+///   A listed joint absent from a message rejects the episode.
+/// - `geometry_msgs/PoseStamped`: fields `position` (xyz) and `orientation` (quaternion xyzw).
+/// - `tf2_msgs/TFMessage`: the transform `parent` → `child` (both required): fields `position`
+///   (translation) and `orientation` (quaternion xyzw); messages without it are skipped.
+///
+/// Every signal also gives `<name>/skew_s`, the distance of each clock frame to its sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SignalTopicConfig {
+    /// The topic.
+    pub topic: String,
+    /// Prefix of its native fields (default: the topic; for tf, `tf/<parent>/<child>`).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// JointState: the joints, in the order of the native fields' components.
+    #[serde(default)]
+    pub joints: Vec<String>,
+    /// TFMessage: the parent frame.
+    #[serde(default)]
+    pub parent: Option<String>,
+    /// TFMessage: the child frame.
+    #[serde(default)]
+    pub child: Option<String>,
+}
+
+impl SignalTopicConfig {
+    /// The prefix of its native fields.
+    pub fn field_prefix(&self) -> String {
+        match (&self.name, &self.parent, &self.child) {
+            (Some(n), _, _) => n.clone(),
+            (None, Some(p), Some(c)) => format!("tf/{p}/{c}"),
+            _ => self.topic.clone(),
+        }
+    }
+}
+
+/// The language of a `rosbag` source's episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum LanguageConfig {
+    /// A `std_msgs/String` topic: its first message inside the episode, else the last before it.
+    Topic {
+        /// The topic.
+        topic: String,
+    },
+    /// One fixed instruction for every episode.
+    Text {
+        /// The instruction.
+        text: String,
+    },
+}
+
+/// The native frame clock of a `rosbag` source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum ClockConfig {
+    /// The messages of a camera topic (one of `cameras`) are the native frames.
+    Topic {
+        /// The topic.
+        topic: String,
+    },
+    /// Native frames at a fixed rate from the episode's first clock-able message.
+    Rate {
+        /// Hz.
+        rate_hz: f64,
+    },
+}
+
+/// Which time of a message aligns it to the clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeBasis {
+    /// `header.stamp` of the message (of the transform for tf); messages without a header
+    /// (`std_msgs/String`) use their log time.
+    #[default]
+    Header,
+    /// The log (receive) time the container stores.
+    Log,
+}
+
+/// How a bag is split into episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplitConfig {
+    /// Every message on this topic (any type) starts an episode at its log time; clock frames
+    /// before the first marker belong to no episode.
+    pub topic: String,
 }
 
 /// One LeRobot dataset directory of a source.
@@ -313,6 +501,7 @@ impl SourceConfig {
             SourceConfig::Agibot(c) => c.common(),
             SourceConfig::Egodex(c) => c.common(),
             SourceConfig::DroidRlds(c) => c.common(),
+            SourceConfig::Rosbag(c) => c.common(),
         }
     }
 
@@ -323,6 +512,7 @@ impl SourceConfig {
             SourceConfig::Agibot(c) => c.root = root,
             SourceConfig::Egodex(c) => c.root = root,
             SourceConfig::DroidRlds(c) => c.root = root,
+            SourceConfig::Rosbag(c) => c.root = root,
         }
     }
 
@@ -333,6 +523,7 @@ impl SourceConfig {
             SourceConfig::Agibot(_) => "agibot",
             SourceConfig::Egodex(_) => "egodex",
             SourceConfig::DroidRlds(_) => "droid_rlds",
+            SourceConfig::Rosbag(_) => "rosbag",
         }
     }
 
@@ -466,6 +657,23 @@ impl SourceConfig {
                     sub_dataset: sub.clone(),
                 }))
             }
+            SourceConfig::Rosbag(cfg) => {
+                if c.sub_dataset == SubDatasetRule::Task {
+                    return Err(SourceError::config(
+                        name,
+                        "sub_dataset = \"task\" is not a rosbag rule; use \"dataset\" (the bag's \
+                         parent directory) or a fixed name"
+                            .into(),
+                    ));
+                }
+                Ok(Box::new(RosbagSource::new(
+                    c.clone(),
+                    root,
+                    cfg,
+                    cfg.index_map.build(name)?,
+                    cfg.cameras.roles(name)?,
+                )?))
+            }
         }
     }
 }
@@ -563,6 +771,97 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("native_fps"), "{e}");
+    }
+
+    const ROSBAG: &str = r#"
+[[source]]
+name = "lab"
+kind = "rosbag"
+type = "real"
+root = "bags"
+target_fps = 10
+frame = "base_link"
+sub_dataset = "dataset"
+cameras = { head = "/cam/compressed" }
+clock = { rate_hz = 15 }
+time = "log"
+max_skew_s = 0.02
+language = { text = "pick" }
+split = { topic = "/start" }
+index_map = "droid.rlds.v1"
+
+[[source.signal]]
+topic = "/joint_states"
+joints = ["a", "b"]
+
+[[source.signal]]
+topic = "/tf"
+parent = "base"
+child = "tool"
+"#;
+
+    #[test]
+    fn a_rosbag_source_parses_builds_and_refuses_bad_mappings() {
+        let f = SourcesFile::parse(ROSBAG, "s.toml").unwrap();
+        let SourceConfig::Rosbag(cfg) = &f.sources[0] else {
+            panic!("{:?}", f.sources[0])
+        };
+        assert_eq!(f.sources[0].kind(), "rosbag");
+        assert_eq!(cfg.clock, Some(ClockConfig::Rate { rate_hz: 15.0 }));
+        assert_eq!(cfg.time, TimeBasis::Log);
+        assert_eq!(
+            cfg.language,
+            Some(LanguageConfig::Text {
+                text: "pick".into()
+            })
+        );
+        assert_eq!(cfg.signal[1].field_prefix(), "tf/base/tool");
+        assert_eq!(cfg.signal[0].field_prefix(), "/joint_states");
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("bags")).unwrap();
+        let s = f.sources[0]
+            .build(dir.path())
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.episodes().unwrap().count(), 0);
+        // unknown keys, in the source, a signal, or the untagged tables
+        for (from, to) in [
+            ("time = \"log\"", "time = \"log\"\ncolour = 1"),
+            ("joints = [\"a\", \"b\"]", "joints = [\"a\"]\nrate = 3"),
+            ("{ text = \"pick\" }", "{ text = \"pick\", topic = \"/x\" }"),
+            (
+                "{ rate_hz = 15 }",
+                "{ rate_hz = 15, topic = \"/cam/compressed\" }",
+            ),
+            ("time = \"log\"", "time = \"wall\""),
+        ] {
+            let bad = ROSBAG.replace(from, to);
+            assert!(SourcesFile::parse(&bad, "s.toml").is_err(), "{to}");
+        }
+        // values checked at build
+        for (from, to, says) in [
+            ("max_skew_s = 0.02", "max_skew_s = -1", "max_skew_s"),
+            (
+                "clock = { rate_hz = 15 }",
+                "clock = { topic = \"/other\" }",
+                "clock topic",
+            ),
+            (
+                "joints = [\"a\", \"b\"]",
+                "joints = [\"a\", \"a\"]",
+                "twice",
+            ),
+            ("child = \"tool\"", "", "both parent and child"),
+            (
+                "sub_dataset = \"dataset\"",
+                "sub_dataset = \"task\"",
+                "not a rosbag rule",
+            ),
+        ] {
+            let bad = ROSBAG.replace(from, to);
+            let f = SourcesFile::parse(&bad, "s.toml").unwrap();
+            let e = f.sources[0].build(dir.path()).err().unwrap().to_string();
+            assert!(e.contains(says), "{to}: {e}");
+        }
     }
 
     #[test]

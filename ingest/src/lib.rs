@@ -14,7 +14,7 @@
 //! Built: LeRobot v2.0/v2.1/v3.0 ([`lerobot`]), AgiBot World native ([`agibot`]), EgoDex
 //! ([`egodex`]), DROID RLDS TFRecords without TensorFlow ([`droid`]), the parallel runner
 //! ([`run`]), the built-in index maps ([`presets`]).
-//! ROS bags as sources ([`rosbag`], containers in `wamdata_media::bag`) are being added.
+//! ROS1 and ROS2 bags with a topic mapping ([`rosbag`], containers in `wamdata_media::bag`).
 
 pub mod agibot;
 pub mod config;
