@@ -219,3 +219,7 @@ pub fn ffprobe_stream(path: &Path) -> serde_json::Value {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("ffprobe prints JSON");
     v["streams"][0].clone()
 }
+
+pub mod faults;
+pub mod scale;
+pub mod trials;
