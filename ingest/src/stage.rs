@@ -110,8 +110,8 @@ fn skipped(kind: &str, rel: &str) -> bool {
     match kind {
         "agibot" => {
             rel.starts_with("parameters/")
-                || rel.starts_with("observations/")
-                    && rel.split('/').any(|c| c == "depth" || c == "tactile")
+                || (rel.starts_with("observations/")
+                    && rel.split('/').any(|c| c == "depth" || c == "tactile"))
         }
         _ => false,
     }

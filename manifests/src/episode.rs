@@ -774,3 +774,124 @@ pub fn read_episodes(bytes: Bytes, file: &str) -> Result<Vec<EpisodeRecord>, Tab
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(native: &str) -> EpisodeRecord {
+        EpisodeRecord {
+            episode_id: EpisodeId::derive("agibot", native).unwrap(),
+            native_id: native.into(),
+            source: "agibot".into(),
+            sub_dataset: "task_327".into(),
+            embodiment: "agibot_g1".into(),
+            source_type: SourceType::Real,
+            native_fps: 30.0,
+            target_fps: 15.0,
+            num_frames: 400,
+            num_target_frames: 200,
+            duration_s: 200.0 / 15.0,
+            language: "pack the snacks".into(),
+            cameras: vec![CameraRef {
+                role: CameraRole::Head,
+                name: "head".into(),
+                uri: "/data/head_color.mp4".into(),
+                stream: StreamRef::Video { stream_index: 0 },
+                codec: "h264".into(),
+                width: 160,
+                height: 120,
+                num_frames: 400,
+                start_s: 0.0,
+                end_s: 400.0 / 30.0,
+            }],
+            signals_uri: format!("signals/{native}.parquet"),
+            native_signal_uri: "/data/proprio_stats.h5".into(),
+            native_fields: vec!["state/end/position".into()],
+            index_map_id: "agibot.test".into(),
+            frame: "agibot_base".into(),
+        }
+    }
+
+    fn seg(n0: u64, n1: u64, t0: u64, t1: u64, text: &str) -> SubTask {
+        SubTask {
+            native_start_frame: n0,
+            native_end_frame: n1,
+            start_frame: t0,
+            end_frame: t1,
+            text: text.into(),
+            skill: "Pick".into(),
+        }
+    }
+
+    #[test]
+    fn sub_tasks_round_trip_and_episodes_without_them_read_as_none() {
+        let recs = vec![record("327/2"), record("327/1")];
+        let mut subs = SubTasks::new();
+        subs.insert(
+            recs[0].episode_id.clone(),
+            vec![
+                seg(0, 200, 0, 100, "grasp — first"),
+                seg(200, 399, 100, 200, "place"),
+            ],
+        );
+        let bytes = write_episodes_with_sub_tasks(&recs, &subs, "e.parquet").unwrap();
+        assert_eq!(
+            read_sub_tasks(Bytes::from(bytes.clone()), "e.parquet").unwrap(),
+            subs
+        );
+        assert_eq!(
+            read_episodes(Bytes::from(bytes), "e.parquet")
+                .unwrap()
+                .len(),
+            2
+        );
+        let plain = write_episodes(&recs, "e.parquet").unwrap();
+        assert!(
+            read_sub_tasks(Bytes::from(plain), "e.parquet")
+                .unwrap()
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn a_version_1_table_reads_with_no_sub_tasks() {
+        let recs = vec![record("327/1")];
+        let batch = episodes_to_batch(&recs, "v1.parquet").unwrap();
+        let n = batch.num_columns() - 1;
+        let fields: Vec<Field> = batch.schema().fields()[..n]
+            .iter()
+            .map(|f| f.as_ref().clone())
+            .collect();
+        let v1 = TableSpec {
+            name: "episodes",
+            version: 1,
+        };
+        let schema = Arc::new(table::versioned_schema(v1, fields));
+        let old = RecordBatch::try_new(schema, batch.columns()[..n].to_vec()).unwrap();
+        let bytes = Bytes::from(table::write_parquet(&old, "v1.parquet").unwrap());
+        assert_eq!(read_episodes(bytes.clone(), "v1.parquet").unwrap(), recs);
+        assert!(read_sub_tasks(bytes, "v1.parquet").unwrap().is_empty());
+    }
+
+    #[test]
+    fn sub_tasks_outside_their_episode_or_of_no_episode_are_refused() {
+        let recs = vec![record("327/1")];
+        let id = recs[0].episode_id.clone();
+        for (bad, what) in [
+            (seg(0, 401, 0, 100, "a"), "beyond the episode"),
+            (seg(10, 5, 0, 100, "b"), "after its end"),
+            (seg(0, 10, 0, 201, "c"), "not inside"),
+        ] {
+            let subs = SubTasks::from([(id.clone(), vec![bad])]);
+            let e = write_episodes_with_sub_tasks(&recs, &subs, "e.parquet").unwrap_err();
+            assert!(e.to_string().contains(what), "{e}");
+        }
+        let stray = SubTasks::from([(
+            EpisodeId::derive("agibot", "999/9").unwrap(),
+            vec![seg(0, 1, 0, 1, "d")],
+        )]);
+        let e = write_episodes_with_sub_tasks(&recs, &stray, "e.parquet").unwrap_err();
+        assert!(e.to_string().contains("not in the table"), "{e}");
+    }
+}

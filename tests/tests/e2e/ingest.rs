@@ -1,13 +1,16 @@
 //! `wamdata ingest` end to end: the tiny sample against its ground truth (ids, outcomes, frame
-//! counts at the target fps), slot contents checked numerically, thread-count independence, the
-//! real LeRobot v2.1 fixture, and one planted defect per bad-input kind.
+//! counts at the target fps), slot contents checked numerically, AgiBot sub-task segments against
+//! the task JSON, thread-count independence, the real LeRobot v2.1 fixture, one planted defect per
+//! bad-input kind, the output directory rules (`--force`, atomic replacement, a failed run leaving
+//! the earlier output as it was) and the DROID LeRobot port (written by pyarrow and ffmpeg)
+//! through its preset.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use bytes::Bytes;
 use wamdata_manifests::Reason;
-use wamdata_manifests::episode::{CameraRole, EpisodeRecord, read_episodes};
+use wamdata_manifests::episode::{CameraRole, EpisodeRecord, read_episodes, read_sub_tasks};
 use wamdata_manifests::ground_truth::{GroundTruth, TruthOutcome};
 use wamdata_manifests::rejects::{RejectRecord, read_rejects};
 use wamdata_manifests::signals::{SignalTable, read_signals};
@@ -557,4 +560,339 @@ cameras = {{ head = "observation.images.cam_high" }}
         err.contains("nowhere") && err.contains("does not exist"),
         "{err}"
     );
+}
+
+#[test]
+fn agibot_sub_task_segments_match_the_task_json() {
+    let (sample, got, _tmp) = sample_ingested();
+    let subs = read_sub_tasks(
+        Bytes::from(std::fs::read(got.dir.join("episodes.parquet")).unwrap()),
+        "episodes.parquet",
+    )
+    .unwrap();
+    let mut n_checked = 0;
+    for task in ["327", "351"] {
+        let text =
+            std::fs::read_to_string(sample.join(format!("agibot/task_info/task_{task}.json")))
+                .unwrap();
+        let entries: Vec<serde_json::Value> = serde_json::from_str(&text).unwrap();
+        for entry in entries {
+            let native_id = format!("{task}/{}", entry["episode_id"]);
+            let Some(e) = got.episodes.iter().find(|e| e.native_id == native_id) else {
+                continue; // a planted reject
+            };
+            let segs = subs
+                .get(&e.episode_id)
+                .unwrap_or_else(|| panic!("{native_id} has no sub-tasks"));
+            let labels = entry["label_info"]["action_config"].as_array().unwrap();
+            assert_eq!(segs.len(), labels.len(), "{native_id}");
+            let native_index = got.signals(&native_id).native_index;
+            for (seg, label) in segs.iter().zip(labels) {
+                assert_eq!(
+                    seg.native_start_frame,
+                    label["start_frame"].as_u64().unwrap()
+                );
+                assert_eq!(seg.native_end_frame, label["end_frame"].as_u64().unwrap());
+                assert_eq!(seg.text, label["action_text"].as_str().unwrap());
+                assert_eq!(seg.skill, label["skill"].as_str().unwrap());
+                // on the target grid: exactly the frames whose native sample is in the range
+                let inside: Vec<u64> = (0..native_index.len() as u64)
+                    .filter(|&k| {
+                        (seg.native_start_frame..seg.native_end_frame)
+                            .contains(&native_index[k as usize])
+                    })
+                    .collect();
+                assert_eq!(
+                    (seg.start_frame..seg.end_frame).collect::<Vec<_>>(),
+                    inside,
+                    "{native_id}"
+                );
+                // 30 → 15 Hz: about half the native indices
+                assert!(seg.start_frame.abs_diff(seg.native_start_frame / 2) <= 1);
+                assert!(seg.end_frame.abs_diff(seg.native_end_frame / 2) <= 1);
+            }
+            n_checked += 1;
+        }
+    }
+    assert!(n_checked >= 2, "{n_checked} AgiBot episodes checked");
+    // only AgiBot labels sub-tasks
+    assert!(subs.keys().all(|id| id.as_str().starts_with("agibot-")));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(got.dir.join("wamdata.json")).unwrap()).unwrap();
+    assert_eq!(
+        manifest["counts"]["sub_tasks"],
+        subs.values().map(Vec::len).sum::<usize>()
+    );
+}
+
+#[test]
+fn malformed_sub_task_labels_reject_the_episode_naming_the_field() {
+    let sample = sample();
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("agibot");
+    copy_tree(&sample.join("agibot"), &root);
+    let task = root.join("task_info/task_351.json");
+    let mut entries: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&task).unwrap()).unwrap();
+    for e in &mut entries {
+        e["label_info"]["action_config"][1]["end_frame"] = serde_json::json!(-3);
+    }
+    std::fs::write(&task, serde_json::to_string(&entries).unwrap()).unwrap();
+    let config = agibot_config(&sample, tmp.path(), "agibot");
+    let got = ingest(&config, &tmp.path().join("out"), &[]);
+    assert!(
+        got.episodes
+            .iter()
+            .all(|e| !e.native_id.starts_with("351/"))
+    );
+    let labelled: Vec<&RejectRecord> = got
+        .rejects
+        .iter()
+        .filter(|r| r.field == "label_info.action_config[1].end_frame")
+        .collect();
+    assert!(!labelled.is_empty(), "{:#?}", got.rejects);
+    for r in labelled {
+        assert!(r.native_id.starts_with("351/"), "{r:?}");
+        assert_eq!(r.reason, Reason::InvalidMetadata, "{r:?}");
+        assert!(r.file.ends_with("task_info/task_351.json"), "{r:?}");
+        assert!(r.message.contains("-3"), "{r:?}");
+    }
+    assert!(
+        got.episodes.iter().any(|e| e.native_id.starts_with("327/")),
+        "the other task's episodes are kept"
+    );
+}
+
+/// A sources.toml at `dir` holding only the sample's AgiBot source with `root`.
+fn agibot_config(sample: &Path, dir: &Path, root: &str) -> PathBuf {
+    let text = std::fs::read_to_string(sample.join("sources.toml")).unwrap();
+    let t: toml::Table = text.parse().unwrap();
+    let mut src = t["source"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"].as_str() == Some("agibot"))
+        .unwrap()
+        .clone();
+    src.as_table_mut()
+        .unwrap()
+        .insert("root".into(), toml::Value::String(root.into()));
+    let mut table = toml::Table::new();
+    table.insert("source".into(), toml::Value::Array(vec![src]));
+    let config = dir.join("sources.toml");
+    std::fs::write(&config, toml::to_string(&table).unwrap()).unwrap();
+    config
+}
+
+fn siblings_left(out: &Path) -> Vec<String> {
+    let name = out.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!(".{name}.")))
+        .collect()
+}
+
+#[test]
+fn out_is_refused_when_foreign_and_replaced_whole_with_force_or_when_an_earlier_ingest() {
+    let sample = sample();
+    let tmp = tempfile::tempdir().unwrap();
+    let config = agibot_config(&sample, tmp.path(), sample.join("agibot").to_str().unwrap());
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(out.join("notes")).unwrap();
+    std::fs::write(out.join("notes/keep.txt"), b"mine").unwrap();
+    let args = |extra: &[&'static str]| -> Vec<String> {
+        let mut a: Vec<String> = vec!["--quiet".into(), "ingest".into()];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a.extend([
+            "--config".into(),
+            config.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]);
+        a
+    };
+    let run = |extra: &[&'static str]| {
+        let a = args(extra);
+        wamdata(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    // a foreign, non-empty directory: refused, untouched
+    let r = run(&[]);
+    assert_eq!(r.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("--force") && err.contains("not empty"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(out.join("notes/keep.txt")).unwrap(), b"mine");
+    assert!(!out.join("episodes.parquet").exists());
+    assert!(siblings_left(&out).is_empty(), "{:?}", siblings_left(&out));
+    // --force: replaced as a whole
+    let r = run(&["--force"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(!out.join("notes").exists());
+    let first = tree_digest(&out);
+    assert!(first.iter().any(|(p, _)| p == "episodes.parquet"));
+    assert!(siblings_left(&out).is_empty(), "{:?}", siblings_left(&out));
+    // an earlier ingest output is replaced without --force, byte-identical for the same input
+    std::fs::write(out.join("signals/stale.parquet"), b"old").unwrap();
+    let r = run(&[]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(
+        tree_digest(&out),
+        first,
+        "the stale file went with the old tree"
+    );
+    // a run that fails (a source whose root vanished) leaves the earlier output as it was
+    std::fs::write(
+        &config,
+        std::fs::read_to_string(&config).unwrap().replace(
+            sample.join("agibot").to_str().unwrap(),
+            "/nonexistent/agibot",
+        ),
+    )
+    .unwrap();
+    let r = run(&["--force"]);
+    assert_eq!(r.status.code(), Some(1));
+    assert_eq!(tree_digest(&out), first);
+    assert!(siblings_left(&out).is_empty(), "{:?}", siblings_left(&out));
+    // a file is never an output directory
+    let file = tmp.path().join("plain.txt");
+    std::fs::write(&file, b"x").unwrap();
+    let r = wamdata(&[
+        "ingest",
+        "--force",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("not a directory"));
+}
+
+/// Column-major 6D of extrinsic "xyz" Euler angles (R = Rz(c)·Ry(b)·Rx(a)), written out here
+/// independently of the rotation module.
+fn rot6_extrinsic_xyz(e: &[f64]) -> Vec<f64> {
+    let (sa, ca) = e[0].sin_cos();
+    let (sb, cb) = e[1].sin_cos();
+    let (sc, cc) = e[2].sin_cos();
+    vec![
+        cc * cb,
+        sc * cb,
+        -sb,
+        cc * sb * sa - sc * ca,
+        sc * sb * sa + cc * ca,
+        cb * sa,
+    ]
+}
+
+#[test]
+fn the_droid_lerobot_port_lands_in_the_right_block_at_10_hz() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("droid_port");
+    let expected_path = tmp.path().join("expected.json");
+    run_python(
+        "write_droid_lerobot.py",
+        &[
+            root.join("droid").to_str().unwrap(),
+            expected_path.to_str().unwrap(),
+        ],
+    );
+    let expected: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&expected_path).unwrap()).unwrap();
+    let config = tmp.path().join("sources.toml");
+    std::fs::write(
+        &config,
+        r#"
+[[source]]
+name = "droid"
+kind = "lerobot"
+type = "real"
+root = "droid_port"
+target_fps = 10
+frame = "droid_robot_base"
+sub_dataset = "dataset"
+index_map = "droid.lerobot.v1"
+cameras = { head = "observation.images.exterior_1_left", wrist_right = "observation.images.wrist_left", exterior_2 = "observation.images.exterior_2_left" }
+"#,
+    )
+    .unwrap();
+    let got = ingest(&config, &tmp.path().join("out"), &[]);
+    assert!(got.rejects.is_empty(), "{:#?}", got.rejects);
+    assert_eq!(got.episodes.len(), 2);
+    let f64s = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let right = range(34..44);
+    for (name, want) in expected.as_object().unwrap() {
+        let native_id = format!("droid/{name}");
+        let e = got.episode(&native_id);
+        assert_eq!(e.embodiment, "Franka");
+        assert_eq!((e.native_fps, e.target_fps), (15.0, 10.0));
+        assert_eq!(e.language, want["task"].as_str().unwrap());
+        assert_eq!(e.cameras.len(), 3);
+        let head = e
+            .cameras
+            .iter()
+            .find(|c| c.role == CameraRole::Head)
+            .unwrap();
+        assert_eq!(head.name, "observation.images.exterior_1_left");
+        assert_eq!(head.codec, "h264");
+        assert_eq!((head.width, head.height), (64, 48));
+        let ts = f64s(&want["timestamp"]);
+        assert_eq!(e.num_frames, ts.len() as u64);
+        // the grid t0 + k/10 up to the last native time
+        let n_target = ((ts[ts.len() - 1] - ts[0]) * 10.0 + 1e-9).floor() as usize + 1;
+        assert_eq!(e.num_target_frames, n_target as u64);
+        let s = got.signals(&native_id);
+        assert_eq!(s.len(), n_target);
+        let (ac, ag) = (
+            f64s(&want["action.cartesian_position"]),
+            f64s(&want["action.gripper_position"]),
+        );
+        let (sc, sg) = (
+            f64s(&want["observation.state.cartesian_position"]),
+            f64s(&want["observation.state.gripper_position"]),
+        );
+        for k in 0..n_target {
+            // resampled on timestamps: the nearest native sample (15 → 10 Hz ties either way)
+            let tk = ts[0] + k as f64 / 10.0;
+            let best = ts
+                .iter()
+                .map(|t| (t - tk).abs())
+                .fold(f64::INFINITY, f64::min);
+            let i = s.native_index[k] as usize;
+            assert!((ts[i] - tk).abs() <= best + 1e-6, "{native_id} frame {k}");
+            let a = &s.action[k];
+            close(&a[34..37], &ac[i * 6..i * 6 + 3], "action position");
+            close(
+                &a[37..43],
+                &rot6_extrinsic_xyz(&ac[i * 6 + 3..i * 6 + 6]),
+                "action rot6",
+            );
+            close(
+                &a[43..44],
+                &ag[i..i + 1],
+                "action gripper (1 = closed, no flip)",
+            );
+            let st = &s.state[k];
+            close(&st[34..37], &sc[i * 6..i * 6 + 3], "state position");
+            close(
+                &st[37..43],
+                &rot6_extrinsic_xyz(&sc[i * 6 + 3..i * 6 + 6]),
+                "state rot6",
+            );
+            close(&st[43..44], &sg[i..i + 1], "state gripper");
+            assert_eq!(mask_slots(&s.action_mask[k]), right);
+            assert_eq!(mask_slots(&s.state_mask[k]), right);
+            assert!(a[..34].iter().chain(&a[44..]).all(|v| *v == 0.0));
+        }
+        // 15 → 10 Hz: a native step of 1.5 frames on average
+        assert_eq!(s.native_index[2], 3);
+    }
 }
