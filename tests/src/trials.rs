@@ -779,12 +779,29 @@ pub fn disk_full_checks(
             "the resume without a limit failed: {}",
             String::from_utf8_lossy(&res.stderr).trim()
         ));
-    } else if let Some(reference) = reference_run
-        && let Err(e) = (tr.compare)(&run, reference)
-    {
-        r.problems.push(format!(
-            "the resume without a limit differs from an uninterrupted run: {e}"
-        ));
+    } else if let Some(reference) = reference_run {
+        // The loss sequence and the final weights (the step-2 checkpoint.json records the
+        // 2-step run's max_steps, so it legitimately differs).
+        let last = |d: &Path| -> Option<Vec<u8>> {
+            let l: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(d.join("latest.json")).ok()?).ok()?;
+            let ck = d.join(l["checkpoint"].as_str()?);
+            let mut b = std::fs::read(ck.join("model.safetensors")).ok()?;
+            b.extend(std::fs::read(ck.join("optimizer.safetensors")).ok()?);
+            Some(b)
+        };
+        if exact_metrics(&run) != exact_metrics(reference) {
+            r.problems.push(
+                "the resume without a limit gives another loss sequence than an uninterrupted run"
+                    .into(),
+            );
+        }
+        if last(&run).is_none() || last(&run) != last(reference) {
+            r.problems.push(
+                "the resume without a limit ends with other weights than an uninterrupted run"
+                    .into(),
+            );
+        }
     }
     out.push(r);
     out
