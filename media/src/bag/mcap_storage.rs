@@ -21,13 +21,30 @@ use super::{
 /// The MCAP magic.
 pub(crate) const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 /// The largest MCAP record (a message, a schema, a decompressed chunk record) read.
-pub(crate) const MAX_RECORD_LEN: usize = 1 << 30;
+pub(crate) const MAX_RECORD_LEN: usize = 256 << 20;
 /// The most bytes read from the file in one step: buffers grow as bytes arrive, whatever a
 /// record declares.
 const READ_STEP: usize = 1 << 20;
 
 fn mcap_err(offset: u64, e: impl std::fmt::Display) -> BagError {
     BagError::new(Location::Byte(offset), BagErrorKind::Mcap(e.to_string()))
+}
+
+/// Runs one step of an `mcap` reader, turning a panic inside the crate into an error: mcap 0.26
+/// can overflow an unsigned subtraction on a chunk whose inner record is longer than the chunk
+/// (found by tests/bag_fuzz.rs). The reader is not used after that.
+fn guarded<T>(offset: u64, step: impl FnOnce() -> T) -> Result<T, BagError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(step)).map_err(|p| {
+        let what = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        mcap_err(
+            offset,
+            format!("malformed data (the mcap reader failed: {what})"),
+        )
+    })
 }
 
 /// Reads up to `want` bytes into `buf`; returns the count (0 at EOF).
@@ -105,7 +122,7 @@ fn summary(path: &Path) -> Result<Option<(Channels, Counts)>, BagError> {
             .with_record_length_limit(MAX_RECORD_LEN),
     );
     let mut pos = 0u64;
-    while let Some(event) = reader.next_event() {
+    while let Some(event) = guarded(pos, || reader.next_event()).map_err(|e| e.in_file(path))? {
         match event.map_err(|e| mcap_err(pos, e).in_file(path))? {
             SummaryReadEvent::SeekRequest(to) => {
                 pos = f.seek(to).map_err(|e| BagError::file(path, e.into()))?;
@@ -163,7 +180,15 @@ fn scan(path: &Path) -> Result<(Channels, Counts, Option<BagError>), BagError> {
     let mut counts = Counts::new();
     let mut pos = 0u64;
     let mut damage = None;
-    while let Some(event) = reader.next_event() {
+    loop {
+        let event = match guarded(pos, || reader.next_event()) {
+            Ok(Some(e)) => e,
+            Ok(None) => break,
+            Err(e) => {
+                damage = Some(e.in_file(path));
+                break;
+            }
+        };
         let event = match event {
             Ok(e) => e,
             Err(e) => {
@@ -276,7 +301,9 @@ impl McapMessages {
             }
             let path = &self.files[self.file_idx];
             let (f, reader) = self.current.as_mut().expect("set above");
-            let Some(event) = reader.next_event() else {
+            let Some(event) =
+                guarded(self.pos, || reader.next_event()).map_err(|e| e.in_file(path))?
+            else {
                 self.current = None;
                 self.file_idx += 1;
                 continue;

@@ -46,7 +46,8 @@ pub struct TopicMetadata {
     pub msg_type: MsgType,
     /// `topic_metadata.serialization_format` (`cdr`).
     pub serialization_format: String,
-    /// `topic_metadata.offered_qos_profiles` (a YAML text, kept as is).
+    /// `topic_metadata.offered_qos_profiles` when it is a YAML text (versions up to 8, kept as
+    /// is); empty when it is structured (version 9) or absent.
     pub offered_qos_profiles: String,
     /// `message_count`.
     pub message_count: u64,
@@ -102,7 +103,15 @@ struct TopicMeta {
     #[serde(default)]
     serialization_format: String,
     #[serde(default)]
-    offered_qos_profiles: Option<String>,
+    offered_qos_profiles: Option<Qos>,
+}
+
+/// `offered_qos_profiles`: a YAML text up to version 8, a list of maps from version 9.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Qos {
+    Text(String),
+    Structured(serde::de::IgnoredAny),
 }
 
 impl Metadata {
@@ -172,7 +181,10 @@ impl Metadata {
                     name: t.topic_metadata.name,
                     msg_type: MsgType::new(t.topic_metadata.msg_type),
                     serialization_format: t.topic_metadata.serialization_format,
-                    offered_qos_profiles: t.topic_metadata.offered_qos_profiles.unwrap_or_default(),
+                    offered_qos_profiles: match t.topic_metadata.offered_qos_profiles {
+                        Some(Qos::Text(s)) => s,
+                        Some(Qos::Structured(_)) | None => String::new(),
+                    },
                     message_count: t.message_count,
                 })
                 .collect(),

@@ -1,0 +1,158 @@
+//! Hostile bags and payloads: random byte flips and truncations of every fixture bag (ROS1,
+//! both MCAPs, a copy of the sqlite3 bag) and of message payloads in both encodings. Opening,
+//! streaming and decoding must give messages or errors, never a panic. Every length those
+//! readers allocate for is bounded first (ros1::MAX_DATA_LEN, the MCAP record limit, the counts
+//! checked against the bytes left in msg), so a hostile length cannot ask for more.
+//!
+//! 64 cases per property by default; `PROPTEST_CASES=5000 cargo nextest run -p wamdata-media
+//! --test bag_fuzz` for a longer run.
+
+use std::path::{Path, PathBuf};
+
+use proptest::prelude::*;
+use wamdata_media::bag::msg::{self, SUPPORTED_TYPES};
+use wamdata_media::bag::{Bag, Encoding, MessageFilter, image_frames, probe_images};
+
+fn cases() -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(64)
+}
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+}
+
+/// (file name, bytes) of every fixture bag file.
+fn fixture_files() -> Vec<(&'static str, Vec<u8>)> {
+    [
+        ("x.bag", "rosbag1/fake_sensors_sample.bag"),
+        ("x.mcap", "ros2_mcap/talker/talker.mcap"),
+        ("y.mcap", "ros2_mcap/cdr_test/cdr_test_0.mcap"),
+        ("x.db3", "ros2_sqlite3/cdr_test/cdr_test_0.db3"),
+    ]
+    .into_iter()
+    .map(|(n, p)| (n, std::fs::read(fixtures().join(p)).unwrap()))
+    .collect()
+}
+
+/// Opens, lists, streams and decodes everything; returns the messages read before an error.
+fn exercise(path: &Path) -> usize {
+    let Ok(bag) = Bag::open(path) else {
+        return 0;
+    };
+    let _ = bag.damage().map(ToString::to_string);
+    let Ok(messages) = bag.messages(&MessageFilter::all()) else {
+        return 0;
+    };
+    let mut n = 0;
+    for m in messages {
+        let Ok(m) = m else { break };
+        n += 1;
+        let _ = bag.decode(&m);
+    }
+    if let Some(t) = bag.topics().first() {
+        let _ = bag
+            .messages(
+                &MessageFilter::all()
+                    .topic(t.name.clone())
+                    .time_range(0, u64::MAX),
+            )
+            .map(Iterator::count);
+        let _ = probe_images(path, &t.name);
+        let _ = image_frames(path, &t.name, None).map(Iterator::count);
+    }
+    n
+}
+
+fn mutate(good: &[u8], flips: &[(usize, u8)], cut: Option<usize>) -> Vec<u8> {
+    let mut b = good.to_vec();
+    for &(i, bit) in flips {
+        let i = i % b.len();
+        b[i] ^= 1 << (bit % 8);
+    }
+    if let Some(c) = cut {
+        b.truncate(c % (b.len() + 1));
+    }
+    b
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: cases(), ..ProptestConfig::default() })]
+
+    #[test]
+    fn flipped_and_truncated_bags_never_panic(
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 0..4),
+        cut in proptest::option::of(any::<usize>()),
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, good) in fixture_files() {
+            let p = dir.path().join(name);
+            std::fs::write(&p, mutate(&good, &flips, cut)).unwrap();
+            exercise(&p);
+        }
+    }
+
+    #[test]
+    fn random_payloads_never_panic(
+        data in proptest::collection::vec(any::<u8>(), 0..512),
+        type_idx in 0usize..SUPPORTED_TYPES.len(),
+        cdr in any::<bool>(),
+    ) {
+        let enc = if cdr { Encoding::Cdr } else { Encoding::Ros1 };
+        let mut d = data.clone();
+        if cdr && d.len() >= 2 {
+            // mostly a valid encapsulation header, so the fields are reached
+            d[0] = 0;
+            d[1] &= 1;
+        }
+        let _ = msg::decode(SUPPORTED_TYPES[type_idx], enc, &d);
+    }
+}
+
+/// The real String payloads of the talker bag, cut at every byte: an error each time, except
+/// the whole payload.
+#[test]
+fn cut_payloads_are_errors() {
+    let bag = Bag::open(fixtures().join("ros2_mcap/talker")).unwrap();
+    for m in bag.messages(&MessageFilter::all().topic("/topic")).unwrap() {
+        let m = m.unwrap();
+        assert!(bag.decode(&m).is_ok());
+        for cut in 0..m.data.len() - 1 {
+            let e = msg::decode("std_msgs/msg/String", Encoding::Cdr, &m.data[..cut]);
+            assert!(e.is_err(), "cut {cut}");
+        }
+    }
+}
+
+/// A truncated bag gives the messages before the damage, then an error.
+#[test]
+fn truncated_bags_give_the_messages_before_the_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, good) in fixture_files() {
+        if name.ends_with(".db3") {
+            continue; // SQLite has no streaming notion of "before the damage"
+        }
+        let full = {
+            let p = dir.path().join(format!("full_{name}"));
+            std::fs::write(&p, &good).unwrap();
+            exercise(&p)
+        };
+        assert!(full > 0, "{name}");
+        let p = dir.path().join(name);
+        std::fs::write(&p, &good[..good.len() * 3 / 4]).unwrap();
+        let bag = Bag::open(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let mut ok = 0;
+        let mut err = None;
+        for m in bag.messages(&MessageFilter::all()).unwrap() {
+            match m {
+                Ok(_) => ok += 1,
+                Err(e) => err = Some(e),
+            }
+        }
+        let err = err.unwrap_or_else(|| panic!("{name}: a cut bag must end in an error"));
+        assert!(err.to_string().contains(name), "{err}");
+        assert!(ok <= full, "{name}");
+    }
+}
