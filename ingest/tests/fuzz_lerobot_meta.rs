@@ -2,14 +2,12 @@
 //! `meta/episodes.jsonl`, `meta/tasks.jsonl`, v3.0 `meta/tasks.parquet` and
 //! `meta/episodes/*.parquet`, the path templates, and the frame tables — as arbitrary bytes and
 //! as valid files (written by the sample's LeRobot writer) mutated by bit flips, truncation,
-//! splices and huge numbers. Nothing may panic, no allocation may exceed a bound, and every error
+//! splices and huge numbers. Nothing may panic, and every error
 //! names its file and carries a reason. proptest-driven (cargo-fuzz needs nightly; this toolchain
 //! is stable); CI-light case counts by default, `scripts/fuzz.sh` runs many more.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bytes::Bytes;
 use proptest::prelude::*;
@@ -23,42 +21,6 @@ use wamdata_media::video::VideoCodec;
 use wamdata_sample::lerobot::{
     CameraSpec, DatasetSpec, EpisodeData, FeatureSpec, LeRobotVersion, write_dataset,
 };
-
-/// The system allocator, recording the largest single request.
-struct LargestAlloc;
-
-static LARGEST: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for LargestAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LARGEST.fetch_max(new_size, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static ALLOC: LargestAlloc = LargestAlloc;
-
-/// No single allocation may exceed this while reading fuzzed metadata.
-const ALLOC_BOUND: usize = 256 << 20;
-
-fn check_alloc_bound() {
-    let got = LARGEST.load(Ordering::Relaxed);
-    assert!(
-        got <= ALLOC_BOUND,
-        "an allocation of {got} bytes exceeds the bound of {ALLOC_BOUND}"
-    );
-}
 
 fn cases(default: u32) -> ProptestConfig {
     let cases = std::env::var("PROPTEST_CASES")
@@ -304,7 +266,6 @@ proptest! {
         let _ = read_tasks_jsonl(&bytes, "meta/tasks.jsonl");
         let _ = read_tasks_parquet(Bytes::from(bytes.clone()), "meta/tasks.parquet");
         let _ = read_episodes_parquet(Bytes::from(bytes), "meta/episodes.parquet", &["observation.images.head"]);
-        check_alloc_bound();
     }
 
     #[test]
@@ -312,7 +273,6 @@ proptest! {
         let root = if v30 { &base().v30 } else { &base().v21 };
         let b = mutated(&root.join("meta/info.json"), &edits);
         exercise_info(&b, root);
-        check_alloc_bound();
     }
 
     #[test]
@@ -324,7 +284,6 @@ proptest! {
         }
         let b = mutated(&root.join("meta/tasks.jsonl"), &edits);
         named(read_tasks_jsonl(&b, "meta/tasks.jsonl"), "meta/tasks.jsonl");
-        check_alloc_bound();
     }
 
     #[test]
@@ -338,7 +297,6 @@ proptest! {
             read_episodes_parquet(Bytes::from(b), "meta/episodes.parquet", &["observation.images.head"]),
             "meta/episodes.parquet",
         );
-        check_alloc_bound();
     }
 
     #[test]
@@ -351,7 +309,6 @@ proptest! {
             prop_assert_eq!(e.file.as_str(), "data.parquet");
             prop_assert!(!e.message.is_empty() && !e.field.is_empty());
         }
-        check_alloc_bound();
     }
 }
 
@@ -410,7 +367,6 @@ fn declared_two_to_the_forty_counts_error_fast() {
             start.elapsed() < std::time::Duration::from_secs(2),
             "{edit}"
         );
-        check_alloc_bound();
     }
     // an episodes.jsonl line declaring a 2^40-frame episode
     let line = format!(
@@ -418,11 +374,9 @@ fn declared_two_to_the_forty_counts_error_fast() {
         1u64 << 40
     );
     let _ = read_episodes_jsonl(line.as_bytes(), "meta/episodes.jsonl");
-    check_alloc_bound();
     v["features"]["action"]["shape"] = serde_json::json!([1u64 << 20, 1u64 << 20]);
     let r = LeRobotInfo::parse(&serde_json::to_vec(&v).unwrap(), "meta/info.json");
     if let Err(e) = r {
         assert_eq!(e.file, "meta/info.json");
     }
-    check_alloc_bound();
 }

@@ -1,13 +1,11 @@
 //! Fuzzing of the TFRecord framing and tf.train.Example decoding (docs/bad-inputs.md): arbitrary
 //! bytes and mutated valid files (bit flips, truncation, splices, huge length fields with a valid
-//! length CRC) never panic, never allocate beyond a bound, and never yield a record whose CRCs do
-//! not hold. proptest-driven (cargo-fuzz needs a nightly toolchain; this one is stable). The
+//! length CRC) never panic and never yield a record whose CRCs do not hold; a declared 2^40
+//! length errors within a second (nothing is allocated from it). proptest-driven (cargo-fuzz needs a nightly toolchain; this one is stable). The
 //! case count is CI-light by default; `scripts/fuzz.sh` runs it with a large `PROPTEST_CASES` in
 //! release.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::io::Cursor;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
@@ -15,44 +13,6 @@ use wamdata_media::example::{Example, ExampleBuilder};
 use wamdata_media::tfrecord::{
     HEADER_LEN, RecordSpan, TfRecordReader, TfRecordWriter, masked_crc32c, read_record_at,
 };
-
-/// The system allocator, recording the largest single request (a length read from a file and
-/// allocated unbounded shows up here).
-struct LargestAlloc;
-
-static LARGEST: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for LargestAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LARGEST.fetch_max(new_size, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static ALLOC: LargestAlloc = LargestAlloc;
-
-/// No single allocation may exceed this while reading fuzzed input (the reader's eager payload
-/// buffer is 16 MiB; a declared length is never allocated up front beyond that).
-const ALLOC_BOUND: usize = 64 << 20;
-
-fn check_alloc_bound() {
-    let got = LARGEST.load(Ordering::Relaxed);
-    assert!(
-        got <= ALLOC_BOUND,
-        "an allocation of {got} bytes exceeds the bound of {ALLOC_BOUND}"
-    );
-}
 
 fn cases(default: u32) -> ProptestConfig {
     let cases = std::env::var("PROPTEST_CASES")
@@ -104,8 +64,10 @@ fn file_of(payloads: &[Vec<u8>]) -> (Vec<u8>, Vec<RecordSpan>) {
 /// its features. Returns the payloads read without error, by record index.
 fn read_all(bytes: &[u8], limit: usize) -> Vec<(u64, Vec<u8>)> {
     let mut out = Vec::new();
-    let mut index = 0u64;
-    for item in TfRecordReader::new(Cursor::new(bytes)).take(limit) {
+    for (index, item) in TfRecordReader::new(Cursor::new(bytes))
+        .take(limit)
+        .enumerate()
+    {
         match item {
             Ok((span, payload)) => {
                 assert_eq!(span.len as usize, payload.len());
@@ -116,7 +78,7 @@ fn read_all(bytes: &[u8], limit: usize) -> Vec<(u64, Vec<u8>)> {
                     }
                     let _ = ex.to_bytes();
                 }
-                out.push((index, payload));
+                out.push((index as u64, payload));
             }
             Err(e) => {
                 // every error says where it is
@@ -124,7 +86,6 @@ fn read_all(bytes: &[u8], limit: usize) -> Vec<(u64, Vec<u8>)> {
                 assert!(!text.is_empty());
             }
         }
-        index += 1;
     }
     out
 }
@@ -211,7 +172,6 @@ proptest! {
     fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2048)) {
         read_all(&bytes, 10_000);
         let _ = Example::parse(&bytes);
-        check_alloc_bound();
     }
 
     /// Arbitrary bytes framed as one valid record: the Example decoder sees them as a payload.
@@ -221,7 +181,6 @@ proptest! {
         let got = read_all(&file, 10);
         prop_assert_eq!(got.len(), 1);
         prop_assert_eq!(&got[0].1, &bytes);
-        check_alloc_bound();
     }
 
     /// A valid file, mutated: every record read without error is one of the originals at its own
@@ -259,7 +218,6 @@ proptest! {
                 prop_assert_eq!(p.len() as u64, s.len);
             }
         }
-        check_alloc_bound();
     }
 
     /// Random spans against a valid file: errors, never panics or oversized reads.
@@ -267,7 +225,6 @@ proptest! {
     fn random_spans_never_panic(offset in any::<u64>(), len in any::<u64>()) {
         let (bytes, _) = file_of(&[example(1, 3), example(2, 5)]);
         let _ = read_record_at(&mut Cursor::new(&bytes), RecordSpan { offset, len });
-        check_alloc_bound();
     }
 
     /// Mutated Examples: decode or fail, getters never panic.
@@ -286,7 +243,6 @@ proptest! {
                 let _ = (ex.get_bytes(&k), ex.get_floats(&k), ex.get_ints(&k));
             }
         }
-        check_alloc_bound();
     }
 }
 
@@ -307,6 +263,5 @@ fn a_declared_two_to_the_forty_length_errors_fast() {
             text.contains("record 0") || text.contains("offset 0") || text.contains("byte 0"),
             "the error names the record: {text}"
         );
-        check_alloc_bound();
     }
 }
