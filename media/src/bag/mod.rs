@@ -14,6 +14,10 @@
 //! Errors name the file, where in it (byte offset, record, row) and what is wrong. A damaged bag
 //! yields the messages before the damage and then the error.
 
+// A `BagError` carries its file, location and kind by value (about 150 bytes); errors are the
+// cold path, so the results are left unboxed.
+#![allow(clippy::result_large_err)]
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::hash::{Hash, Hasher};

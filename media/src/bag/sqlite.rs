@@ -257,10 +257,8 @@ impl SqliteMessages {
             if let Some(m) = self.page.pop_front() {
                 return Ok(Some(m));
             }
-            if self.current.is_none() {
-                if !self.open_next()? {
-                    return Ok(None);
-                }
+            if self.current.is_none() && !self.open_next()? {
+                return Ok(None);
             }
             if !self.fetch()? {
                 self.current = None;
