@@ -8,6 +8,9 @@
 //! - Image sequences in TFRecords (DROID RLDS, `StreamRef::ImageSequence` with container
 //!   `tfrecord`): the one record is read in place (length and CRCs checked), parsed as a
 //!   `tf.train.Example`, and the feature's JPEGs decoded in order at the episode's native fps.
+//! - Image topics of ROS bags (`StreamRef::ImageSequence` with container `rosbag1`, `mcap` or
+//!   `sqlite3`, `feature` the topic): the messages whose log time lies in the camera's
+//!   `[start_s, end_s)`, decoded to RGB8 by `wamdata_media::bag::image_frames` in log order.
 //! - A stream that yields fewer frames than the record's `num_frames` without a decode error
 //!   (cut short) gets a [`DecodeFailure`] at its first missing frame, so `vision.undecodable`
 //!   accounts for the lost frames.
@@ -107,6 +110,12 @@ pub fn measure_camera(
             let m = jpeg_metrics(images.iter().map(Vec::as_slice), record.native_fps, path);
             (m, true)
         }
+        StreamRef::ImageSequence {
+            container, feature, ..
+        } if wamdata_media::bag::Container::from_code(container).is_some() => {
+            let m = bag_metrics(path, feature, camera, record.native_fps).map_err(err)?;
+            (m, true)
+        }
         StreamRef::ImageSequence { container, .. } => {
             return Err(err(format!(
                 "image sequences in '{container}' containers are not measured yet"
@@ -130,6 +139,114 @@ pub fn measure_camera(
         expected: camera.num_frames,
         image_sequence,
     })
+}
+
+/// The metrics of a ROS bag camera: the messages of image topic `topic` whose log time lies in
+/// the camera's `[start_s, end_s)`, decoded to RGB8 in log order (frame `i` at `i / fps`, as
+/// for the other image sequences). A frame that does not decode ends the stream with a
+/// [`DecodeFailure`]; a bag that cannot be opened is an error.
+fn bag_metrics(
+    path: &Path,
+    topic: &str,
+    camera: &CameraRef,
+    fps: f64,
+) -> Result<StreamMetrics, String> {
+    use crate::vision::metrics::{MetricsComputer, metric_size};
+    let range = (bag_ns(camera.start_s), bag_ns(camera.end_s));
+    let frames =
+        wamdata_media::bag::image_frames(path, topic, Some(range)).map_err(|e| e.to_string())?;
+    let mut out = StreamMetrics {
+        path: path.to_path_buf(),
+        width: camera.width,
+        height: camera.height,
+        plane: metric_size(camera.width, camera.height),
+        frames: Vec::new(),
+        failure: None,
+    };
+    let (pw, ph) = out.plane;
+    let mut computer = MetricsComputer::new(pw, ph);
+    let mut plane = Vec::new();
+    let fps = if fps > 0.0 { fps } else { 1.0 };
+    for (i, f) in frames.enumerate() {
+        let f = match f {
+            Ok(f) if (f.width, f.height) == (camera.width, camera.height) => f,
+            Ok(f) => {
+                out.failure = Some(DecodeFailure {
+                    frame: i as u64,
+                    message: format!(
+                        "image {i} is {}x{}, the camera is {}x{}",
+                        f.width, f.height, camera.width, camera.height
+                    ),
+                });
+                break;
+            }
+            Err(e) => {
+                out.failure = Some(DecodeFailure {
+                    frame: i as u64,
+                    message: e.to_string(),
+                });
+                break;
+            }
+        };
+        area_resize(
+            &f.rgb,
+            f.width as usize,
+            f.height as usize,
+            &mut plane,
+            pw as usize,
+            ph as usize,
+        );
+        out.frames
+            .push(computer.push_rgb(i as u64, i as f64 / fps, &plane));
+    }
+    Ok(out)
+}
+
+/// A bag camera's `start_s` / `end_s` (log time, seconds) as nanoseconds.
+fn bag_ns(t: f64) -> u64 {
+    if !(t.is_finite() && t > 0.0) {
+        return 0;
+    }
+    let whole = t.floor();
+    (whole as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(((t - whole) * 1e9).round() as u64)
+}
+
+/// Area-averaging resize of packed RGB24 to the metric plane (the same rule as the JPEG
+/// sequences' in `vision::decode`: each output pixel averages the input pixels whose centres
+/// fall in its footprint, at least one).
+fn area_resize(src: &[u8], sw: usize, sh: usize, dst: &mut Vec<u8>, dw: usize, dh: usize) {
+    dst.clear();
+    dst.resize(dw * dh * 3, 0);
+    if (sw, sh) == (dw, dh) {
+        dst.copy_from_slice(&src[..dw * dh * 3]);
+        return;
+    }
+    let span = |o: usize, d: usize, s: usize| {
+        let a = o * s / d;
+        let b = ((o + 1) * s / d).max(a + 1).min(s);
+        (a, b)
+    };
+    for oy in 0..dh {
+        let (y0, y1) = span(oy, dh, sh);
+        for ox in 0..dw {
+            let (x0, x1) = span(ox, dw, sw);
+            let mut acc = [0u32; 3];
+            for y in y0..y1 {
+                for px in src[(y * sw + x0) * 3..(y * sw + x1) * 3].chunks_exact(3) {
+                    acc[0] += u32::from(px[0]);
+                    acc[1] += u32::from(px[1]);
+                    acc[2] += u32::from(px[2]);
+                }
+            }
+            let n = ((y1 - y0) * (x1 - x0)) as u32;
+            let o = (oy * dw + ox) * 3;
+            for k in 0..3 {
+                dst[o + k] = ((acc[k] + n / 2) / n) as u8;
+            }
+        }
+    }
 }
 
 /// The hand confidences of an egocentric episode (its EgoDex HDF5, the record's

@@ -239,6 +239,12 @@ enum ViewFrames {
     Images {
         jpegs: Vec<Vec<u8>>,
     },
+    /// A ROS bag image topic, decoded forward one message at a time; `next` is the index of
+    /// the frame the iterator yields next.
+    Bag {
+        frames: Box<wamdata_media::bag::ImageFrames>,
+        next: u64,
+    },
 }
 
 struct View<'a> {
@@ -313,6 +319,36 @@ impl View<'_> {
                 self.cur = Some(n);
                 Ok(())
             }
+            ViewFrames::Bag { frames, next } => loop {
+                let f = match frames.next() {
+                    Some(Ok(f)) => f,
+                    Some(Err(e)) => return Err(format!("frame {}: {e}", *next)),
+                    None => {
+                        return Err(format!(
+                            "the image topic ends after {} frames of the episode, frame {n} is needed",
+                            *next
+                        ));
+                    }
+                };
+                let idx = *next;
+                *next += 1;
+                if idx < n {
+                    continue;
+                }
+                let p = place(self.fit, f.width, f.height, self.rect);
+                let img = image::RgbImage::from_raw(f.width, f.height, f.rgb)
+                    .ok_or_else(|| format!("frame {n}: bad image size"))?;
+                let resized = image::imageops::resize(
+                    &img,
+                    p.resize.0,
+                    p.resize.1,
+                    image::imageops::FilterType::Triangle,
+                );
+                self.buf = resized.into_raw();
+                self.placement = Some(p);
+                self.cur = Some(n);
+                return Ok(());
+            },
         }
     }
 }
@@ -403,10 +439,51 @@ fn open_view<'a>(
                 bytes,
             ))
         }
+        StreamRef::ImageSequence {
+            container, feature, ..
+        } if wamdata_media::bag::Container::from_code(container).is_some() => {
+            // A bag camera's frames are its topic's messages with log time in [start_s, end_s).
+            let frames = wamdata_media::bag::image_frames(
+                path,
+                feature,
+                Some((bag_ns(camera.start_s), bag_ns(camera.end_s))),
+            )
+            .map_err(|e| e.to_string())?;
+            // The source bytes: the frames' decoded RGB size (a bag holds many topics, so its
+            // file size says little, and the compressed sizes are not known before reading).
+            let bytes =
+                f64::from(camera.width) * f64::from(camera.height) * 3.0 * camera.num_frames as f64;
+            Ok((
+                View {
+                    camera,
+                    frames: ViewFrames::Bag {
+                        frames: Box::new(frames),
+                        next: 0,
+                    },
+                    rect,
+                    fit: cfg.canvas.fit,
+                    placement: None,
+                    cur: None,
+                    buf: Vec::new(),
+                },
+                bytes,
+            ))
+        }
         StreamRef::ImageSequence { container, .. } => Err(format!(
             "image sequences in '{container}' containers are not supported by the shard writer yet"
         )),
     }
+}
+
+/// A bag camera's `start_s` / `end_s` (log time, seconds) as nanoseconds.
+fn bag_ns(t: f64) -> u64 {
+    if !(t.is_finite() && t > 0.0) {
+        return 0;
+    }
+    let whole = t.floor();
+    (whole as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(((t - whole) * 1e9).round() as u64)
 }
 
 fn encode_episode(

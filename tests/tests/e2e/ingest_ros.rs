@@ -1,1 +1,508 @@
-//! (being written)
+//! `wamdata ingest` of ROS bags end to end: robot logs written by the Python `rosbags` writer
+//! (`tests/py/write_robot_bags.py`: CompressedImage JPEG 15 Hz, JointState 50 Hz, PoseStamped
+//! 30 Hz, TFMessage 20 Hz, a String instruction) as a ROS1 bag, a ROS2 MCAP bag and a ROS2
+//! sqlite3 bag, with a sources.toml written here. The slots are checked numerically against the
+//! values the writer reports (the quaternion as the right arm's 6D, the gripper closure and its
+//! flip, reserved joints, exact masks, native indices from the timestamps); a truncated bag and a
+//! bag without a mapped topic are rejects with their reason codes while the others ingest; a
+//! tight skew bound masks exactly the frames without a near sample (or rejects past the missing
+//! fraction); a split topic cuts a bag into episodes; and `wamdata curate` reads the bag images.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use bytes::Bytes;
+use wamdata_manifests::Reason;
+use wamdata_manifests::episode::{CameraRole, EpisodeRecord, StreamRef, read_episodes};
+use wamdata_manifests::metrics::read_metrics;
+use wamdata_manifests::rejects::{RejectRecord, read_rejects};
+use wamdata_manifests::signals::{SignalTable, read_signals};
+use wamdata_tests::{run_python, wamdata_ok};
+
+const HEAD: &str = "/camera/head/compressed";
+const SECONDS: &str = "2";
+
+struct Out {
+    dir: PathBuf,
+    episodes: Vec<EpisodeRecord>,
+    rejects: Vec<RejectRecord>,
+}
+
+impl Out {
+    fn episode(&self, source: &str, native_id: &str) -> &EpisodeRecord {
+        self.episodes
+            .iter()
+            .find(|e| e.source == source && e.native_id == native_id)
+            .unwrap_or_else(|| {
+                panic!(
+                    "{source} {native_id} is not in episodes.parquet (rejects: {:?})",
+                    self.rejects
+                )
+            })
+    }
+    fn reject(&self, source: &str, native_id: &str) -> &RejectRecord {
+        self.rejects
+            .iter()
+            .find(|r| r.source == source && r.native_id == native_id)
+            .unwrap_or_else(|| panic!("{source} {native_id} is not in rejects.parquet"))
+    }
+    fn signals(&self, e: &EpisodeRecord) -> SignalTable {
+        let p = self.dir.join(&e.signals_uri);
+        read_signals(
+            Bytes::from(std::fs::read(&p).unwrap()),
+            &p.display().to_string(),
+        )
+        .unwrap()
+    }
+}
+
+fn ingest(config: &Path, out: &Path) -> Out {
+    wamdata_ok(&[
+        "--quiet",
+        "ingest",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let read = |f: &str| Bytes::from(std::fs::read(out.join(f)).unwrap());
+    Out {
+        dir: out.to_path_buf(),
+        episodes: read_episodes(read("episodes.parquet"), "episodes.parquet").unwrap(),
+        rejects: read_rejects(read("rejects.parquet"), "rejects.parquet").unwrap(),
+    }
+}
+
+/// Three distinct 32×24 JPEGs (the camera cycles through them).
+fn jpegs(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    for k in 0..3u32 {
+        let px: Vec<u8> = (0..32 * 24 * 3)
+            .map(|i: u32| ((i * (k + 3)) % 251) as u8)
+            .collect();
+        let j = wamdata_media::jpeg::encode_jpeg(&px, 32, 24, 85).unwrap();
+        std::fs::write(dir.join(format!("{k}.jpg")), j).unwrap();
+    }
+}
+
+/// The values the writer reports, by topic: `(stamp_ns, values)` per message.
+type Written = BTreeMap<String, Vec<(i64, serde_json::Value)>>;
+
+fn write_bag(out: &Path, format: &str, jpeg_dir: &Path, extra: &[&str]) -> Written {
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    let mut args = vec![
+        out.to_str().unwrap(),
+        format,
+        SECONDS,
+        jpeg_dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let json: serde_json::Value =
+        serde_json::from_str(&run_python("write_robot_bags.py", &args)).unwrap();
+    let mut w = Written::new();
+    for (topic, msgs) in json["topics"].as_object().unwrap() {
+        w.insert(
+            topic.clone(),
+            msgs.as_array()
+                .unwrap()
+                .iter()
+                .map(|m| {
+                    let t = m
+                        .get("stamp_ns")
+                        .or(m.get("log_ns"))
+                        .and_then(|v| v.as_i64())
+                        .unwrap();
+                    (t, m["values"].clone())
+                })
+                .collect(),
+        );
+    }
+    w
+}
+
+/// The message of `topic` nearest to `t` (ties to the earlier), with its distance.
+fn nearest<'a>(w: &'a Written, topic: &str, t: i64) -> (&'a serde_json::Value, u64) {
+    let (s, v) = w[topic]
+        .iter()
+        .min_by_key(|(s, _)| (s.abs_diff(t), *s))
+        .unwrap();
+    (v, s.abs_diff(t))
+}
+
+fn f64s(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Column-major 6D (first two columns of R) of a quaternion xyzw, written out here
+/// independently of the rotation module.
+fn rot6_xyzw(q: &[f64]) -> [f64; 6] {
+    let n = (q.iter().map(|x| x * x).sum::<f64>()).sqrt();
+    let (x, y, z, w) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y + w * z),
+        2.0 * (x * z - w * y),
+        2.0 * (x * y - w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z + w * x),
+    ]
+}
+
+fn close(got: &[f32], want: &[f64], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (g, w) in got.iter().zip(want) {
+        assert!(
+            (f64::from(*g) - w).abs() < 1e-5,
+            "{what}: {got:?} vs {want:?}"
+        );
+    }
+}
+
+/// The index map every source here uses: state = /ee_pose (right position + rotation), the
+/// finger joint as the right gripper (0 open … 0.04 closed), j1/j2 as reserved 0/1; action =
+/// the tf base_link → tool0 pose and the finger declared as an opening (flip).
+const INDEX_MAP: &str = r#"
+[source.index_map]
+id = "lab.test.v1"
+frame = "base_link"
+reserved = [{ slot = 0, name = "j1", unit = "rad" }, { slot = 1, name = "j2", unit = "rad" }]
+
+[[source.index_map.state]]
+field = "/ee_pose/position"
+to = "right.position"
+
+[[source.index_map.state]]
+field = "/ee_pose/orientation"
+to = "right.rotation"
+convert = { kind = "quaternion", order = "xyzw" }
+
+[[source.index_map.state]]
+field = "/joint_states/position"
+components = [2]
+to = "right.gripper"
+convert = { kind = "gripper", min = 0.0, max = 0.04 }
+
+[[source.index_map.state]]
+field = "/joint_states/position"
+components = [0, 1]
+to = "reserved"
+offset = 0
+
+[[source.index_map.action]]
+field = "tool/position"
+to = "right.position"
+
+[[source.index_map.action]]
+field = "tool/orientation"
+to = "right.rotation"
+convert = { kind = "quaternion", order = "xyzw" }
+
+[[source.index_map.action]]
+field = "/joint_states/position"
+components = [2]
+to = "right.gripper"
+convert = { kind = "gripper", min = 0.0, max = 0.04, flip = true }
+"#;
+
+fn source(name: &str, root: &str, extra: &str) -> String {
+    format!(
+        r#"
+[[source]]
+name = "{name}"
+kind = "rosbag"
+type = "real"
+root = "{root}"
+target_fps = 10
+frame = "base_link"
+sub_dataset = "dataset"
+embodiment = "test_arm"
+cameras = {{ head = "{HEAD}" }}
+language = {{ topic = "/instruction" }}
+{extra}
+
+[[source.signal]]
+topic = "/joint_states"
+joints = ["j1", "j2", "finger"]
+
+[[source.signal]]
+topic = "/ee_pose"
+
+[[source.signal]]
+topic = "/tf"
+parent = "base_link"
+child = "tool0"
+name = "tool"
+{INDEX_MAP}"#
+    )
+}
+
+struct Fixture {
+    _tmp: tempfile::TempDir,
+    out: Out,
+    /// By native id of the `lab` source.
+    written: BTreeMap<String, Written>,
+}
+
+fn fixture() -> Fixture {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    let jd = root.join("jpegs");
+    jpegs(&jd);
+    let mut written = BTreeMap::new();
+    written.insert(
+        "ros1/run1.bag".to_string(),
+        write_bag(&root.join("bags/ros1/run1.bag"), "ros1", &jd, &[]),
+    );
+    written.insert(
+        "ros2/run2".to_string(),
+        write_bag(&root.join("bags/ros2/run2"), "mcap", &jd, &[]),
+    );
+    written.insert(
+        "ros2/run3".to_string(),
+        write_bag(&root.join("bags/ros2/run3"), "sqlite3", &jd, &[]),
+    );
+    // a bag without the pose topic, and a truncated one
+    write_bag(
+        &root.join("bags/bad/no_pose.bag"),
+        "ros1",
+        &jd,
+        &["--omit", "/ee_pose"],
+    );
+    let full = root.join("full.bag");
+    write_bag(&full, "ros1", &jd, &[]);
+    let bytes = std::fs::read(&full).unwrap();
+    std::fs::write(
+        root.join("bags/bad/truncated.bag"),
+        &bytes[..bytes.len() / 2],
+    )
+    .unwrap();
+    // the same ROS1 bag under tight skew bounds, and a split MCAP bag
+    std::fs::create_dir_all(root.join("strict")).unwrap();
+    std::fs::copy(
+        root.join("bags/ros1/run1.bag"),
+        root.join("strict/run1.bag"),
+    )
+    .unwrap();
+    written.insert(
+        "split".to_string(),
+        write_bag(&root.join("split/run4"), "mcap", &jd, &["--split"]),
+    );
+    let config = [
+        source("lab", "bags", ""),
+        source(
+            "lab_masked",
+            "strict",
+            "max_skew_s = 0.015\nmax_missing_fraction = 0.7",
+        ),
+        source("lab_strict", "strict", "max_skew_s = 0.015"),
+        source(
+            "lab_split",
+            "split",
+            "split = { topic = \"/episode_start\" }",
+        ),
+    ]
+    .concat();
+    std::fs::write(root.join("sources.toml"), config).unwrap();
+    let out = ingest(&root.join("sources.toml"), &root.join("out"));
+    Fixture {
+        _tmp: tmp,
+        out,
+        written,
+    }
+}
+
+/// Checks one episode's slots against the written values. `clock` is the head camera's
+/// messages in the episode (stamps, ns); `skew_ns` the bound above which tf-fed slots are masked.
+fn check_episode(e: &EpisodeRecord, s: &SignalTable, w: &Written, clock: &[i64], skew_ns: u64) {
+    let what = &e.native_id;
+    let n = clock.len();
+    assert_eq!(e.num_frames, n as u64, "{what}");
+    let dur = (clock[n - 1] - clock[0]) as f64 / 1e9;
+    assert!(
+        (e.native_fps - (n - 1) as f64 / dur).abs() < 1e-9,
+        "{what}: {}",
+        e.native_fps
+    );
+    // the target grid from the timestamps: k / 10 up to the last native time
+    let expect_target = (dur * 10.0 + 1e-9).floor() as usize + 1;
+    assert_eq!(s.len(), expect_target, "{what}");
+    assert_eq!(e.num_target_frames, expect_target as u64);
+    assert_eq!(e.language, "pick up the red cup");
+    assert_eq!(e.embodiment, "test_arm");
+    let mut state_mask: Vec<usize> = (34..44).collect();
+    state_mask.extend([68, 69]);
+    for k in 0..s.len() {
+        let t = clock[0] + (k as f64 * 1e8).round() as i64;
+        // nearest native frame, ties (within 1 ns of rounding) to the earlier
+        let best = clock.iter().map(|c| c.abs_diff(t)).min().unwrap();
+        let i = (0..n).find(|&i| clock[i].abs_diff(t) <= best + 1).unwrap();
+        assert_eq!(s.native_index[k] as usize, i, "{what} frame {k}");
+        assert!((s.native_time_s[k] - (clock[i] - clock[0]) as f64 / 1e9).abs() < 1e-9);
+        let tick = clock[i];
+        // state: the pose at the tick, the gripper closure, the reserved joints
+        let (pose, _) = nearest(w, "/ee_pose", tick);
+        let (js, _) = nearest(w, "/joint_states", tick);
+        let jp = f64s(&js["position"]);
+        close(&s.state[k][34..37], &f64s(&pose["position"]), what);
+        close(
+            &s.state[k][37..43],
+            &rot6_xyzw(&f64s(&pose["orientation"])),
+            what,
+        );
+        close(&s.state[k][43..44], &[jp[2] / 0.04], what);
+        close(&s.state[k][68..70], &jp[..2], what);
+        assert_eq!(
+            s.state_mask[k].indices().collect::<Vec<_>>(),
+            state_mask,
+            "{what}"
+        );
+        // action: the tf pose, the finger flipped
+        let (tf, d) = nearest(w, "/tf", tick);
+        let mut amask: Vec<usize> = Vec::new();
+        if d <= skew_ns {
+            close(&s.action[k][34..37], &f64s(&tf["position"]), what);
+            close(
+                &s.action[k][37..43],
+                &rot6_xyzw(&f64s(&tf["orientation"])),
+                what,
+            );
+            amask.extend(34..43);
+        } else {
+            assert!(s.action[k][34..43].iter().all(|&v| v == 0.0), "{what}");
+        }
+        close(&s.action[k][43..44], &[1.0 - jp[2] / 0.04], what);
+        amask.push(43);
+        assert_eq!(
+            s.action_mask[k].indices().collect::<Vec<_>>(),
+            amask,
+            "{what} frame {k}"
+        );
+    }
+    // native fields: the mapped topics' fields and their skews
+    for f in [
+        "/ee_pose/orientation",
+        "/ee_pose/position",
+        "/ee_pose/skew_s",
+        "/joint_states/position",
+        "/joint_states/velocity",
+        "/joint_states/skew_s",
+        "tool/orientation",
+        "tool/position",
+        "tool/skew_s",
+    ] {
+        assert!(e.native_fields.iter().any(|x| x == f), "{what}: {f}");
+    }
+}
+
+fn head_stamps(w: &Written) -> Vec<i64> {
+    w[HEAD].iter().map(|(t, _)| *t).collect()
+}
+
+#[test]
+fn robot_bags_ingest_with_their_slots_rejects_masks_splits_and_curate_reads_the_images() {
+    let fx = fixture();
+    let out = &fx.out;
+    // ROS1, MCAP and sqlite3: the same log, the same slots
+    for (id, container) in [
+        ("ros1/run1.bag", "rosbag1"),
+        ("ros2/run2", "mcap"),
+        ("ros2/run3", "sqlite3"),
+    ] {
+        let e = out.episode("lab", id);
+        let w = &fx.written[id];
+        let clock = head_stamps(w);
+        assert_eq!(clock.len(), 30, "2 s at 15 Hz");
+        check_episode(e, &out.signals(e), w, &clock, u64::MAX);
+        assert_eq!(e.sub_dataset, id.rsplit_once('/').unwrap().0);
+        assert_eq!(e.cameras.len(), 1);
+        let c = &e.cameras[0];
+        assert_eq!(c.role, CameraRole::Head);
+        assert_eq!((c.width, c.height, c.codec.as_str()), (32, 24, "jpeg"));
+        assert_eq!(c.num_frames, 30);
+        assert_eq!(
+            c.stream,
+            StreamRef::ImageSequence {
+                container: container.into(),
+                record_index: 0,
+                byte_offset: 0,
+                byte_len: 0,
+                feature: HEAD.into(),
+            }
+        );
+        // the interval holds exactly the episode's images (log time = stamp + 2 ms)
+        let logs: Vec<f64> = clock.iter().map(|t| (t + 2_000_000) as f64 / 1e9).collect();
+        assert!(c.start_s < logs[0] && c.end_s > logs[29], "{c:?}");
+        assert!(c.start_s > logs[0] - 0.0011 && c.end_s < logs[29] + 0.0011);
+        assert!(Path::new(&c.uri).ends_with(id));
+    }
+    // rejects: a truncated bag and one without the pose topic
+    let r = out.reject("lab", "bad/truncated.bag");
+    assert_eq!(r.reason, Reason::TruncatedFile, "{r:?}");
+    assert!(r.file.ends_with("truncated.bag"), "{r:?}");
+    let r = out.reject("lab", "bad/no_pose.bag");
+    assert_eq!(r.reason, Reason::MissingField, "{r:?}");
+    assert_eq!(r.field, "/ee_pose", "{r:?}");
+    assert!(
+        r.message.contains("/joint_states"),
+        "names the bag's topics: {r:?}"
+    );
+    // a 15 ms bound: tf samples (20 Hz) lie 0 or 16.7 ms from the 15 Hz ticks
+    let e = out.episode("lab_masked", "run1.bag");
+    let w = &fx.written["ros1/run1.bag"];
+    let s = out.signals(e);
+    check_episode(e, &s, w, &head_stamps(w), 15_000_000);
+    let masked = (0..s.len()).filter(|&k| !s.action_mask[k].get(34)).count();
+    assert!(masked > 0 && masked < s.len(), "{masked} of {}", s.len());
+    let r = out.reject("lab_strict", "run1.bag");
+    assert_eq!(r.reason, Reason::MissingField, "{r:?}");
+    assert_eq!(r.field, "/tf");
+    assert!(r.message.contains("66.7 %"), "{r:?}");
+    // the split bag: markers at 0 and 1 s → two episodes of 15 frames
+    let w = &fx.written["split"];
+    let clock = head_stamps(w);
+    let half = 1_700_000_001_000_000_000i64;
+    for (k, part) in [(0, &clock[..15]), (1, &clock[15..])] {
+        assert!(part.iter().all(|&t| (t + 2_000_000 < half) == (k == 0)));
+        let e = out.episode("lab_split", &format!("run4#{k}"));
+        check_episode(e, &out.signals(e), w, part, u64::MAX);
+        assert_eq!(e.cameras[0].num_frames, 15);
+    }
+    assert_eq!(out.episodes.len(), 3 + 1 + 2);
+    assert_eq!(out.rejects.len(), 3);
+
+    // curate reads the bag images: one metric row per image
+    let cur = fx.out.dir.parent().unwrap().join("curated");
+    wamdata_ok(&[
+        "--quiet",
+        "curate",
+        "--in",
+        out.dir.to_str().unwrap(),
+        "--out",
+        cur.to_str().unwrap(),
+    ]);
+    for e in &out.episodes {
+        let dir = cur.join("metrics").join(e.episode_id.as_str());
+        let files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|err| panic!("{}: {err}", dir.display()))
+            .map(|x| x.unwrap().path())
+            .collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let m = read_metrics(
+            Bytes::from(std::fs::read(&files[0]).unwrap()),
+            &files[0].display().to_string(),
+        )
+        .unwrap();
+        assert_eq!(m.failure, None, "{}", e.native_id);
+        assert_eq!(
+            m.frames.len() as u64,
+            e.cameras[0].num_frames,
+            "{}",
+            e.native_id
+        );
+        assert_eq!(m.stream_size, (32, 24));
+    }
+}
