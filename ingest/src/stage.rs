@@ -130,7 +130,7 @@ fn store_message(e: &StoreError) -> String {
     match &e.kind {
         StoreErrorKind::RemoteDisabled(scheme) => format!(
             "'{scheme}://' roots need the cloud object-store backends, which this build does not \
-             have: rebuild with `cargo build -p wamdata-cli --features wamdata-manifests/remote`, \
+             have: rebuild with `cargo build --release -p wamdata-cli --features remote`, \
              or copy the data to a local directory and give its path as the root"
         ),
         _ => e.to_string(),

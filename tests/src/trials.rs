@@ -539,6 +539,9 @@ pub fn largest_file(dir: &Path, pick: impl Fn(&str) -> bool) -> Option<(String, 
         .max_by_key(|(_, n)| *n)
 }
 
+/// An extra check of an earlier output (`shard verify`, a checkpoint's digests).
+pub type IntactCheck<'a> = &'a dyn Fn(&Path) -> Result<(), String>;
+
 /// Runs `args` (which write into `out`) with every file limited to `limit` bytes and judges the
 /// failure: a non-zero exit whose message names a file below `out` and says why; `out`'s files
 /// under final names are complete — and, when `before` is given (`out` held a complete output
@@ -552,7 +555,7 @@ pub fn disk_full(
     limit: u64,
     before: Option<&Path>,
     volatile: &[&str],
-    intact: Option<&dyn Fn(&Path) -> Result<(), String>>,
+    intact: Option<IntactCheck<'_>>,
 ) -> DiskFull {
     let res = crate::faults::run_with_file_size_limit(args, limit);
     let err = String::from_utf8_lossy(&res.stderr).into_owned();

@@ -18,11 +18,12 @@ use serde::Serialize;
 use wamdata_manifests::artifact::{
     ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
-use wamdata_manifests::curated::CURATED_FILE;
+use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::episode::{EPISODES_FILE, read_episodes};
 use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PlanSummary, read_plan};
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::store::Location;
+use wamdata_mixture::check_plan;
 use wamdata_shards::index::{INDEX_JSON, INDEX_PARQUET, SEGMENTS_TABLE, ShardSetIndex};
 use wamdata_shards::{ShardConfig, VerifyReport, WriteInputs, verify, write_shard_set};
 
@@ -134,7 +135,13 @@ pub(crate) fn run(args: ShardArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 
 /// Finds the episode manifest directory from the plan's lineage.
 fn resolve_episodes(plan_dir: &Location) -> anyhow::Result<Location> {
-    let follow = |dir: &Location, want: &str| -> anyhow::Result<Location> {
+    let curated = follow_lineage(plan_dir, CURATED_FILE)?;
+    follow_lineage(&curated, EPISODES_FILE)
+}
+
+/// The input of the artifact at `dir` (its `wamdata.json` inputs) that holds the file `want`.
+fn follow_lineage(dir: &Location, want: &str) -> anyhow::Result<Location> {
+    {
         let m_loc = dir.join(ARTIFACT_FILE)?;
         let bytes = m_loc.read().with_context(|| {
             format!(
@@ -181,9 +188,7 @@ fn resolve_episodes(plan_dir: &Location) -> anyhow::Result<Location> {
                 .collect::<Vec<_>>()
                 .join(", ")
         )
-    };
-    let curated = follow(plan_dir, CURATED_FILE)?;
-    follow(&curated, EPISODES_FILE)
+    }
 }
 
 /// Writes the shard set of the plan at `plan` into `out` (also the entry point for `wamdata
@@ -213,6 +218,19 @@ pub(crate) fn write(
     let summary_loc = plan_dir.join(PLAN_SUMMARY_FILE)?;
     let plan_summary: PlanSummary = serde_json::from_slice(&summary_loc.read()?)
         .with_context(|| format!("{}: not a plan summary", summary_loc.uri()))?;
+    // The plan must only name what its curated manifest kept (a plan is a file: it can be
+    // edited or paired with another manifest), checked before anything is written.
+    match follow_lineage(&plan_dir, CURATED_FILE) {
+        Ok(curated_dir) => {
+            let c_loc = curated_dir.join(CURATED_FILE)?;
+            let curated = read_curated(c_loc.read()?, c_loc.uri())?;
+            check_plan(&records, &curated).map_err(|e| {
+                anyhow::anyhow!("{}: {e} (curated manifest {})", plan_loc.uri(), c_loc.uri())
+            })?;
+        }
+        Err(e) if episodes.is_none() => return Err(e),
+        Err(e) => tracing::warn!("the plan is not checked against its curated manifest: {e}"),
+    }
     let episodes_dir = match episodes {
         Some(e) => Location::parse(e)?,
         None => resolve_episodes(&plan_dir)?,

@@ -20,7 +20,7 @@ pub(crate) struct BagFault {
 }
 
 impl BagFault {
-    pub fn new(reason: Reason, field: &str, message: String) -> BagFault {
+    pub(crate) fn new(reason: Reason, field: &str, message: String) -> BagFault {
         BagFault {
             reason,
             field: field.to_string(),
@@ -29,7 +29,7 @@ impl BagFault {
     }
 
     /// A mapped topic the bag does not have.
-    pub fn missing_topic(topic: &str, what: &str, bag: &Bag) -> BagFault {
+    pub(crate) fn missing_topic(topic: &str, what: &str, bag: &Bag) -> BagFault {
         BagFault::new(
             Reason::MissingField,
             topic,
@@ -46,7 +46,7 @@ impl BagFault {
     }
 
     /// The fault of a container or decoding error.
-    pub fn of(e: &BagError, field: &str) -> BagFault {
+    pub(crate) fn of(e: &BagError, field: &str) -> BagFault {
         let reason = match &e.kind {
             BagErrorKind::Truncated { .. } => Reason::TruncatedFile,
             BagErrorKind::TooLong { .. } => Reason::AbsurdSize,
@@ -142,12 +142,12 @@ pub(crate) struct Contents {
 
 impl Contents {
     /// The times of an image topic.
-    pub fn images(&self, topic: &str) -> &[Stamped] {
+    pub(crate) fn images(&self, topic: &str) -> &[Stamped] {
         self.images.get(topic).map_or(&[], Vec::as_slice)
     }
 
     /// The messages of a topic.
-    pub fn messages(&self, topic: &str) -> &[Logged] {
+    pub(crate) fn messages(&self, topic: &str) -> &[Logged] {
         self.messages.get(topic).map_or(&[], Vec::as_slice)
     }
 }
@@ -163,7 +163,7 @@ pub(crate) struct Bag {
 
 impl Bag {
     /// Opens the bag at `path`; a bag whose scan found damage is a fault too.
-    pub fn open(path: &Path) -> Result<Bag, BagFault> {
+    pub(crate) fn open(path: &Path) -> Result<Bag, BagFault> {
         let inner = media::Bag::open(path).map_err(|e| BagFault::of(&e, "<file>"))?;
         if let Some(e) = inner.damage() {
             return Err(BagFault::of(e, "<file>"));
@@ -172,22 +172,27 @@ impl Bag {
     }
 
     /// The path the camera references name (the file, or the rosbag2 directory).
-    pub fn uri(&self) -> &Path {
+    pub(crate) fn uri(&self) -> &Path {
         self.inner.path()
     }
 
     /// `rosbag1`, `mcap` or `sqlite3`.
-    pub fn container(&self) -> &'static str {
+    pub(crate) fn container(&self) -> &'static str {
         self.inner.container().code()
     }
 
     /// Whether the bag has `topic`.
-    pub fn has_topic(&self, topic: &str) -> bool {
+    pub(crate) fn has_topic(&self, topic: &str) -> bool {
         self.inner.topic(topic).is_some()
     }
 
     /// Checks that `topic` exists and has one of `kinds`.
-    pub fn expect_kind(&self, topic: &str, what: &str, kinds: &[MsgKind]) -> Result<(), BagFault> {
+    pub(crate) fn expect_kind(
+        &self,
+        topic: &str,
+        what: &str,
+        kinds: &[MsgKind],
+    ) -> Result<(), BagFault> {
         let t = self
             .inner
             .topic(topic)
@@ -211,7 +216,7 @@ impl Bag {
     }
 
     /// The log times of `topic`'s messages, in file order.
-    pub fn log_times(&self, topic: &str) -> Result<Vec<i64>, BagFault> {
+    pub(crate) fn log_times(&self, topic: &str) -> Result<Vec<i64>, BagFault> {
         let filter = MessageFilter::all().topic(topic);
         let mut out = Vec::new();
         for m in self
@@ -227,7 +232,7 @@ impl Bag {
 
     /// One pass over `topics` in `range` (log time): image topics keep their times, the others
     /// their decoded messages. Sorted by log time (stable) per topic.
-    pub fn read(&self, topics: &[&str], range: Window) -> Result<Contents, BagFault> {
+    pub(crate) fn read(&self, topics: &[&str], range: Window) -> Result<Contents, BagFault> {
         let mut filter = MessageFilter::all().topics(topics.iter().copied());
         if let Some(s) = range.start_ns {
             filter = filter.starting_at(u64::try_from(s).unwrap_or(0));
@@ -282,7 +287,7 @@ impl Bag {
 
     /// Decodes the first image of `topic` logged at or after `at` and reports its size and
     /// codec.
-    pub fn probe_image(&self, topic: &str, at: i64) -> Result<Probe, BagFault> {
+    pub(crate) fn probe_image(&self, topic: &str, at: i64) -> Result<Probe, BagFault> {
         let at = u64::try_from(at).unwrap_or(0);
         let mut frames = media::ImageFrames::new(self.inner.clone(), topic, Some((at, u64::MAX)))
             .map_err(|e| BagFault::of(&e, topic))?;

@@ -128,7 +128,7 @@ impl RosbagSource {
             }
         };
         let max_skew_s = cfg.max_skew_s.unwrap_or(DEFAULT_MAX_SKEW_S);
-        if !(max_skew_s.is_finite() && max_skew_s >= 0.0 && max_skew_s <= 60.0) {
+        if !(max_skew_s.is_finite() && (0.0..=60.0).contains(&max_skew_s)) {
             return bad(format!("max_skew_s must be in [0, 60], got {max_skew_s}"));
         }
         let max_missing_fraction = cfg

@@ -597,7 +597,7 @@ mod tests {
         }
         fn align(&mut self, n: usize) {
             if self.cdr {
-                while (self.b.len() - 4) % n != 0 {
+                while !(self.b.len() - 4).is_multiple_of(n) {
                     self.b.push(0);
                 }
             }
@@ -733,12 +733,12 @@ mod tests {
             assert!(e.field.starts_with("transforms[1]."), "{e}");
             let mut w = W::new(enc, false);
             w.header(1, 2, 3, "map");
-            for v in [0.1, 0.2, 0.3, 0.0, 0.7071, 0.0, 0.7071] {
+            for v in [0.1, 0.2, 0.3, 0.0, 0.6, 0.0, 0.6] {
                 w.f64(v);
             }
             let p = PoseStamped::decode(enc, &w.b).unwrap();
             assert_eq!(p.pose.position, [0.1, 0.2, 0.3]);
-            assert_eq!(p.pose.orientation, [0.0, 0.7071, 0.0, 0.7071]);
+            assert_eq!(p.pose.orientation, [0.0, 0.6, 0.0, 0.6]);
         }
     }
 }

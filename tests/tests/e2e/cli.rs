@@ -153,9 +153,9 @@ fn fatal_errors_exit_1_with_the_location_named() {
 }
 
 #[test]
-fn demo_runs_every_stage_deterministically() {
+fn demo_runs_every_stage_and_its_shards_verify() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let a = dir.path().join("a");
     // two training steps: the whole pipeline, not the whole epoch (a benchmark-sized run)
     let doc: Value = serde_json::from_str(&wamdata_ok(&[
         "demo",
@@ -203,14 +203,9 @@ fn demo_runs_every_stage_deterministically() {
         );
     }
     assert_eq!(doc["stages"].as_array().unwrap().len(), 9, "{doc}");
-    wamdata_ok(&[
-        "demo",
-        "--quiet",
-        "--max-steps",
-        "2",
-        "--out",
-        b.to_str().unwrap(),
-    ]);
+    // One run: byte-for-byte determinism of each stage is tested where the stage is (ingest,
+    // curate_job, mix, shards, train, card); here every output the demo names must exist and
+    // the shard set it wrote must verify, its order visiting every window once.
     for f in [
         "wamdata.json",
         "sample/ground_truth.json",
@@ -226,14 +221,28 @@ fn demo_runs_every_stage_deterministically() {
         "shards/index.parquet",
         "card/croissant.json",
     ] {
-        let (x, y) = (
-            std::fs::read(a.join(f)).unwrap(),
-            std::fs::read(b.join(f)).unwrap(),
-        );
-        assert!(x == y, "{f} differs between runs");
+        assert!(a.join(f).is_file(), "the demo wrote no {f}");
     }
-    // The card's provenance section quotes each stage's wamdata.json, which records the input
-    // directories as given (here two different temporary paths): compared without it.
+    let verified: Value = serde_json::from_str(&wamdata_ok(&[
+        "shard",
+        "verify",
+        a.join("shards").to_str().unwrap(),
+        "--order",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(
+        verified["problems"].as_array().map(Vec::len),
+        Some(0),
+        "{verified}"
+    );
+    let n_windows = verified["n_windows"].as_u64().unwrap();
+    assert!(n_windows > 0, "{verified}");
+    assert_eq!(
+        verified["order"]["check"]["n_visited"], n_windows,
+        "{verified}"
+    );
+    assert_eq!(verified["order"]["check"]["n_duplicates"], 0, "{verified}");
     let card = std::fs::read_to_string(a.join("card/README.md")).unwrap();
     assert!(card.starts_with("---\n"), "the card has YAML front matter");
     assert!(a.join("card/plots").is_dir());

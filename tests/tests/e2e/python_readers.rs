@@ -185,15 +185,15 @@ fn manifest_tables_open_in_pyarrow_and_polars() {
         &[dir.path().to_str().unwrap()],
     ))
     .unwrap();
-    for (file, table, rows) in [
-        ("episodes.parquet", "episodes", 2),
-        ("curated.parquet", "curated", 2),
-        ("rejects.parquet", "rejects", 1),
+    for (file, table, rows, version) in [
+        ("episodes.parquet", "episodes", 2, "2"),
+        ("curated.parquet", "curated", 2, "1"),
+        ("rejects.parquet", "rejects", 1, "1"),
     ] {
         let t = &seen[file];
         assert_eq!(t["rows"], rows, "{file}");
         assert_eq!(t["meta"]["wamdata.table"], table, "{file}");
-        assert_eq!(t["meta"]["wamdata.schema_version"], "1", "{file}");
+        assert_eq!(t["meta"]["wamdata.schema_version"], version, "{file}");
         assert_eq!(
             t["columns"], t["polars_columns"],
             "{file}: polars sees other columns"
