@@ -188,7 +188,7 @@ fn bag_metrics(
                 break;
             }
         };
-        area_resize(
+        crate::vision::decode::box_resize(
             &f.rgb,
             f.width as usize,
             f.height as usize,
@@ -211,42 +211,6 @@ fn bag_ns(t: f64) -> u64 {
     (whole as u64)
         .saturating_mul(1_000_000_000)
         .saturating_add(((t - whole) * 1e9).round() as u64)
-}
-
-/// Area-averaging resize of packed RGB24 to the metric plane (the same rule as the JPEG
-/// sequences' in `vision::decode`: each output pixel averages the input pixels whose centres
-/// fall in its footprint, at least one).
-fn area_resize(src: &[u8], sw: usize, sh: usize, dst: &mut Vec<u8>, dw: usize, dh: usize) {
-    dst.clear();
-    dst.resize(dw * dh * 3, 0);
-    if (sw, sh) == (dw, dh) {
-        dst.copy_from_slice(&src[..dw * dh * 3]);
-        return;
-    }
-    let span = |o: usize, d: usize, s: usize| {
-        let a = o * s / d;
-        let b = ((o + 1) * s / d).max(a + 1).min(s);
-        (a, b)
-    };
-    for oy in 0..dh {
-        let (y0, y1) = span(oy, dh, sh);
-        for ox in 0..dw {
-            let (x0, x1) = span(ox, dw, sw);
-            let mut acc = [0u32; 3];
-            for y in y0..y1 {
-                for px in src[(y * sw + x0) * 3..(y * sw + x1) * 3].chunks_exact(3) {
-                    acc[0] += u32::from(px[0]);
-                    acc[1] += u32::from(px[1]);
-                    acc[2] += u32::from(px[2]);
-                }
-            }
-            let n = ((y1 - y0) * (x1 - x0)) as u32;
-            let o = (oy * dw + ox) * 3;
-            for k in 0..3 {
-                dst[o + k] = ((acc[k] + n / 2) / n) as u8;
-            }
-        }
-    }
 }
 
 /// The hand confidences of an egocentric episode (its EgoDex HDF5, the record's

@@ -245,7 +245,14 @@ pub fn jpeg_metrics<'a>(
 
 /// Area-averaging resize of packed RGB24 (each output pixel averages the input pixels whose
 /// centres fall in its footprint; at least one).
-fn box_resize(src: &[u8], sw: usize, sh: usize, dst: &mut Vec<u8>, dw: usize, dh: usize) {
+pub(crate) fn box_resize(
+    src: &[u8],
+    sw: usize,
+    sh: usize,
+    dst: &mut Vec<u8>,
+    dw: usize,
+    dh: usize,
+) {
     dst.clear();
     dst.resize(dw * dh * 3, 0);
     if (sw, sh) == (dw, dh) {
