@@ -191,10 +191,15 @@ cameras = { head = "cam" }
 [source.dataset.index_map]
 id = "robocoin.other.test"
 frame = "robocoin_sim_base"
+[[source.dataset.index_map.reserved]]
+slot = 0
+name = "q0"
+unit = "rad"
 [[source.dataset.index_map.action]]
 field = "q"
 components = [0]
-to = "reserved.0"
+to = "reserved"
+offset = 0
 
 [[source]]
 name = "droid"
@@ -209,7 +214,6 @@ cameras = { head = "exterior_image_1_left" }
 "#;
 
     #[test]
-    #[ignore = "its sources.toml fixture does not parse (inline index map); open, see the session note"]
     fn sources_resolve_per_dataset_and_robocoin_converts_to_euler_and_open_scale() {
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("sources.toml");
@@ -266,7 +270,6 @@ cameras = { head = "exterior_image_1_left" }
     }
 
     #[test]
-    #[ignore = "its sources.toml fixture does not parse (inline index map); open, see the session note"]
     fn a_bad_sources_file_names_the_file() {
         let dir = tempfile::tempdir().unwrap();
         let f = dir.path().join("sources.toml");

@@ -129,6 +129,21 @@ fn nearest<'a>(w: &'a Written, topic: &str, t: i64) -> (&'a serde_json::Value, u
     (v, s.abs_diff(t))
 }
 
+/// The JointState's positions in the order of `names` (the order the source config declares).
+fn by_name(js: &serde_json::Value, names: &[&str]) -> Vec<f64> {
+    let written: Vec<&str> = js["name"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    let pos = f64s(&js["position"]);
+    names
+        .iter()
+        .map(|n| pos[written.iter().position(|w| w == n).unwrap()])
+        .collect()
+}
+
 fn f64s(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
         .unwrap()
@@ -346,7 +361,8 @@ fn check_episode(e: &EpisodeRecord, s: &SignalTable, w: &Written, clock: &[i64],
         // state: the pose at the tick, the gripper closure, the reserved joints
         let (pose, _) = nearest(w, "/ee_pose", tick);
         let (js, _) = nearest(w, "/joint_states", tick);
-        let jp = f64s(&js["position"]);
+        // the writer's joint order is its own; the source config names them j1, j2, finger
+        let jp = by_name(js, &["j1", "j2", "finger"]);
         close(&s.state[k][34..37], &f64s(&pose["position"]), what);
         close(
             &s.state[k][37..43],
@@ -403,7 +419,6 @@ fn head_stamps(w: &Written) -> Vec<i64> {
 }
 
 #[test]
-#[ignore = "fails: the ROS1 bag's JointState slot reads 0.0 where the writer put -6.25; open, see the session note"]
 fn robot_bags_ingest_with_their_slots_rejects_masks_splits_and_curate_reads_the_images() {
     let fx = fixture();
     let out = &fx.out;
