@@ -79,6 +79,9 @@ pub(crate) enum Locator {
         record_index: u64,
         span: wamdata_media::tfrecord::RecordSpan,
     },
+    /// A ROS bag (its path relative to the root: a ROS1 file or a rosbag2 directory) and, when
+    /// the source splits bags on a marker topic, which episode of it.
+    Rosbag { bag: String, part: Option<usize> },
     /// A handle for an episode the listing already knows it cannot read.
     Broken {
         reason: Reason,

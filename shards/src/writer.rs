@@ -10,9 +10,11 @@
 //! Episodes are encoded in parallel (rayon, in batches) and written in plan order, so the
 //! output is byte-identical whatever the thread count. Each source has its own open shard (a
 //! shard holds one source: the epoch order interleaves sources by shard); a shard is closed
-//! before a segment would take it past `max_shard_bytes`. Files are written under a temporary
-//! name and renamed when complete; shard files of an earlier write that the new set does not
-//! name are removed.
+//! before a segment would take it past `max_shard_bytes`. Shards are written under temporary
+//! names (`shards/.shard-<k>.bin.tmp`) and renamed together once all are complete, then the
+//! index is written: a write that fails or is killed before that leaves an earlier set in the
+//! directory whole, and the next write sweeps the temporary files. Shard files of an earlier
+//! write that the new set does not name are removed.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -163,6 +165,8 @@ pub fn write_shard_set(
     let shard_dir = out.join(SHARD_DIR);
     std::fs::create_dir_all(&shard_dir)
         .map_err(|e| ShardError::new(shard_dir.display().to_string(), e.to_string()))?;
+    // Temporary shards a killed write left (one writer per directory).
+    sweep_temporary(&shard_dir);
     let sources: Vec<String> = {
         let mut s: Vec<String> = jobs.iter().map(|j| j.plan.source.clone()).collect();
         s.sort();
@@ -718,6 +722,8 @@ struct SetWriter<'a> {
     sources: &'a [String],
     open: BTreeMap<String, OpenShard>,
     done: Vec<Option<ShardEntry>>,
+    /// Closed shards under their temporary names, with their final names.
+    staged: Vec<(PathBuf, PathBuf)>,
     rows: Vec<SegmentRecord>,
     stats: BTreeMap<(String, String), DatasetAcc>,
 }
@@ -734,6 +740,7 @@ impl<'a> SetWriter<'a> {
             sources,
             open: BTreeMap::new(),
             done: Vec::new(),
+            staged: Vec::new(),
             rows: Vec::new(),
             stats: BTreeMap::new(),
         }
@@ -769,7 +776,17 @@ impl<'a> SetWriter<'a> {
         Ok(s)
     }
 
-    fn close(&mut self, mut s: OpenShard, source: &str) -> Result<(), ShardError> {
+    /// Syncs and renames `s` into place; a shard that fails to close removes its temporary file.
+    fn close(&mut self, s: OpenShard, source: &str) -> Result<(), ShardError> {
+        let tmp = s.tmp.clone();
+        let r = self.close_inner(s, source);
+        if r.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        r
+    }
+
+    fn close_inner(&mut self, mut s: OpenShard, source: &str) -> Result<(), ShardError> {
         s.w.flush()
             .map_err(|e| io_err(&s.tmp, "writing the shard", e))?;
         let f =
@@ -778,8 +795,8 @@ impl<'a> SetWriter<'a> {
         f.sync_all()
             .map_err(|e| io_err(&s.tmp, "syncing the shard", e))?;
         drop(f);
-        std::fs::rename(&s.tmp, &s.path)
-            .map_err(|e| io_err(&s.path, "renaming the shard into place", e))?;
+        // renamed into place by `finish`, all together, once every shard is complete
+        self.staged.push((s.tmp, s.path));
         self.done[s.idx as usize] = Some(ShardEntry {
             file: s.rel,
             source: source.to_string(),
@@ -869,8 +886,8 @@ impl<'a> SetWriter<'a> {
     }
 
     fn finish(mut self, g: &ClipGeometry, cfg: &ShardConfig) -> Result<ShardSetIndex, ShardError> {
-        let open = std::mem::take(&mut self.open);
-        for (source, s) in open {
+        // one at a time, so the shards not yet closed stay where `Drop` removes them on failure
+        while let Some((source, s)) = self.open.pop_first() {
             self.close(s, &source)?;
         }
         let shards: Vec<ShardEntry> = self.done.iter().flatten().cloned().collect();
@@ -961,6 +978,22 @@ impl<'a> SetWriter<'a> {
             Location::parse(&self.out.join(rel).display().to_string())
                 .map_err(|e| ShardError::new(rel, e.to_string()))
         };
+        // Publish. Up to here an earlier set in this directory is untouched (a failed or killed
+        // write leaves it whole); it stops being one (its index and manifest go) before any of
+        // its shard files is replaced, so no index ever describes files it did not write.
+        for name in [INDEX_JSON, wamdata_manifests::artifact::ARTIFACT_FILE] {
+            let p = self.out.join(name);
+            if p.exists() {
+                std::fs::remove_file(&p)
+                    .map_err(|e| io_err(&p, "removing the earlier set's index", e))?;
+            }
+        }
+        for (tmp, path) in &self.staged {
+            // on failure `Drop` removes the temporary files not yet renamed
+            std::fs::rename(tmp, path)
+                .map_err(|e| io_err(path, "renaming the shard into place", e))?;
+        }
+        self.staged.clear();
         loc(INDEX_PARQUET)?
             .write(parquet)
             .map_err(|e| ShardError::new(INDEX_PARQUET, e.to_string()))?;
@@ -976,6 +1009,25 @@ impl Drop for SetWriter<'_> {
     fn drop(&mut self) {
         for s in self.open.values() {
             let _ = std::fs::remove_file(&s.tmp);
+        }
+        for (tmp, _) in &self.staged {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}
+
+/// Whether `name` (a file in `shards/`) is a temporary shard (`.shard-<k>.bin.tmp`).
+fn is_temporary_shard(name: &str) -> bool {
+    name.starts_with(".shard-") && name.ends_with(".tmp")
+}
+
+/// Removes the temporary shards in `shard_dir` (best effort).
+fn sweep_temporary(shard_dir: &Path) {
+    if let Ok(rd) = std::fs::read_dir(shard_dir) {
+        for e in rd.flatten() {
+            if is_temporary_shard(&e.file_name().to_string_lossy()) {
+                let _ = std::fs::remove_file(e.path());
+            }
         }
     }
 }

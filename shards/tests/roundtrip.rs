@@ -381,3 +381,48 @@ fn h264_shard_set_round_trips() {
 fn jpeg_shard_set_round_trips() {
     check_codec(FrameCodecConfig::Jpeg { quality: 95 });
 }
+
+/// A write that fails part-way (here: the last episode's video is gone) leaves the earlier set in the directory whole and no temporary file; temporary
+/// shards a killed write left are swept by the next write.
+#[test]
+fn a_failed_rewrite_leaves_the_earlier_set_whole_and_no_temporary_file() {
+    let mut f = fixture();
+    let cfg = config(FrameCodecConfig::Jpeg { quality: 90 });
+    let out = tempfile::tempdir().unwrap();
+    let a = out.path().join("a");
+    write(&f, &cfg, &a, 1);
+    let before = tree(&a);
+    assert!(verify(&a, None).unwrap().problems.is_empty());
+
+    // a stale temporary shard of a killed write
+    std::fs::write(a.join("shards/.shard-00042.bin.tmp"), b"torn").unwrap();
+    let last = f.episodes.len() - 1;
+    let gone = PathBuf::from(&f.episodes[last].cameras[0].uri);
+    std::fs::remove_file(&gone).unwrap();
+    let loc = Location::parse(f.episodes_dir.to_str().unwrap()).unwrap();
+    let inputs = WriteInputs {
+        plan: &f.plan,
+        geometry: GEOMETRY,
+        episodes: &f.episodes,
+        episodes_dir: &loc,
+    };
+    let e = write_shard_set(&inputs, &cfg, &a, &NoProgress)
+        .err()
+        .expect("a missing video fails the write");
+    assert!(e.to_string().contains(&*gone.to_string_lossy()), "{e}");
+    let after = tree(&a);
+    assert_eq!(
+        after.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+        before.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>(),
+        "no temporary shard is left, the stale one included"
+    );
+    assert!(after == before, "the earlier set is byte-identical");
+    assert!(verify(&a, None).unwrap().problems.is_empty());
+
+    // dropping the failing episode from the plan, the rewrite succeeds and publishes a new set
+    let id = f.episodes[last].episode_id.clone();
+    f.plan.retain(|p| p.episode_id != id);
+    write(&f, &cfg, &a, 2);
+    assert!(verify(&a, None).unwrap().problems.is_empty());
+    assert!(tree(&a).iter().all(|(p, _)| !p.contains(".tmp")));
+}

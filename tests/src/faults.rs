@@ -8,13 +8,15 @@
 //! - `manifests::store::Location::write` (every manifest table and JSON sidecar, the curate
 //!   job's `_job/` files, the shard index, `wamdata.json`): `name#<n>` beside the final name,
 //!   then a rename ([`wamdata_manifests::store::is_staging_name`]).
-//! - the shard writer: `shards/.shard-<k>.bin.tmp`, synced, then renamed to `shard-<k>.bin`.
+//! - the shard writer: `shards/.shard-<k>.bin.tmp`, synced, then all renamed to `shard-<k>.bin`
+//!   once every shard is complete.
 //! - the trainer: a checkpoint is built in `checkpoints/.tmp-step-<n>/` and renamed to
-//!   `step-<n>/`; `latest.json`, `config.toml`, `metrics.jsonl` (when rewritten) and
-//!   `checkpoint.json` go through `<stem>.tmp` (`Path::with_extension("tmp")`), then a rename.
+//!   `step-<n>/`; a pruned one is renamed to `.trash-step-<n>/` and then removed;
+//!   `latest.json`, `config.toml`, `metrics.jsonl` (when rewritten) and `checkpoint.json` go
+//!   through `<stem>.tmp` (`Path::with_extension("tmp")`), then a rename.
 //!
-//! So a path is temporary when a component starts with `.tmp-`, a file name ends in `.tmp`, or
-//! a file name is a staging name.
+//! So a path is temporary when a component starts with `.tmp-` or `.trash-`, a file name ends
+//! in `.tmp`, or a file name is a staging name.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -89,7 +91,7 @@ pub fn kill_after(args: &[String], delay: Duration) -> Kill {
 pub fn is_temporary(rel: &str) -> bool {
     let mut parts = rel.split('/').peekable();
     while let Some(p) = parts.next() {
-        if p.starts_with(".tmp-") {
+        if p.starts_with(".tmp-") || p.starts_with(".trash-") {
             return true;
         }
         if parts.peek().is_none() {

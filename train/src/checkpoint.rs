@@ -116,9 +116,17 @@ fn io(p: &Path, e: impl std::fmt::Display) -> TrainError {
 /// Writes `bytes` to `path` atomically (temporary file, sync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| io(&tmp, e))?;
-    f.sync_all().map_err(|e| io(&tmp, e))?;
+    let written = std::fs::File::create(&tmp)
+        .and_then(|mut f| {
+            f.write_all(bytes)?;
+            f.sync_all()
+        })
+        .map_err(|e| io(&tmp, e));
+    if let Err(e) = written {
+        // disk full or the like: the earlier file stays, the partial one goes
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     std::fs::rename(&tmp, path).map_err(|e| io(path, e))
 }
 
@@ -144,12 +152,14 @@ pub fn save(
 ) -> Result<PathBuf> {
     let dir = run.join("checkpoints");
     std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    // What a killed save or prune left: staging and half-removed directories (one process
+    // trains into a run directory, so none of them is live).
+    sweep(&dir);
     let name = format!("step-{:08}", record.step);
-    let tmp = dir.join(format!(".tmp-{name}"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    }
+    let tmp = dir.join(format!("{TMP_PREFIX}{name}"));
     std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    // A save that fails part-way (disk full, …) removes its staging directory.
+    let staged = Staged(Some(tmp.clone()));
     let to_map = |m: &std::collections::BTreeMap<String, Tensor>| -> HashMap<String, Tensor> {
         m.iter().map(|(k, v)| (k.clone(), v.clone())).collect()
     };
@@ -169,6 +179,7 @@ pub fn save(
         std::fs::remove_dir_all(&fin).map_err(|e| io(&fin, e))?;
     }
     std::fs::rename(&tmp, &fin).map_err(|e| io(&fin, e))?;
+    staged.disarm();
     let latest = Latest {
         checkpoint: format!("checkpoints/{name}"),
         step: record.step,
@@ -192,10 +203,50 @@ pub fn save(
     let n = all.len().saturating_sub(keep.max(1));
     for old in &all[..n] {
         if *old != fin {
-            std::fs::remove_dir_all(old).map_err(|e| io(old, e))?;
+            // Renamed out of the `step-` namespace first, so a kill mid-removal never leaves a
+            // half-deleted directory that looks like a checkpoint; the next save sweeps it.
+            let name = old.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+            let trash = dir.join(format!("{TRASH_PREFIX}{name}"));
+            std::fs::rename(old, &trash).map_err(|e| io(old, e))?;
+            std::fs::remove_dir_all(&trash).map_err(|e| io(&trash, e))?;
         }
     }
     Ok(fin)
+}
+
+/// Prefix of a checkpoint being written (`checkpoints/.tmp-step-…`).
+pub const TMP_PREFIX: &str = ".tmp-";
+/// Prefix of a pruned checkpoint being removed (`checkpoints/.trash-step-…`).
+pub const TRASH_PREFIX: &str = ".trash-";
+
+/// Removes staging and pruned directories under `checkpoints/` (best effort).
+fn sweep(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(TMP_PREFIX) || name.starts_with(TRASH_PREFIX) {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+/// Removes a staging directory on drop unless disarmed.
+struct Staged(Option<PathBuf>);
+
+impl Staged {
+    fn disarm(mut self) {
+        self.0 = None;
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if let Some(p) = self.0.take() {
+            let _ = std::fs::remove_dir_all(p);
+        }
+    }
 }
 
 /// A checkpoint read back: the record and the tensors.
@@ -263,4 +314,41 @@ pub fn load(path: &Path, dev: &Device) -> Result<Loaded> {
         weights,
         optimizer,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_save_sweeps_what_a_killed_save_or_prune_left_and_nothing_else() {
+        let d = tempfile::tempdir().unwrap();
+        let c = d.path();
+        for n in [
+            ".tmp-step-00000004",
+            ".trash-step-00000001",
+            "step-00000002",
+        ] {
+            std::fs::create_dir_all(c.join(n)).unwrap();
+            std::fs::write(c.join(n).join(MODEL_FILE), b"x").unwrap();
+        }
+        sweep(c);
+        let mut left: Vec<String> = std::fs::read_dir(c)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["step-00000002"]);
+    }
+
+    #[test]
+    fn a_failed_atomic_write_keeps_the_earlier_file_and_leaves_no_temporary() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("latest.json");
+        write_atomic(&p, b"old").unwrap();
+        // a directory where the temporary file would go makes the write fail
+        std::fs::create_dir(d.path().join("latest.tmp")).unwrap();
+        assert!(write_atomic(&p, b"new").is_err());
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+    }
 }

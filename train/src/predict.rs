@@ -313,18 +313,11 @@ impl Predictor {
         })
     }
 
-    /// Evaluates (with [`steps`](Predictor::steps) Euler steps) on up to `max_windows` windows of held-out episodes (spread evenly over them)
-    /// that carry actions.
-    pub fn evaluate(
-        &self,
-        set: &ShardSet,
-        max_windows: usize,
-        seed: u64,
-        samples: usize,
-    ) -> Result<EvalReport> {
-        let frac = self.record.config.data.holdout_fraction;
+    /// The windows of the episodes the training held out (`data.holdout_fraction`) that come
+    /// from robot sources, in shard order.
+    pub fn held_out_windows(&self, set: &ShardSet) -> Vec<WindowRef> {
         let specs = set.shard_specs();
-        let held = held_out(set.segments(), frac);
+        let held = held_out(set.segments(), self.record.config.data.holdout_fraction);
         let mut cands: Vec<WindowRef> = Vec::new();
         for s in set.segments() {
             if held.contains(&s.episode_id) && s.source_type != "human" {
@@ -337,6 +330,20 @@ impl Predictor {
                 }
             }
         }
+        cands
+    }
+
+    /// Evaluates (with [`steps`](Predictor::steps) Euler steps) on up to `max_windows` windows of held-out episodes (spread evenly over them)
+    /// that carry actions.
+    pub fn evaluate(
+        &self,
+        set: &ShardSet,
+        max_windows: usize,
+        seed: u64,
+        samples: usize,
+    ) -> Result<EvalReport> {
+        let frac = self.record.config.data.holdout_fraction;
+        let cands = self.held_out_windows(set);
         if cands.is_empty() {
             return Err(TrainError::new(
                 set.root().display().to_string(),

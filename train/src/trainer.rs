@@ -519,8 +519,13 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             data_wait_frac: wait / dt.max(1e-9),
             position: pos.index,
         };
-        let line = serde_json::to_string(&m).map_err(|e| TrainError::new(&mps, e.to_string()))?;
-        writeln!(metrics, "{line}").map_err(|e| TrainError::new(&mps, e.to_string()))?;
+        let mut line = serde_json::to_vec(&m).map_err(|e| TrainError::new(&mps, e.to_string()))?;
+        line.push(b'\n');
+        // one append of the whole line (O_APPEND: a kill tears at most this line, which a
+        // resume drops with every line after its checkpoint)
+        metrics
+            .write_all(&line)
+            .map_err(|e| TrainError::new(&mps, e.to_string()))?;
         observer.step(&m);
         if step.is_multiple_of(cfg.checkpoint_every) || step == end {
             let dir = checkpoint::save(

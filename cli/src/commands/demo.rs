@@ -5,7 +5,9 @@
 //! its report (`curated/`, the built-in curate config), the mixture plan (`plan/`, the sample's
 //! `recipe.toml`), the shard set (`shards/`), one epoch of the default small model (`run/`),
 //! the held-out evaluation of its predicted action chunks against the mean-action baseline
-//! (`run/eval.json`) and the dataset card (`card/`).
+//! (`run/eval.json`), one held-out window's predicted chunk in slot and native units through
+//! the sample's index maps (`run/predict.json`) and the dataset card (`card/`). `--scale tiny`
+//! runs the same on the tiny sample (the tests), `--max-steps` stops training early.
 
 use std::path::PathBuf;
 
@@ -16,7 +18,7 @@ use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
 use wamdata_manifests::store::Location;
 
 use crate::GlobalArgs;
-use crate::commands::{card, curate, ingest, mix, sample_data, schema, shard, train};
+use crate::commands::{card, curate, ingest, mix, predict, sample_data, schema, shard, train};
 use crate::output::{self, thousands};
 use wamdata_sample::Scale;
 
@@ -30,12 +32,18 @@ pub(crate) struct DemoArgs {
     /// whole pipeline; the default trains the full epoch.
     #[arg(long, value_name = "N")]
     max_steps: Option<u64>,
+    /// The sample's scale: small (the demo), tiny (a quick check of the pipeline, as the tests
+    /// run it) or medium.
+    #[arg(long, default_value = "small", value_parser = ["tiny", "small", "medium"])]
+    scale: String,
 }
 
 #[derive(Debug, Serialize)]
 struct StageJson {
     stage: &'static str,
     status: String,
+    /// Wall-clock seconds the stage took.
+    seconds: f64,
     outputs: Vec<String>,
 }
 
@@ -48,6 +56,7 @@ struct DemoJson {
 pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let out_str = args.out.to_string_lossy().to_string();
     let out = Location::parse(&out_str).with_context(|| format!("demo output '{out_str}'"))?;
+    let mut clock = std::time::Instant::now();
     let contract = out.join("contract")?;
     let mut manifest = ArtifactManifest::new(
         ArtifactKind::Demo,
@@ -77,6 +86,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     tracing::info!(out = %out, "demo outputs written");
 
     let mut stages = vec![StageJson {
+        seconds: lap(&mut clock),
         stage: "contract",
         status: "done".into(),
         outputs: written,
@@ -84,12 +94,14 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 
     // sample-data: the small sample, in native layouts, with its ground truth
     if !global.quiet {
-        eprintln!("writing the sample (scale small, seed 0) …");
+        eprintln!("writing the sample (scale {}, seed 0) …", args.scale);
     }
     let sample_dir = args.out.join("sample");
-    let report = sample_data::write(&sample_dir, 0, Scale::Small, true)?;
+    let scale = Scale::parse(&args.scale).context("clap checked the scale")?;
+    let report = sample_data::write(&sample_dir, 0, scale, true)?;
     let n_episodes: usize = report.sources.iter().map(|s| s.n_episodes).sum();
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "sample-data",
         status: format!(
             "done: {n_episodes} episodes of {} sources, {} files",
@@ -112,6 +124,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         .map(|s| s.source.clone())
         .collect();
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "ingest",
         status: format!(
             "done: {} episodes, {} rejected{}",
@@ -152,6 +165,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         .context("the curation job of the demo did not merge")?;
     let t = &report.total;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "curate",
         status: format!(
             "done: {} episodes, {} kept, {} trimmed, {} dropped; accounting {}",
@@ -178,6 +192,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         &args.out.join("plan").to_string_lossy(),
     )?;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "mix",
         status: format!(
             "done: {} episodes, {} frames, {} clip windows sampled",
@@ -203,6 +218,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         &crate::progress::Bar::new(global.quiet),
     )?;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "shard",
         status: format!(
             "done: {} segments, {} frames, {} windows in {} shards, {:.0} bytes/frame",
@@ -239,6 +255,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         global.quiet,
     )?;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "train",
         status: format!(
             "done: {} steps, {} parameters, loss {} → {} (first/last tenth), {:.1} windows/s",
@@ -260,20 +277,32 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     });
 
     // predict: the held-out windows, model against the mean-action baseline
-    let predictor = wamdata_train::Predictor::load(&run_dir)?;
+    let mut predictor = wamdata_train::Predictor::load(&run_dir)?;
+    // the sample's own sources.toml: the example chunk also comes back in native units
+    predictor.set_index_maps(predict::index_maps(&sample_dir.join("sources.toml"))?);
     let set = wamdata_shards::ShardSet::open(&shards_dir)
         .with_context(|| format!("opening the shard set {}", shards_dir.display()))?;
     let eval = predictor.evaluate(&set, 64, 0, 1)?;
     let eval_bytes = to_json(&eval)?;
     let eval_path = run_dir.join("eval.json");
     Location::parse(&eval_path.to_string_lossy())?.write(eval_bytes)?;
+    // one held-out window in full, as `wamdata predict --window K --sources …` prints it
+    let example = predictor
+        .held_out_windows(&set)
+        .first()
+        .map(|r| predict::flat_index(&set, r))
+        .context("no held-out window for the example prediction")?;
+    let doc = predict::window_output(&predictor, &set, example, 0, 1)?;
+    let example_path = run_dir.join("predict.json");
+    Location::parse(&example_path.to_string_lossy())?.write(to_json(&doc)?)?;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "predict",
         status: format!(
-            "done: {} held-out windows of {} episodes, action MSE {:.4} vs mean-action baseline {:.4}",
+            "done: {} held-out windows of {} episodes, action MSE {:.4} vs mean-action baseline {:.4}; window {example} in native units",
             eval.n_windows, eval.n_episodes, eval.model_mse, eval.baseline_mse
         ),
-        outputs: vec!["run/eval.json".into()],
+        outputs: vec!["run/eval.json".into(), "run/predict.json".into()],
     });
 
     // card: the dataset card of the plan and shard set
@@ -286,6 +315,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         ..Default::default()
     })?;
     stages.push(StageJson {
+        seconds: lap(&mut clock),
         stage: "card",
         status: format!(
             "done: {} files, {} sources, {} windows",
@@ -310,12 +340,36 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let rows: Vec<Vec<String>> = doc
         .stages
         .iter()
-        .map(|s| vec![s.stage.to_string(), s.status.clone(), s.outputs.join(", ")])
+        .map(|s| {
+            vec![
+                s.stage.to_string(),
+                format!("{:.0} s", s.seconds),
+                s.status.clone(),
+                s.outputs.join(", "),
+            ]
+        })
         .collect();
     let mut text = format!("wamdata demo → {}\n\n", doc.out);
-    text.push_str(&output::table(&["stage", "status", "outputs"], &rows, &[]));
+    text.push_str(&output::table(
+        &["stage", "time", "status", "outputs"],
+        &rows,
+        &[1],
+    ));
+    let total: f64 = doc.stages.iter().map(|s| s.seconds).sum();
+    text.push_str(&format!(
+        "\ntotal {:.0} s ({:.1} min)\n",
+        total,
+        total / 60.0
+    ));
     output::print(&text)?;
     Ok(())
+}
+
+/// Seconds since `clock`, which restarts.
+fn lap(clock: &mut std::time::Instant) -> f64 {
+    let s = clock.elapsed().as_secs_f64();
+    *clock = std::time::Instant::now();
+    (s * 10.0).round() / 10.0
 }
 
 fn to_json<T: Serialize>(v: &T) -> anyhow::Result<Vec<u8>> {

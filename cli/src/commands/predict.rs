@@ -138,8 +138,22 @@ pub(crate) fn run(args: PredictArgs, _global: &GlobalArgs) -> anyhow::Result<()>
         return output::print_json(&r);
     }
     let k = args.window.unwrap_or(0);
-    let w = set.read_window(window_ref(&set, k)?)?;
-    let pred = p.predict(&w, args.seed, args.samples)?;
+    let doc = window_output(&p, &set, k, args.seed, args.samples)?;
+    output::print_json(&doc)
+}
+
+/// The prediction for the shard set's window `k` (flat index), as `wamdata predict --window`
+/// prints it: the chunk in slot units (and native units where `p` has index maps), the recorded
+/// chunk and both errors.
+pub(crate) fn window_output(
+    p: &Predictor,
+    set: &ShardSet,
+    k: u64,
+    seed: u64,
+    samples: usize,
+) -> anyhow::Result<serde_json::Value> {
+    let w = set.read_window(window_ref(set, k)?)?;
+    let pred = p.predict(&w, seed, samples)?;
     let error = p.chunk_error(&w, &pred)?;
     let recorded = w
         .actions
@@ -147,7 +161,7 @@ pub(crate) fn run(args: PredictArgs, _global: &GlobalArgs) -> anyhow::Result<()>
         .map(|row| pred.slots.iter().map(|&s| f64::from(row[s])).collect())
         .collect();
     let pv = &w.provenance;
-    output::print_json(&WindowOutput {
+    Ok(serde_json::to_value(WindowOutput {
         checkpoint: &p.dir,
         step: p.record.step,
         window: k,
@@ -160,7 +174,16 @@ pub(crate) fn run(args: PredictArgs, _global: &GlobalArgs) -> anyhow::Result<()>
         prediction: pred,
         recorded,
         error,
-    })
+    })?)
+}
+
+/// The flat window index (shards in order, windows in shard order) of `r`.
+pub(crate) fn flat_index(set: &ShardSet, r: &wamdata_shards::WindowRef) -> u64 {
+    let before: u64 = set.shard_specs()[..r.shard as usize]
+        .iter()
+        .map(|s| s.n_windows)
+        .sum();
+    before + r.local
 }
 
 #[cfg(test)]

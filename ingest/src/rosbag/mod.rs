@@ -229,10 +229,9 @@ impl RosbagSource {
         EpisodeHandle {
             native_id,
             sub_dataset: self.sub_dataset_of(rel),
-            // No bag locator exists in `source.rs` yet: the handle carries the bag's relative
-            // path in the one path-only variant, and `read` parses the native id (the part).
-            locator: Locator::EgoDex {
-                stem: rel.to_string(),
+            locator: Locator::Rosbag {
+                bag: rel.to_string(),
+                part,
             },
         }
     }
@@ -748,20 +747,14 @@ impl Source for RosbagSource {
         if let Some(r) = h.broken_reject() {
             return Err(r);
         }
-        let (rel, part) = match h.native_id.rsplit_once('#') {
-            Some((rel, k)) if self.split.is_some() => {
-                let k = k.parse::<usize>().map_err(|_| {
-                    h.reject(
-                        Reason::InvalidMetadata,
-                        "<handle>",
-                        "<id>",
-                        format!("'{}' is not <bag>#<episode>", h.native_id),
-                    )
-                })?;
-                (rel.to_string(), Some(k))
-            }
-            _ => (h.native_id.clone(), None),
+        let Locator::Rosbag { bag, part } = &h.locator else {
+            return Err(h.reject(
+                Reason::InvalidMetadata,
+                "<handle>",
+                "<locator>",
+                "not a ROS bag episode handle".to_string(),
+            ));
         };
-        self.read_episode(h, &rel, part)
+        self.read_episode(h, bag, *part)
     }
 }

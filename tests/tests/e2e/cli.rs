@@ -156,11 +156,14 @@ fn fatal_errors_exit_1_with_the_location_named() {
 fn demo_runs_every_stage_and_its_shards_verify() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a");
-    // two training steps: the whole pipeline, not the whole epoch (a benchmark-sized run)
+    // the tiny sample and two training steps: the whole pipeline, not the whole epoch of the
+    // small sample (that is `wamdata demo` itself, run by scripts/setup.sh)
     let doc: Value = serde_json::from_str(&wamdata_ok(&[
         "demo",
         "--json",
         "--quiet",
+        "--scale",
+        "tiny",
         "--max-steps",
         "2",
         "--out",
@@ -203,6 +206,9 @@ fn demo_runs_every_stage_and_its_shards_verify() {
         );
     }
     assert_eq!(doc["stages"].as_array().unwrap().len(), 9, "{doc}");
+    for st in doc["stages"].as_array().unwrap() {
+        assert!(st["seconds"].as_f64().is_some_and(|s| s >= 0.0), "{st}");
+    }
     // One run: byte-for-byte determinism of each stage is tested where the stage is (ingest,
     // curate_job, mix, shards, train, card); here every output the demo names must exist and
     // the shard set it wrote must verify, its order visiting every window once.
@@ -243,6 +249,14 @@ fn demo_runs_every_stage_and_its_shards_verify() {
         "{verified}"
     );
     assert_eq!(verified["order"]["check"]["n_duplicates"], 0, "{verified}");
+    // the example prediction comes back in native units through the sample's index maps
+    let example: Value =
+        serde_json::from_slice(&std::fs::read(a.join("run/predict.json")).unwrap()).unwrap();
+    let native = &example["prediction"]["native"];
+    assert!(
+        native["steps"].as_array().is_some_and(|s| !s.is_empty()),
+        "{example}"
+    );
     let card = std::fs::read_to_string(a.join("card/README.md")).unwrap();
     assert!(card.starts_with("---\n"), "the card has YAML front matter");
     assert!(a.join("card/plots").is_dir());

@@ -67,21 +67,7 @@ fn sigkill_then_rerun_gives_identical_outputs_and_a_full_disk_fails_cleanly() {
         println!("{}", c.row());
     }
     for c in &checks {
-        // Known, reported to the owners of shards/src/writer.rs and train/src/checkpoint.rs
-        // (docs/faults.md): a write that fails on a full disk leaves the shard writer's
-        // `.shard-*.bin.tmp` files, and a failed checkpoint save its `.tmp-step-*` directory.
-        // Nothing partial is under a final name and the earlier output verifies.
-        let known = |p: &String| {
-            (c.what.starts_with("shard:") || c.what.starts_with("train:"))
-                && (p.starts_with("temporary files left")
-                    || p.starts_with("the earlier output changed: files that differ or exist only here: [\"shards/.shard-"))
-        };
-        let (known, other): (Vec<&String>, Vec<&String>) =
-            c.problems.iter().partition(|p| known(p));
-        for k in known {
-            println!("KNOWN ISSUE (reported) {}: {k}", c.what);
-        }
-        assert!(other.is_empty(), "{}: {:#?}", c.what, other);
+        assert!(c.problems.is_empty(), "{}: {:#?}", c.what, c.problems);
     }
 }
 
