@@ -49,14 +49,11 @@ impl BagFault {
     pub(crate) fn of(e: &BagError, field: &str) -> BagFault {
         let reason = match &e.kind {
             BagErrorKind::Truncated { .. } => Reason::TruncatedFile,
-            BagErrorKind::TooLong { .. } | BagErrorKind::RecordPastChunk { .. } => {
-                Reason::AbsurdSize
-            }
+            BagErrorKind::TooLong { .. } => Reason::AbsurdSize,
             BagErrorKind::UnsupportedCompression(_)
             | BagErrorKind::UnsupportedVersion(_)
             | BagErrorKind::UnknownStorage(_) => Reason::UnsupportedType,
             BagErrorKind::BadCompression { .. }
-            | BagErrorKind::BadCrc { .. }
             | BagErrorKind::ChunkSize { .. }
             | BagErrorKind::IndexMismatch(_) => Reason::BadChecksum,
             BagErrorKind::Metadata(_) => Reason::InvalidMetadata,
