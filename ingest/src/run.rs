@@ -1,11 +1,13 @@
 //! The batch runner: every listed episode of every source read in parallel (rayon), each ending
 //! in the episode rows or the reject rows, sorted by episode id so the output does not depend
 //! on the thread count. Sub-task segments (AgiBot `label_info.action_config`) are collected beside
-//! the rows ([`IngestRun::sub_tasks`]) for the episode table's `sub_tasks` column.
+//! the rows ([`IngestRun::sub_tasks`]) for the episode table's `sub_tasks` column, and the
+//! declarations of the index maps the rows name ([`IngestRun::index_maps`], `index_maps.json`).
 
 use rayon::prelude::*;
 use wamdata_manifests::episode::{EpisodeRecord, SubTask, SubTasks};
 use wamdata_manifests::id::EpisodeId;
+use wamdata_manifests::index_map::{IndexMapCatalog, IndexMapConfig};
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::reason::Reason;
 use wamdata_manifests::rejects::RejectRecord;
@@ -24,6 +26,8 @@ pub struct IngestRun {
     pub sub_tasks: SubTasks,
     /// Target frames not covered by a native sample within half a native period, summed.
     pub uncovered_frames: u64,
+    /// The index maps the kept rows name (`index_maps.json`).
+    pub index_maps: IndexMapCatalog,
 }
 
 /// A failure that stops the run: a source that cannot be listed, or the signal sink failing.
@@ -55,7 +59,7 @@ pub fn ingest(
     }
     progress.start("ingest", handles.len() as u64);
     enum Out {
-        Kept(Box<EpisodeRecord>, u64, Vec<SubTask>),
+        Kept(Box<EpisodeRecord>, u64, Vec<SubTask>, Box<IndexMapConfig>),
         Rejected(RejectRecord),
     }
     let outs: Vec<Result<Out, IngestError>> = handles
@@ -72,7 +76,12 @@ pub fn ingest(
                         episode: ep.record.episode_id.to_string(),
                         message,
                     })?;
-                    Out::Kept(Box::new(ep.record), ep.uncovered_frames, subs)
+                    Out::Kept(
+                        Box::new(ep.record),
+                        ep.uncovered_frames,
+                        subs,
+                        Box::new(ep.index_map),
+                    )
                 }
                 Err(rej) => Out::Rejected(RejectRecord {
                     episode_id: EpisodeId::derive(s.name(), &rej.native_id).unwrap_or_else(|_| {
@@ -92,10 +101,30 @@ pub fn ingest(
         })
         .collect();
     progress.finish();
-    let mut run = IngestRun::default();
+    let mut run = IngestRun {
+        index_maps: IndexMapCatalog::new(),
+        ..IngestRun::default()
+    };
     for o in outs {
         match o? {
-            Out::Kept(r, u, subs) => {
+            Out::Kept(r, _, _, map) if run.index_maps.insert(&map).is_err() => {
+                // another source declared a different map under this id: the id in the
+                // episode table would be ambiguous
+                run.rejects.push(RejectRecord {
+                    episode_id: r.episode_id.clone(),
+                    source: r.source.clone(),
+                    sub_dataset: r.sub_dataset.clone(),
+                    native_id: r.native_id.clone(),
+                    reason: Reason::InvalidMetadata,
+                    file: "sources.toml".into(),
+                    field: "index_map.id".into(),
+                    message: format!(
+                        "another source declares a different index map with the id '{}'; give each map its own id",
+                        map.id
+                    ),
+                });
+            }
+            Out::Kept(r, u, subs, _) => {
                 run.uncovered_frames += u;
                 if !subs.is_empty() {
                     // a duplicate id keeps the first row's segments (the later row is a reject)

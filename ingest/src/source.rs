@@ -159,6 +159,8 @@ pub struct IngestedEpisode {
     pub signals: SignalTable,
     /// Target frames farther than half a native period from any native sample (gaps).
     pub uncovered_frames: u64,
+    /// The declaration of the index map the record names (`index_map_id`).
+    pub index_map: wamdata_manifests::index_map::IndexMapConfig,
 }
 
 /// An episode that cannot be ingested: a value, never a panic.
@@ -410,6 +412,7 @@ pub(crate) fn assemble(
         record,
         signals,
         uncovered_frames: rs.uncovered.len() as u64,
+        index_map: parts.index_map.config().clone(),
     })
 }
 

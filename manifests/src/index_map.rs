@@ -910,3 +910,120 @@ impl Mapping {
             .map(|e| (e.field.as_str(), e.first_slot, e.n_slots))
     }
 }
+
+// ---- the catalog of the maps a manifest uses ------------------------------------------------
+
+/// The sidecar beside `episodes.parquet` that records every index map its rows name by
+/// `index_map_id`, so later stages (the shard index, `wamdata predict`) can invert a map without
+/// the `sources.toml` it came from.
+pub const INDEX_MAPS_FILE: &str = "index_maps.json";
+
+/// Format tag of [`INDEX_MAPS_FILE`].
+pub const INDEX_MAPS_FORMAT: &str = "wamdata.index_maps";
+
+/// The declarations of the index maps a manifest uses, by id.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IndexMapCatalog {
+    /// [`INDEX_MAPS_FORMAT`].
+    pub format: String,
+    /// Map id → its declaration.
+    pub maps: BTreeMap<String, IndexMapConfig>,
+}
+
+impl IndexMapCatalog {
+    /// An empty catalog.
+    pub fn new() -> IndexMapCatalog {
+        IndexMapCatalog {
+            format: INDEX_MAPS_FORMAT.into(),
+            maps: BTreeMap::new(),
+        }
+    }
+
+    /// Records `config` under its id. A different declaration under an id already recorded is
+    /// refused (the episode table names maps by id, so an id must mean one map).
+    pub fn insert(&mut self, config: &IndexMapConfig) -> Result<(), String> {
+        match self.maps.get(&config.id) {
+            Some(c) if c == config => Ok(()),
+            Some(_) => Err(format!(
+                "two different index maps are declared with the id '{}'",
+                config.id
+            )),
+            None => {
+                self.maps.insert(config.id.clone(), config.clone());
+                Ok(())
+            }
+        }
+    }
+
+    /// Pretty JSON with a trailing newline.
+    pub fn to_json_bytes(&self) -> Vec<u8> {
+        let mut b = serde_json::to_vec_pretty(self).unwrap_or_default();
+        b.push(b'\n');
+        b
+    }
+
+    /// Parses [`INDEX_MAPS_FILE`]; `file` names it in errors. Every map must validate.
+    pub fn from_json_bytes(bytes: &[u8], file: &str) -> Result<IndexMapCatalog, String> {
+        let c: IndexMapCatalog =
+            serde_json::from_slice(bytes).map_err(|e| format!("{file}: {e}"))?;
+        if c.format != INDEX_MAPS_FORMAT {
+            return Err(format!(
+                "{file}: format '{}' is not {INDEX_MAPS_FORMAT}",
+                c.format
+            ));
+        }
+        for (id, m) in &c.maps {
+            if *id != m.id {
+                return Err(format!("{file}: map '{id}' declares the id '{}'", m.id));
+            }
+            m.build().map_err(|e| format!("{file}: {e}"))?;
+        }
+        Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod catalog_tests {
+    use super::*;
+
+    const MAP: &str = r#"
+id = "lab.arm.v1"
+frame = "base"
+[[action]]
+field = "action"
+components = [0, 1, 2]
+to = "right.position"
+[[action]]
+field = "quat"
+to = "right.rotation"
+convert = { kind = "quaternion", order = "wxyz" }
+[[action]]
+field = "grip"
+to = "right.gripper"
+convert = { kind = "gripper", min = 0.0, max = 0.08, flip = true }
+"#;
+
+    #[test]
+    fn a_catalog_round_trips_through_json_and_refuses_a_second_meaning_of_an_id() {
+        let m = IndexMapConfig::from_toml_str(MAP).unwrap();
+        let mut c = IndexMapCatalog::new();
+        c.insert(&m).unwrap();
+        c.insert(&m).unwrap();
+        let back = IndexMapCatalog::from_json_bytes(&c.to_json_bytes(), "x.json").unwrap();
+        assert_eq!(back, c);
+        assert_eq!(
+            back.maps["lab.arm.v1"].build().unwrap().action().mask(),
+            m.build().unwrap().action().mask()
+        );
+        let mut other = m.clone();
+        other.frame = "world".into();
+        let e = c.insert(&other).unwrap_err();
+        assert!(e.contains("lab.arm.v1"), "{e}");
+        let bad = String::from_utf8(c.to_json_bytes())
+            .unwrap()
+            .replace("\"right.gripper\"", "\"right.nowhere\"");
+        let e = IndexMapCatalog::from_json_bytes(bad.as_bytes(), "x.json").unwrap_err();
+        assert!(e.contains("x.json"), "{e}");
+    }
+}

@@ -86,6 +86,7 @@ fn main() {
         geometry: summary.geometry,
         episodes: &episodes,
         episodes_dir: &loc,
+        index_maps: None,
     };
     println!(
         "plan: {} episodes, {} windows; rayon threads {}",

@@ -122,6 +122,18 @@ pub struct DatasetStats {
     pub state: Vec<SlotStats>,
 }
 
+/// The index map of one dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetIndexMap {
+    /// Source name.
+    pub source: String,
+    /// Sub-dataset.
+    pub sub_dataset: String,
+    /// The map's declaration (`wamdata_manifests::index_map::IndexMapConfig`).
+    pub index_map: wamdata_manifests::index_map::IndexMapConfig,
+}
+
 /// A file of the index with its digest.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -178,6 +190,11 @@ pub struct ShardSetIndex {
     pub stats: Vec<DatasetStats>,
     /// The accumulator settings of `stats`.
     pub stats_config: StatsConfig,
+    /// The index map of each dataset, sorted by (source, sub-dataset): what turns a predicted
+    /// chunk back into native units (SPEC §3). Empty when the episode manifest recorded none
+    /// (`index_maps.json`, written by ingest since 2026-12).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub index_maps: Vec<DatasetIndexMap>,
     /// Segments stored.
     pub n_segments: u64,
     /// Frames stored.

@@ -25,6 +25,7 @@ use rayon::prelude::*;
 use wamdata_manifests::action_space::{ACTION_DIM, ACTION_SPACE_VERSION};
 use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::episode::{CameraRef, CameraRole, EpisodeRecord, StreamRef};
+use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
 use wamdata_manifests::plan::{PlanRecord, PlanSegment};
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::signals::read_signals;
@@ -38,9 +39,9 @@ use crate::config::{FrameCodecConfig, ShardConfig};
 use crate::error::ShardError;
 use crate::h264::PhaseEncoder;
 use crate::index::{
-    CanvasSpec, DatasetStats, FORMAT, FORMAT_VERSION, INDEX_JSON, INDEX_PARQUET, IndexFile,
-    OrderInfo, SHARD_DIR, SHARD_HEADER_LEN, SHARD_MAGIC, SegmentRecord, ShardEntry, ShardSetIndex,
-    SourceEntry, compute_set_digest, write_segments,
+    CanvasSpec, DatasetIndexMap, DatasetStats, FORMAT, FORMAT_VERSION, INDEX_JSON, INDEX_PARQUET,
+    IndexFile, OrderInfo, SHARD_DIR, SHARD_HEADER_LEN, SHARD_MAGIC, SegmentRecord, ShardEntry,
+    ShardSetIndex, SourceEntry, compute_set_digest, write_segments,
 };
 use crate::order::{ORDER_VERSION, ShardSpec, set_digest};
 
@@ -55,6 +56,9 @@ pub struct WriteInputs<'a> {
     pub episodes: &'a [EpisodeRecord],
     /// The episode manifest directory (`signals_uri` is relative to it).
     pub episodes_dir: &'a Location,
+    /// The declarations of the index maps the episode rows name (`index_maps.json` of the
+    /// episode manifest), when it has them: recorded per dataset in `index.json`.
+    pub index_maps: Option<&'a IndexMapCatalog>,
 }
 
 /// What a write produced besides the files.
@@ -162,6 +166,7 @@ pub fn write_shard_set(
         ));
     }
 
+    let index_maps = dataset_index_maps(&jobs, inputs.index_maps)?;
     let shard_dir = out.join(SHARD_DIR);
     std::fs::create_dir_all(&shard_dir)
         .map_err(|e| ShardError::new(shard_dir.display().to_string(), e.to_string()))?;
@@ -202,7 +207,7 @@ pub fn write_shard_set(
         }
     }
     progress.finish();
-    let index = w.finish(&g, cfg)?;
+    let index = w.finish(&g, cfg, index_maps)?;
     // Remove shard files of an earlier write into the same directory that this set does not name.
     if let Ok(rd) = std::fs::read_dir(&shard_dir) {
         let keep: std::collections::BTreeSet<String> =
@@ -885,7 +890,12 @@ impl<'a> SetWriter<'a> {
         Ok(())
     }
 
-    fn finish(mut self, g: &ClipGeometry, cfg: &ShardConfig) -> Result<ShardSetIndex, ShardError> {
+    fn finish(
+        mut self,
+        g: &ClipGeometry,
+        cfg: &ShardConfig,
+        index_maps: Vec<DatasetIndexMap>,
+    ) -> Result<ShardSetIndex, ShardError> {
         // one at a time, so the shards not yet closed stay where `Drop` removes them on failure
         while let Some((source, s)) = self.open.pop_first() {
             self.close(s, &source)?;
@@ -973,6 +983,7 @@ impl<'a> SetWriter<'a> {
             segments,
             stats,
             stats_config: cfg.stats,
+            index_maps,
         };
         let loc = |rel: &str| {
             Location::parse(&self.out.join(rel).display().to_string())
@@ -1014,6 +1025,57 @@ impl Drop for SetWriter<'_> {
             let _ = std::fs::remove_file(tmp);
         }
     }
+}
+
+/// The index map of every dataset the jobs write, from the episode rows' `index_map_id`: none
+/// without a catalog; an id the catalog lacks, or two maps in one dataset, is an error naming
+/// the episode.
+fn dataset_index_maps(
+    jobs: &[Job<'_>],
+    catalog: Option<&IndexMapCatalog>,
+) -> Result<Vec<DatasetIndexMap>, ShardError> {
+    let Some(catalog) = catalog else {
+        return Ok(Vec::new());
+    };
+    let mut by_dataset: BTreeMap<(String, String), (&str, &str)> = BTreeMap::new();
+    for j in jobs {
+        let e = j.episode;
+        let id = e.index_map_id.as_str();
+        if !catalog.maps.contains_key(id) {
+            return Err(ShardError::episode(
+                INDEX_MAPS_FILE,
+                e.episode_id.as_str(),
+                format!(
+                    "index_map_id '{id}' is not declared in the episode manifest's {INDEX_MAPS_FILE}"
+                ),
+            ));
+        }
+        let key = (e.source.clone(), e.sub_dataset.clone());
+        match by_dataset.get(&key) {
+            Some((other, _)) if *other != id => {
+                return Err(ShardError::episode(
+                    "episodes.parquet",
+                    e.episode_id.as_str(),
+                    format!(
+                        "index_map_id '{id}', while dataset {}/{} also has episodes mapped by '{other}' (one map per dataset)",
+                        key.0, key.1
+                    ),
+                ));
+            }
+            Some(_) => {}
+            None => {
+                by_dataset.insert(key, (id, e.episode_id.as_str()));
+            }
+        }
+    }
+    Ok(by_dataset
+        .into_iter()
+        .map(|((source, sub_dataset), (id, _))| DatasetIndexMap {
+            source,
+            sub_dataset,
+            index_map: catalog.maps[id].clone(),
+        })
+        .collect())
 }
 
 /// Whether `name` (a file in `shards/`) is a temporary shard (`.shard-<k>.bin.tmp`).

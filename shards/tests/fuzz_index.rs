@@ -153,6 +153,7 @@ fn good_set() -> &'static Path {
             geometry: GEOMETRY,
             episodes: &episodes,
             episodes_dir: &loc,
+            index_maps: None,
         };
         let out = dir.path().join("set");
         write_shard_set(&inputs, &cfg, &out, &NoProgress).unwrap();

@@ -189,6 +189,7 @@ fn write(f: &Fixture, cfg: &ShardConfig, out: &Path, threads: usize) {
         geometry: GEOMETRY,
         episodes: &f.episodes,
         episodes_dir: &loc,
+        index_maps: None,
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -405,10 +406,10 @@ fn a_failed_rewrite_leaves_the_earlier_set_whole_and_no_temporary_file() {
         geometry: GEOMETRY,
         episodes: &f.episodes,
         episodes_dir: &loc,
+        index_maps: None,
     };
     let e = write_shard_set(&inputs, &cfg, &a, &NoProgress)
-        .err()
-        .expect("a missing video fails the write");
+        .expect_err("a missing video fails the write");
     assert!(e.to_string().contains(&*gone.to_string_lossy()), "{e}");
     let after = tree(&a);
     assert_eq!(
@@ -425,4 +426,62 @@ fn a_failed_rewrite_leaves_the_earlier_set_whole_and_no_temporary_file() {
     write(&f, &cfg, &a, 2);
     assert!(verify(&a, None).unwrap().problems.is_empty());
     assert!(tree(&a).iter().all(|(p, _)| !p.contains(".tmp")));
+}
+
+/// With the episode manifest's index-map catalog, `index.json` records each dataset's map (what
+/// `wamdata predict` inverts); an id the catalog lacks is an error naming the episode.
+#[test]
+fn the_index_records_each_datasets_index_map() {
+    use wamdata_manifests::index_map::{IndexMapCatalog, IndexMapConfig};
+    let f = fixture();
+    let cfg = config(FrameCodecConfig::Jpeg { quality: 90 });
+    let out = tempfile::tempdir().unwrap();
+    let loc = Location::parse(f.episodes_dir.to_str().unwrap()).unwrap();
+    let map = IndexMapConfig::from_toml_str(
+        "id = \"test\"\nframe = \"base\"\n[[action]]\nfield = \"a\"\ncomponents = [0, 1, 2]\nto = \"right.position\"\n",
+    )
+    .unwrap();
+    let mut catalog = IndexMapCatalog::new();
+    catalog.insert(&map).unwrap();
+    let inputs = WriteInputs {
+        plan: &f.plan,
+        geometry: GEOMETRY,
+        episodes: &f.episodes,
+        episodes_dir: &loc,
+        index_maps: Some(&catalog),
+    };
+    let a = out.path().join("a");
+    write_shard_set(&inputs, &cfg, &a, &NoProgress).unwrap();
+    let set = ShardSet::open(&a).unwrap();
+    let got: Vec<(String, String, String)> = set
+        .index()
+        .index_maps
+        .iter()
+        .map(|d| {
+            (
+                d.source.clone(),
+                d.sub_dataset.clone(),
+                d.index_map.id.clone(),
+            )
+        })
+        .collect();
+    let mut want: Vec<(String, String, String)> = f
+        .episodes
+        .iter()
+        .filter(|e| f.plan.iter().any(|p| p.episode_id == e.episode_id))
+        .map(|e| (e.source.clone(), e.sub_dataset.clone(), "test".to_string()))
+        .collect();
+    want.sort();
+    want.dedup();
+    assert_eq!(got, want);
+    assert_eq!(set.index().index_maps[0].index_map, map);
+
+    let empty = IndexMapCatalog::new();
+    let inputs = WriteInputs {
+        index_maps: Some(&empty),
+        ..inputs
+    };
+    let e = write_shard_set(&inputs, &cfg, &out.path().join("b"), &NoProgress)
+        .expect_err("an undeclared map id is refused");
+    assert!(e.to_string().contains("index_map_id 'test'"), "{e}");
 }

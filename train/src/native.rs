@@ -71,6 +71,21 @@ impl IndexMaps {
             .or_else(|| self.by_source.get(source))
     }
 
+    /// The maps a shard set's index records per dataset (`index.json` `index_maps`; empty for
+    /// a set written from a manifest without `index_maps.json`).
+    pub fn of_shard_set(index: &wamdata_shards::index::ShardSetIndex) -> Result<IndexMaps> {
+        let mut maps = IndexMaps::new();
+        for d in &index.index_maps {
+            let at = format!("index.json: index map of {}/{}", d.source, d.sub_dataset);
+            let map = d
+                .index_map
+                .build()
+                .map_err(|e| TrainError::new(&at, e.to_string()))?;
+            maps.insert_dataset(&d.source, &d.sub_dataset, map)?;
+        }
+        Ok(maps)
+    }
+
     /// True when no map is known.
     pub fn is_empty(&self) -> bool {
         self.by_dataset.is_empty() && self.by_source.is_empty()

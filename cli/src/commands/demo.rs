@@ -6,7 +6,7 @@
 //! `recipe.toml`), the shard set (`shards/`), one epoch of the default small model (`run/`),
 //! the held-out evaluation of its predicted action chunks against the mean-action baseline
 //! (`run/eval.json`), one held-out window's predicted chunk in slot and native units through
-//! the sample's index maps (`run/predict.json`) and the dataset card (`card/`). `--scale tiny`
+//! the index maps the shard index records (`run/predict.json`) and the dataset card (`card/`). `--scale tiny`
 //! runs the same on the tiny sample (the tests), `--max-steps` stops training early.
 
 use std::path::PathBuf;
@@ -278,10 +278,10 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 
     // predict: the held-out windows, model against the mean-action baseline
     let mut predictor = wamdata_train::Predictor::load(&run_dir)?;
-    // the sample's own sources.toml: the example chunk also comes back in native units
-    predictor.set_index_maps(predict::index_maps(&sample_dir.join("sources.toml"))?);
     let set = wamdata_shards::ShardSet::open(&shards_dir)
         .with_context(|| format!("opening the shard set {}", shards_dir.display()))?;
+    // the index maps the shard index recorded: the example chunk comes back in native units
+    predictor.set_index_maps(wamdata_train::native::IndexMaps::of_shard_set(set.index())?);
     let eval = predictor.evaluate(&set, 64, 0, 1)?;
     let eval_bytes = to_json(&eval)?;
     let eval_path = run_dir.join("eval.json");

@@ -1,5 +1,6 @@
 //! `wamdata ingest --config sources.toml --out DIR`: sources → episode manifest
-//! (`episodes.parquet`, `rejects.parquet`, `signals/<episode_id>.parquet`, `wamdata.json`).
+//! (`episodes.parquet`, `rejects.parquet`, `signals/<episode_id>.parquet`, `index_maps.json` —
+//! the declarations of the index maps the rows name — and `wamdata.json`).
 //!
 //! Every listed episode ends in the episode table or the rejects table. Episodes are read in
 //! parallel (rayon, `--threads`); the tables are sorted by episode id, so the output is
@@ -38,6 +39,7 @@ use wamdata_manifests::artifact::{
     ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
 use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE, write_episodes_with_sub_tasks};
+use wamdata_manifests::index_map::INDEX_MAPS_FILE;
 use wamdata_manifests::rejects::{REJECTS_FILE, REJECTS_TABLE, write_rejects};
 use wamdata_manifests::signals::{SIGNALS_TABLE, write_signals};
 use wamdata_manifests::store::Location;
@@ -208,6 +210,8 @@ pub(crate) fn write_with(
         OutputFile::of(REJECTS_FILE, &rejects_bytes)
             .table(REJECTS_TABLE, result.rejects.len() as u64),
     );
+    let maps_bytes = result.index_maps.to_json_bytes();
+    outputs.push(OutputFile::of(INDEX_MAPS_FILE, &maps_bytes));
     outputs.sort_by(|a, b| a.path.cmp(&b.path));
     let mut manifest = ArtifactManifest::new(
         ArtifactKind::Episodes,
@@ -245,6 +249,7 @@ pub(crate) fn write_with(
     }
     work.join(EPISODES_FILE)?.write(episodes_bytes)?;
     work.join(REJECTS_FILE)?.write(rejects_bytes)?;
+    work.join(INDEX_MAPS_FILE)?.write(maps_bytes)?;
     work.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
     target.commit()?;
     Ok((summary, final_out.uri().to_string()))

@@ -5,11 +5,13 @@
 //! `wamdata predict --ckpt RUN --shards SHARDS --eval N`: the same over up to `N` windows of the
 //! held-out episodes, pooled. Output is JSON on stdout.
 //!
-//! With `--sources sources.toml` (the file the data was ingested with) the chunk is also
-//! converted back to native units through each dataset's inverse index map (SPEC §3): the
-//! dataset's own map (a LeRobot `[[source.dataset]]`'s, keyed by its directory name, or the
-//! source's fixed sub-dataset name) or else its source's; built-in maps by preset id, inline
-//! maps as declared.
+//! The chunk is also converted back to native units through the dataset's inverse index map
+//! (SPEC §3): the map the shard index records for the dataset (`index.json` `index_maps`, from
+//! the episode manifest's `index_maps.json`), or, with `--sources sources.toml` (the file the data
+//! was ingested with; for shard sets written before the index recorded maps), the dataset's own
+//! map there (a LeRobot `[[source.dataset]]`'s, keyed by its directory name, or the source's
+//! fixed sub-dataset name) or else its source's; built-in maps by preset id, inline maps as
+//! declared.
 
 use std::path::{Path, PathBuf};
 
@@ -55,7 +57,7 @@ pub(crate) struct PredictArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The sources.toml the data was ingested with: convert the chunk back to native units
-    /// through each dataset's index map.
+    /// through its index maps instead of those the shard index records.
     #[arg(long, value_name = "FILE")]
     sources: Option<PathBuf>,
     /// Where the model runs: cpu (default), cuda or cuda:N (a build with the cuda feature).
@@ -124,15 +126,18 @@ struct WindowOutput<'a> {
 
 pub(crate) fn run(args: PredictArgs, _global: &GlobalArgs) -> anyhow::Result<()> {
     let mut p = Predictor::load_on(&args.ckpt, &args.device)?;
-    if let Some(f) = &args.sources {
-        p.set_index_maps(index_maps(f)?);
-    }
     if let Some(n) = args.steps {
         anyhow::ensure!(n >= 1, "--steps must be at least 1");
         p.steps = n;
     }
     let set = ShardSet::open(&args.shards)
         .with_context(|| format!("opening the shard set {}", args.shards.display()))?;
+    // native units: through the maps of --sources, else those the shard index records
+    p.set_index_maps(match &args.sources {
+        Some(f) => index_maps(f)?,
+        None => IndexMaps::of_shard_set(set.index())
+            .with_context(|| format!("the shard set {}", args.shards.display()))?,
+    });
     if let Some(n) = args.eval {
         let r = p.evaluate(&set, n, args.seed, args.samples)?;
         return output::print_json(&r);

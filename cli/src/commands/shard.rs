@@ -20,6 +20,7 @@ use wamdata_manifests::artifact::{
 };
 use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::episode::{EPISODES_FILE, read_episodes};
+use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
 use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PlanSummary, read_plan};
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::store::Location;
@@ -238,6 +239,19 @@ pub(crate) fn write(
     let ep_loc = episodes_dir.join(EPISODES_FILE)?;
     let ep_bytes = ep_loc.read()?;
     let ep_rows = read_episodes(ep_bytes.clone(), ep_loc.uri())?;
+    // the declarations of the rows' index maps (a manifest written before ingest recorded them
+    // has none: the shard index then carries none, and predict needs --sources)
+    let maps_loc = episodes_dir.join(INDEX_MAPS_FILE)?;
+    let index_maps = if maps_loc.exists()? {
+        let b = maps_loc.read()?;
+        Some(IndexMapCatalog::from_json_bytes(&b, maps_loc.uri()).map_err(anyhow::Error::msg)?)
+    } else {
+        tracing::warn!(
+            "{}: not found; the shard index records no index maps",
+            maps_loc.uri()
+        );
+        None
+    };
 
     let out_loc = Location::parse(out)?;
     let Some(out_dir) = out_loc.as_local().map(Path::to_path_buf) else {
@@ -248,6 +262,7 @@ pub(crate) fn write(
         geometry: plan_summary.geometry,
         episodes: &ep_rows,
         episodes_dir: &episodes_dir,
+        index_maps: index_maps.as_ref(),
     };
     let s = write_shard_set(&inputs, &cfg, &out_dir, progress)?;
     let index = &s.index;

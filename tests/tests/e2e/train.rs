@@ -334,8 +334,9 @@ fn train_resume_is_exact_and_predict_denoises() {
     assert_eq!(e["baseline"], "training windows", "{e}");
     assert!(e["model_mse"].as_f64().unwrap().is_finite(), "{e}");
 
-    // Native units: with the sources.toml the data was ingested with, the chunk is converted
-    // back through the dataset's inverse index map, one set of native fields per step.
+    // Native units: with the sources.toml the data was ingested with (or, below, the maps the
+    // shard index records), the chunk is converted back through the dataset's inverse index
+    // map, one set of native fields per step.
     let sources = tiny_sample(0).join("sources.toml");
     let n: Value = serde_json::from_str(&wamdata_ok(&[
         "predict",
@@ -365,7 +366,9 @@ fn train_resume_is_exact_and_predict_denoises() {
         assert!(v.is_null() || v.as_f64().unwrap().is_finite(), "{n}");
     }
     assert_eq!(n["prediction"]["mask"].as_array().unwrap().len(), horizon);
-    assert!(p["prediction"]["native"].is_null(), "{p}");
+    // without --sources the maps come from the shard index (recorded from the episode
+    // manifest's index_maps.json): the same native chunk
+    assert_eq!(p["prediction"]["native"], n["prediction"]["native"], "{p}");
 }
 
 /// The acceptance of issue 12, too heavy for CI (one full epoch of the default model: minutes on
