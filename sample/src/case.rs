@@ -534,20 +534,9 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                     Effect::Misaligned(0.75),
                 )],
             ),
-        ]),
-        "robocoin_g1" => cases.extend([
-            Case::new(
-                "solid_tail",
-                200,
-                vec![vision(
-                    "solid_colour",
-                    (s(185.0), s(200.0)),
-                    3.0,
-                    "grey levels of noise",
-                    Some(R::SolidColorFrames),
-                    V::Solid([40, 120, 200]),
-                )],
-            ),
+            // Frame repeats on the head camera, which the writer then encodes losslessly
+            // (`sources::plants_repeats`): here rather than on the G1 set, whose AV1 (SVT-AV1
+            // has no lossless mode) does not carry exact repeats.
             Case::new(
                 "duplicates_tail",
                 200,
@@ -573,6 +562,18 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                 )],
             ),
         ]),
+        "robocoin_g1" => cases.extend([Case::new(
+            "solid_tail",
+            200,
+            vec![vision(
+                "solid_colour",
+                (s(185.0), s(200.0)),
+                3.0,
+                "grey levels of noise",
+                Some(R::SolidColorFrames),
+                V::Solid([40, 120, 200]),
+            )],
+        )]),
         "droid" => cases.extend([
             Case::new(
                 "untracked",

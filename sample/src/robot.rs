@@ -556,14 +556,14 @@ mod tests {
 
     #[test]
     fn frozen_frames_repeat_exactly_and_duplicates_repeat_their_predecessor() {
-        let c = case("robocoin_g1", "duplicates_tail");
+        let c = case("robocoin_cobot", "duplicates_tail");
         let fps = 30.0;
         let dups: Vec<usize> = (0..200)
             .filter(|&i| source_frame(&c, 0, i, fps) != i)
             .collect();
         assert!(!dups.is_empty());
         assert!(dups.iter().all(|&i| source_frame(&c, 0, i, fps) == i - 1));
-        let f = case("robocoin_g1", "frozen_mid");
+        let f = case("robocoin_cobot", "frozen_mid");
         let start = source_frame(&f, 0, 145, fps);
         assert_eq!(source_frame(&f, 0, 150, fps), start);
         assert_eq!(source_frame(&f, 0, 100, fps), 100);

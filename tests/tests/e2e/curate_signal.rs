@@ -4,9 +4,8 @@
 //! measured in-process (`measure_episode`), the robots are calibrated from all their episodes,
 //! and each episode is curated. Per rule, precision and recall are printed over the planted
 //! ranges (both boundaries within one target frame) and over dropped episodes (the drop
-//! reason); the signal-level and deletion rules must score 1.0 and every episode's outcome must
-//! match, except the codec-masked vision cases of `curate_vision.rs` (listed in
-//! [`CODEC_MASKED`], scored and printed, not asserted).
+//! reason); every rule (vision, egocentric, signal and deletion) must score 1.0 and every
+//! episode's outcome and removed ranges must match.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,18 +23,6 @@ use wamdata_manifests::signals::{SignalTable, read_signals};
 use wamdata_tests::{tiny_sample, wamdata_ok};
 
 const SEED: u64 = 0;
-
-/// Native ids whose planted vision defect the decoded pictures do not show as planted (see
-/// `curate_vision.rs`; the egocentric frozen cases seen a few frames late still end as the
-/// right drop): printed and kept out of the scores. The test fails if one of them starts to
-/// match (then remove it here).
-const CODEC_MASKED: &[&str] = &[
-    // duplicates seen from frame 166 to 195 instead of 160 to 200: a 5-frame tail segment is
-    // left (and removed as curate.segment_too_short)
-    "Unitree_G1edu_place_bowl/episode_000002",
-    // the frozen run ends 2 frames early
-    "Unitree_G1edu_place_bowl/episode_000003",
-];
 
 fn close(a: FrameRange, b: FrameRange) -> bool {
     a.start.abs_diff(b.start) <= 1 && a.end.abs_diff(b.end) <= 1
@@ -203,9 +190,6 @@ fn curation_matches_the_ground_truth() {
     let mut failures = Vec::new();
     let mut lines = Vec::new();
     for (t, row) in &c.rows {
-        let masked = CODEC_MASKED.contains(&t.native_id.as_str());
-        let mut scratch = BTreeMap::new();
-        let scores = if masked { &mut scratch } else { &mut scores };
         let want_outcome = (t.outcome, t.reason);
         let got_outcome = (outcome_of(row.outcome), row.drop_reason);
         // Drops: scored by reason, over episodes.
@@ -267,13 +251,7 @@ fn curation_matches_the_ground_truth() {
         let ok = want_outcome == got_outcome && range_ok;
         lines.push(format!(
             "{} {:<48} want {:?} {:?}, got {:?} {:?}{}",
-            if ok {
-                "ok  "
-            } else if masked {
-                "mask"
-            } else {
-                "FAIL"
-            },
+            if ok { "ok  " } else { "FAIL" },
             format!("{}/{}", t.source, t.native_id),
             t.outcome,
             t.reason.map(Reason::code),
@@ -292,7 +270,7 @@ fn curation_matches_the_ground_truth() {
                 )
             }
         ));
-        if ok == masked {
+        if !ok {
             failures.push(t.native_id.clone());
         }
     }
@@ -308,25 +286,23 @@ fn curation_matches_the_ground_truth() {
         );
     }
     for (code, s) in &scores {
-        if code.starts_with("signal.") || code.starts_with("curate.") {
-            assert!(
-                s.precision() == 1.0 && s.recall() == 1.0,
-                "{code}: precision {:.3}, recall {:.3}",
-                s.precision(),
-                s.recall()
-            );
-        }
+        assert!(
+            s.precision() == 1.0 && s.recall() == 1.0,
+            "{code}: precision {:.3}, recall {:.3}",
+            s.precision(),
+            s.recall()
+        );
     }
     assert!(
         failures.is_empty(),
-        "episodes that do not match (or codec-masked ones that now do): {failures:?}"
+        "episodes that do not match: {failures:?}"
     );
 }
 
 /// `wamdata curate` (the batch job) on the `small` sample: the report's numbers per source and
 /// sub-dataset equal the ground truth's — input episodes and frames, kept / trimmed / dropped
 /// counts, drops per reason (episodes and frames) exactly; frames removed per reason within one
-/// target frame per range boundary (the truth's stated tolerance), codec-masked episodes aside.
+/// target frame per range boundary (the truth's stated tolerance).
 #[test]
 fn the_curation_report_on_the_small_sample_equals_the_truth() {
     use serde_json::Value;
@@ -426,9 +402,6 @@ fn the_curation_report_on_the_small_sample_equals_the_truth() {
             .collect();
         assert_eq!(got, want, "{src}/{sub}: drops per reason");
         // frames removed per reason, from the trimmed episodes
-        let masked = eps
-            .iter()
-            .any(|t| CODEC_MASKED.contains(&t.native_id.as_str()));
         let mut want: BTreeMap<String, (u64, u64)> = BTreeMap::new();
         for t in eps.iter().filter(|t| t.outcome == TruthOutcome::Trimmed) {
             for r in &t.removed {
@@ -441,13 +414,10 @@ fn the_curation_report_on_the_small_sample_equals_the_truth() {
             let frames = v["frames"].as_u64().unwrap();
             match want.get(code.as_str()) {
                 Some(&(w, ranges)) => assert!(
-                    frames.abs_diff(w) <= 2 * ranges || masked,
+                    frames.abs_diff(w) <= 2 * ranges,
                     "{src}/{sub} {code}: {frames} frames removed, the truth says {w}"
                 ),
-                None => assert!(
-                    masked,
-                    "{src}/{sub}: {code} removes {frames} frames, the truth none"
-                ),
+                None => panic!("{src}/{sub}: {code} removes {frames} frames, the truth none"),
             }
         }
         checked += 1;

@@ -4,7 +4,8 @@
 //! both boundaries within one frame; for these sources the native grid is the target grid).
 //! Egocentric episodes also get `HandsOutOfView` from their HDF5 hand confidences.
 //! Precision and recall per rule are printed and must be 1.0, and nothing may fire on the clean
-//! and near-miss episodes, except for the cases listed in [`CODEC_MASKED`] (documented there).
+//! and near-miss episodes. The sample encodes the cameras that plant frame repeats (frozen runs,
+//! duplicates) losslessly, so that those repeats decode exactly as planted (docs/sample-data.md).
 //! DROID's head camera (`exterior_image_1_left`, JPEG per step in the RLDS TFRecords) is scored
 //! on the target grid (15 → 10 fps through the ingest resampling). AgiBot's head videos are
 //! decoded for `vision.undecodable` only (its 30 → 15 fps grid and idle spans are the signal
@@ -24,29 +25,6 @@ use wamdata_media::tfrecord::TfRecordReader;
 use wamdata_tests::tiny_sample;
 
 const SEED: u64 = 0;
-
-/// `(native id, reason)` of planted removals that the decoded pictures do not show as planted,
-/// measured on the sample's encodings (see the report of issue 6): scored and printed, not
-/// asserted. The test fails if one of them starts to pass (then remove it here).
-const CODEC_MASKED: &[(&str, Reason)] = &[
-    // SVT-AV1 (GOP 2, CRF 30) on the G1 ego_view: clean episodes decode with bit-exact repeats on
-    // most inter frames, and the planted repeats that land on key frames decode as ordinary
-    // frames, so "every 3rd frame repeats" is not in the decoded stream.
-    (
-        "Unitree_G1edu_place_bowl/episode_000002",
-        Reason::DuplicateFrames,
-    ),
-    // The same encoder's look-ahead re-encodes the last two frozen frames (158, 159) as if they
-    // moved (difference 1.4, like any key frame of the clip): the run ends 2 frames early.
-    (
-        "Unitree_G1edu_place_bowl/episode_000003",
-        Reason::FrozenFrames,
-    ),
-    // x264 refines a frozen picture over the next frames with differences (0.03–0.24 grey levels)
-    // as large as the slow head motion before the freeze: the run is seen from a few frames late.
-    ("part1/basic_pick_place/3", Reason::FrozenFrames),
-    ("part1/fold_towel/3", Reason::FrozenFrames),
-];
 
 struct Video {
     path: PathBuf,
@@ -325,7 +303,6 @@ fn vision_rules_match_the_ground_truth() {
 
     let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
     let mut failures = Vec::new();
-    let mut masked_seen = Vec::new();
     let mut lines = Vec::new();
     for (i, found) in &per_episode {
         let e = &truth.episodes[*i];
@@ -369,7 +346,6 @@ fn vision_rules_match_the_ground_truth() {
                 .collect::<Vec<_>>()
         ));
         score_frames(&mut scores, &want, found);
-        let masked = |reason: Reason| CODEC_MASKED.contains(&(e.native_id.as_str(), reason));
         let mut ok_reasons: BTreeMap<Reason, bool> = BTreeMap::new();
         for (r, why) in &want {
             let hit = found.iter().any(|f| f.reason == *why && close(f.range, *r));
@@ -388,19 +364,12 @@ fn vision_rules_match_the_ground_truth() {
             *ok_reasons.entry(f.reason).or_insert(true) &= hit;
         }
         for (reason, ok) in ok_reasons {
-            match (ok, masked(reason)) {
-                (false, false) => failures.push(format!(
+            if !ok {
+                failures.push(format!(
                     "{}: {} does not match the truth",
                     e.native_id,
                     reason.code()
-                )),
-                (true, true) => failures.push(format!(
-                    "{}: {} now matches; remove it from CODEC_MASKED",
-                    e.native_id,
-                    reason.code()
-                )),
-                (false, true) => masked_seen.push(format!("{} {}", e.native_id, reason.code())),
-                (true, false) => {}
+                ));
             }
         }
     }
@@ -424,7 +393,6 @@ fn vision_rules_match_the_ground_truth() {
             s.truth, s.found, s.frames_tp
         );
     }
-    println!("\ncodec-masked cases (not asserted): {masked_seen:#?}");
     assert!(
         failures.is_empty(),
         "vision rules vs ground truth:\n{}",
