@@ -29,6 +29,7 @@ apt_packages=(
   pkg-config clang libclang-dev                                        # bindgen (ffmpeg-sys-next)
   libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev   # ffmpeg-next
   libhdf5-dev                                                          # hdf5-metno
+  libsqlite3-dev                                                       # rusqlite (rosbag2 sqlite3 storage)
   ffmpeg                                                               # CLI: ffprobe and test videos
 )
 missing=()
