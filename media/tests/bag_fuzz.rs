@@ -156,3 +156,106 @@ fn truncated_bags_give_the_messages_before_the_damage() {
         assert!(ok <= full, "{name}");
     }
 }
+
+/// The regression seed's case by hand (bag_fuzz.proptest-regressions): bit 3 of byte 4443 of
+/// cdr_test_0.mcap is in the length of a message record inside the file's one uncompressed
+/// chunk, and makes it 2048 bytes longer than the chunk has left. mcap 0.26 subtracts that
+/// length from the chunk's remaining bytes unchecked: a panic with overflow checks, and in
+/// release a wrapped count, after which it yields that record with the bytes that follow the
+/// chunk as its data and reads the following records as the chunk's. The framing
+/// (media/src/bag/mcap_framing.rs) stops the bytes at that record: the messages before it are
+/// read, byte for byte the originals, then the error names the record and its chunk — in the
+/// stream (summary intact) and in the scan of a file without a summary.
+#[test]
+fn a_record_past_its_chunk_gives_the_messages_before_it_then_an_error() {
+    use wamdata_media::bag::{BagErrorKind, BagMessage};
+    let good = std::fs::read(fixtures().join("ros2_mcap/cdr_test/cdr_test_0.mcap")).unwrap();
+    // the records of the chunk at byte 42 (uncompressed: its records start 9 + 40 bytes in)
+    assert_eq!(good[42], 0x06);
+    let (mut at, mut before) = (42 + 9 + 40, 0);
+    while at < 4441 {
+        before += usize::from(good[at] == 0x05);
+        at += 9 + u64::from_le_bytes(good[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    assert_eq!((at, good[at]), (4441, 0x05));
+    let dir = tempfile::tempdir().unwrap();
+    let orig = dir.path().join("good.mcap");
+    std::fs::write(&orig, &good).unwrap();
+    let originals: Vec<BagMessage> = Bag::open(&orig)
+        .unwrap()
+        .messages(&MessageFilter::all())
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    let bad = mutate(&good, &[(7211712761912524227, 11)], None);
+    assert_eq!(bad[4443] ^ good[4443], 0x08);
+    let check = |e: &wamdata_media::bag::BagError| {
+        assert!(
+            matches!(
+                e.kind,
+                BagErrorKind::RecordPastChunk {
+                    chunk_at: 42,
+                    left: 2264,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let s = e.to_string();
+        assert!(s.contains("x.mcap: at byte 4441: "), "{s}");
+    };
+
+    let p = dir.path().join("x.mcap");
+    std::fs::write(&p, &bad).unwrap();
+    let bag = Bag::open(&p).unwrap();
+    assert!(bag.damage().is_none(), "the summary is intact");
+    let mut got = Vec::new();
+    let mut err = None;
+    for m in bag.messages(&MessageFilter::all()).unwrap() {
+        match m {
+            Ok(m) => got.push(m),
+            Err(e) => err = Some(e),
+        }
+    }
+    check(&err.expect("the stream ends in an error"));
+    assert_eq!(got.len(), before);
+    assert_eq!(got[..], originals[..before]);
+
+    // cut after the chunk: no summary, so opening scans and finds the same damage
+    let end = 42 + 9 + u64::from_le_bytes(good[43..51].try_into().unwrap()) as usize;
+    std::fs::write(&p, &bad[..end]).unwrap();
+    let bag = Bag::open(&p).unwrap();
+    check(bag.damage().expect("the scan stops at the record"));
+}
+
+/// A file cut inside its chunk: the scan's damage says which chunk, how long it is declared and
+/// how many of its bytes are there.
+#[test]
+fn a_cut_mcap_names_the_chunk_it_ends_inside() {
+    use wamdata_media::bag::BagErrorKind;
+    let good = std::fs::read(fixtures().join("ros2_mcap/cdr_test/cdr_test_0.mcap")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("x.mcap");
+    std::fs::write(&p, &good[..3000]).unwrap();
+    let bag = Bag::open(&p).unwrap();
+    let e = bag.damage().expect("a cut file is damaged");
+    assert!(
+        matches!(
+            e.kind,
+            BagErrorKind::Truncated {
+                needed: 6663,
+                got: 2958,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("x.mcap: at byte 42: truncated: an MCAP chunk needs 6663 bytes, 2958 left"),
+        "{e}"
+    );
+    // the stream gives the messages before the cut, then the same error
+    let last = bag.messages(&MessageFilter::all()).unwrap().last().unwrap();
+    assert_eq!(last.unwrap_err(), *e);
+}

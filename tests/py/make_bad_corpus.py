@@ -1,13 +1,17 @@
 """Writes the corruption corpus under tests/fixtures/bad/ (docs/bad-inputs.md).
 
-Usage: make_bad_corpus.py OUT_DIR
+Usage: make_bad_corpus.py OUT_DIR [CONTEXT ...]
+
+CONTEXT (default: all) is one of lerobot_v21, egodex, droid_rlds, rosbag, pipeline; naming some
+rewrites only those (the pipeline context copies lerobot_v21/sources.toml, which must exist).
 
 Every case is a minimal dataset context (a tiny LeRobot v2.1 dataset, an EgoDex tree, a DROID
-RLDS directory) where one episode is broken and others are fine, so the inventory test
-(tests/tests/e2e/bad_inputs.rs) can check that the batch goes on and the accounting holds. The
-expected outcome of each case lives in OUT_DIR/INVENTORY.toml, written by hand: this script only
-makes the bytes. It is deterministic for one ffmpeg/x264 build (bitexact flags, fixed sources),
-but the committed files are the reference, not a rerun.
+RLDS directory, ROS1 and ROS2 bags written by `rosbags`) where one episode is broken and others
+are fine, so the inventory test (tests/tests/e2e/bad_inputs.rs) can check that the batch goes on
+and the accounting holds. The expected outcome of each case lives in OUT_DIR/INVENTORY.toml,
+written by hand: this script only makes the bytes. It is deterministic for one ffmpeg/x264 build
+(bitexact flags, fixed sources) and rosbags version, but the committed files are the reference,
+not a rerun.
 
 The stage-level cases (a shard with a flipped byte, a checkpoint with a flipped byte, a plan
 naming an episode its curated manifest lacks) are not stored: their inputs would hold absolute
@@ -24,6 +28,8 @@ import struct
 import subprocess
 import sys
 import tempfile
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -420,6 +426,274 @@ cameras = { head = "exterior_image_1_left", exterior_2 = "exterior_image_2_left"
 
 
 # ---------------------------------------------------------------------------------------------
+# ROS bags (rosbag source, docs/ros-bags.md)
+
+ROS_T0_NS = 1_700_000_000 * 10**9
+ROS_LATENCY_NS = 2_000_000
+ROS_SECONDS = 1.0
+ROS_JOINTS = ["finger", "j1", "j2"]
+
+
+def ros_jpegs(tmp):
+    """Three tiny distinct JPEGs (16x12, ffmpeg's test pattern at three times)."""
+    out = []
+    for k in range(3):
+        p = os.path.join(tmp, f"{k}.jpg")
+        subprocess.run(
+            ["ffmpeg", "-v", "error", "-y", "-f", "lavfi", "-i", "testsrc2=size=16x12:rate=3",
+             "-vf", f"select=eq(n\\,{k})", "-frames:v", "1", "-q:v", "10",
+             "-flags", "+bitexact", "-fflags", "+bitexact", p],
+            check=True,
+        )
+        with open(p, "rb") as f:
+            out.append(f.read())
+    return out
+
+
+def ros_log(path, fmt, jpegs, omit=(), pose_type=None):
+    """A one-second robot log with the real `rosbags` writer: `/camera/head/compressed`
+    sensor_msgs/CompressedImage (jpeg) at 10 Hz, `/joint_states` sensor_msgs/JointState
+    (finger, j1, j2) at 20 Hz, `/ee_pose` geometry_msgs/PoseStamped at 10 Hz; header stamps are
+    the log time minus 2 ms. fmt: `ros1` (a .bag file at path, ROS1 serialisation) or `mcap` (a
+    rosbag2 directory at path, CDR, rosbags' MCAP storage: uncompressed chunks, chunk CRC 0).
+    `pose_type` names a message type of the writer's own (not one ROS ships) for /ee_pose, with
+    PoseStamped's fields."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if fmt == "ros1" else Stores.ROS2_HUMBLE)
+    pose_msgtype = "geometry_msgs/msg/PoseStamped"
+    if pose_type is not None:
+        store.register(
+            get_types_from_msg("std_msgs/Header header\ngeometry_msgs/Pose pose", pose_type)
+        )
+        pose_msgtype = pose_type
+    T = store.types
+    Time = T["builtin_interfaces/msg/Time"]
+
+    def header(stamp_ns, frame_id):
+        stamp = Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+        if fmt == "ros1":
+            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame_id)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+    def image(k, t, stamp):
+        return T["sensor_msgs/msg/CompressedImage"](
+            header=header(stamp, "head_camera"),
+            format="jpeg",
+            data=np.frombuffer(jpegs[k % len(jpegs)], dtype=np.uint8),
+        )
+
+    def joints(k, t, stamp):
+        return T["sensor_msgs/msg/JointState"](
+            header=header(stamp, ""),
+            name=list(ROS_JOINTS),
+            position=np.array([
+                0.04 * math.sin(math.pi * t / ROS_SECONDS),
+                0.5 * math.sin(t),
+                -0.25 * math.cos(2 * t),
+            ]),
+            velocity=np.array([], dtype=np.float64),
+            effort=np.array([], dtype=np.float64),
+        )
+
+    def pose(k, t, stamp):
+        az = 0.5 * t
+        return T[pose_msgtype](
+            header=header(stamp, "base_link"),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](
+                    x=0.4 + 0.1 * math.cos(t), y=0.1 * math.sin(t), z=0.3 + 0.02 * t
+                ),
+                orientation=T["geometry_msgs/msg/Quaternion"](
+                    x=0.0, y=0.0, z=math.sin(az / 2), w=math.cos(az / 2)
+                ),
+            ),
+        )
+
+    topics = [
+        ("/camera/head/compressed", "sensor_msgs/msg/CompressedImage", 10.0, image),
+        ("/joint_states", "sensor_msgs/msg/JointState", 20.0, joints),
+        ("/ee_pose", pose_msgtype, 10.0, pose),
+    ]
+    topics = [x for x in topics if x[0] not in omit]
+    events = []
+    for topic, msgtype, rate, make in topics:
+        for k in range(int(math.floor(ROS_SECONDS * rate + 1e-9))):
+            log_ns = ROS_T0_NS + round(k * 1e9 / rate)
+            t = (log_ns - ROS_T0_NS) / 1e9
+            events.append((log_ns, topic, msgtype, make(k, t, log_ns - ROS_LATENCY_NS)))
+    events.sort(key=lambda e: (e[0], e[1]))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    if fmt == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        with Writer(Path(path)) as w:
+            conns = {t: w.add_connection(t, ty, typestore=store) for t, ty, _, _ in topics}
+            for log_ns, topic, ty, msg in events:
+                w.write(conns[topic], log_ns, store.serialize_ros1(msg, ty))
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        with Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            conns = {t: w.add_connection(t, ty, typestore=store) for t, ty, _, _ in topics}
+            for log_ns, topic, ty, msg in events:
+                w.write(conns[topic], log_ns, store.serialize_cdr(msg, ty))
+
+
+def mcap_file(bag_dir):
+    (name,) = [n for n in os.listdir(bag_dir) if n.endswith(".mcap")]
+    return os.path.join(bag_dir, name)
+
+
+def mcap_chunks(b):
+    """(record offset, data offset, data length, compression) of every top-level chunk record."""
+    out = []
+    off = 8  # the magic
+    while off + 9 <= len(b):
+        op = b[off]
+        (n,) = struct.unpack_from("<Q", b, off + 1)
+        if op == 0x06:
+            body = off + 9
+            (clen,) = struct.unpack_from("<I", b, body + 28)
+            comp = b[body + 32 : body + 32 + clen].decode()
+            (size,) = struct.unpack_from("<Q", b, body + 32 + clen)
+            out.append((off, body + 40 + clen, size, comp))
+        if op == 0x02:  # footer
+            break
+        off += 9 + n
+    return out
+
+
+def ros_context(out):
+    root = os.path.join(out, "rosbag")
+    bags = os.path.join(root, "bags")
+    tmp = tempfile.mkdtemp()
+    try:
+        jpegs = ros_jpegs(tmp)
+        ros_log(os.path.join(bags, "ros1/fine.bag"), "ros1", jpegs)
+        ros_log(os.path.join(bags, "ros2/fine"), "mcap", jpegs)
+
+        # a ROS1 bag cut after 60 %: its index section (at the end) is lost, the scan stops inside
+        # the chunk
+        p = os.path.join(bags, "bad/truncated.bag")
+        ros_log(p, "ros1", jpegs)
+        with open(p, "rb") as f:
+            b = f.read()
+        with open(p, "wb") as f:
+            f.write(b[: int(len(b) * 0.6)])
+
+        # a rosbag2 directory whose .mcap is cut after 60 % (inside the one chunk; no summary, no
+        # footer); metadata.yaml still lists it
+        d = os.path.join(bags, "bad/truncated_mcap")
+        ros_log(d, "mcap", jpegs)
+        p = mcap_file(d)
+        with open(p, "rb") as f:
+            b = f.read()
+        with open(p, "wb") as f:
+            f.write(b[: int(len(b) * 0.6)])
+
+        # the chunk's CRC filled in (as rosbag2's own MCAP writer does; rosbags writes 0), then
+        # one bit flipped inside the 6th image's JPEG data
+        d = os.path.join(bags, "bad/chunk_crc")
+        ros_log(d, "mcap", jpegs)
+        p = mcap_file(d)
+        with open(p, "rb") as f:
+            b = bytearray(f.read())
+        ((_, data, size, comp),) = mcap_chunks(b)
+        assert comp == ""
+        struct.pack_into("<I", b, data - 40 - len(comp) + 24, zlib.crc32(b[data : data + size]))
+        at = data
+        for _ in range(6):
+            at = b.index(b"\xff\xd8\xff", at + 1)
+        b[at + 200] ^= 0x10
+        with open(p, "wb") as f:
+            f.write(b)
+
+        # the length of the chunk's last record (a message) with bit 10 set: it runs 1 KiB past
+        # its chunk, into the message indexes and the summary that follow
+        d = os.path.join(bags, "bad/record_overrun")
+        ros_log(d, "mcap", jpegs)
+        p = mcap_file(d)
+        with open(p, "rb") as f:
+            b = bytearray(f.read())
+        ((_, data, size, _),) = mcap_chunks(b)
+        at, last = data, None
+        while at < data + size:
+            (n,) = struct.unpack_from("<Q", b, at + 1)
+            last = at
+            at += 9 + n
+        assert at == data + size and b[last] == 0x05
+        (n,) = struct.unpack_from("<Q", b, last + 1)
+        assert n < 1024
+        struct.pack_into("<Q", b, last + 1, n | 1024)
+        with open(p, "wb") as f:
+            f.write(b)
+
+        # a rosbag2 (MCAP) bag without the mapped /ee_pose topic
+        ros_log(os.path.join(bags, "bad/no_pose"), "mcap", jpegs, omit=("/ee_pose",))
+        # /ee_pose with a message type of the writer's own
+        ros_log(
+            os.path.join(bags, "bad/unknown_type.bag"),
+            "ros1",
+            jpegs,
+            pose_type="lab_msgs/msg/ArmPose",
+        )
+    finally:
+        shutil.rmtree(tmp)
+    with open(os.path.join(root, "sources.toml"), "w") as f:
+        f.write(
+            """# The ROS bag context of the corruption corpus (INVENTORY.toml).
+[[source]]
+name = "bad_rosbag"
+kind = "rosbag"
+type = "real"
+root = "bags"
+target_fps = 10
+frame = "base_link"
+sub_dataset = "dataset"
+cameras = { head = "/camera/head/compressed" }
+language = { text = "Move the arm." }
+
+[[source.signal]]
+topic = "/joint_states"
+joints = ["j1", "j2", "finger"]
+
+[[source.signal]]
+topic = "/ee_pose"
+
+[source.index_map]
+id = "bad_corpus.ros"
+frame = "base_link"
+
+[[source.index_map.state]]
+field = "/ee_pose/position"
+to = "right.position"
+
+[[source.index_map.state]]
+field = "/ee_pose/orientation"
+to = "right.rotation"
+convert = { kind = "quaternion", order = "xyzw" }
+
+[[source.index_map.state]]
+field = "/joint_states/position"
+components = [2]
+to = "right.gripper"
+convert = { kind = "gripper", min = 0.0, max = 0.04 }
+
+[[source.index_map.action]]
+field = "/ee_pose/position"
+to = "right.position"
+
+[[source.index_map.action]]
+field = "/joint_states/position"
+components = [2]
+to = "right.gripper"
+convert = { kind = "gripper", min = 0.0, max = 0.04 }
+"""
+        )
+
+
+# ---------------------------------------------------------------------------------------------
 # The pipeline context (stage-level cases)
 
 PIPELINE_FRAMES = 140
@@ -488,10 +762,22 @@ holdout_fraction = 0.0
 def main():
     out = sys.argv[1]
     here = os.path.dirname(os.path.abspath(__file__))
-    lerobot_context(out)
-    egodex_context(out)
-    droid_context(out, here)
-    pipeline_context(out)
+    contexts = {
+        "lerobot_v21": lambda: lerobot_context(out),
+        "egodex": lambda: egodex_context(out),
+        "droid_rlds": lambda: droid_context(out, here),
+        "rosbag": lambda: ros_context(out),
+        "pipeline": lambda: pipeline_context(out),
+    }
+    wanted = sys.argv[2:] or list(contexts)
+    for name in wanted:
+        if name not in contexts:
+            raise SystemExit(f"unknown context {name!r}: {', '.join(contexts)}")
+    for name in wanted:
+        root = os.path.join(out, name)
+        if os.path.exists(root):
+            shutil.rmtree(root)  # the writers create new bags only
+        contexts[name]()
     print("ok")
 
 

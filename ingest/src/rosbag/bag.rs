@@ -49,11 +49,14 @@ impl BagFault {
     pub(crate) fn of(e: &BagError, field: &str) -> BagFault {
         let reason = match &e.kind {
             BagErrorKind::Truncated { .. } => Reason::TruncatedFile,
-            BagErrorKind::TooLong { .. } => Reason::AbsurdSize,
+            BagErrorKind::TooLong { .. } | BagErrorKind::RecordPastChunk { .. } => {
+                Reason::AbsurdSize
+            }
             BagErrorKind::UnsupportedCompression(_)
             | BagErrorKind::UnsupportedVersion(_)
             | BagErrorKind::UnknownStorage(_) => Reason::UnsupportedType,
             BagErrorKind::BadCompression { .. }
+            | BagErrorKind::BadCrc { .. }
             | BagErrorKind::ChunkSize { .. }
             | BagErrorKind::IndexMismatch(_) => Reason::BadChecksum,
             BagErrorKind::Metadata(_) => Reason::InvalidMetadata,
@@ -308,5 +311,64 @@ impl Bag {
                 format!("no image logged at or after {at} ns"),
             )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reason_of(kind: BagErrorKind) -> Reason {
+        BagFault::of(&BagError::new(media::Location::Byte(43), kind), "<file>").reason
+    }
+
+    /// The MCAP damage `wamdata_media::bag` tells apart gets its own reason, not the catch-all.
+    #[test]
+    fn mcap_damage_gets_its_reason() {
+        assert_eq!(
+            reason_of(BagErrorKind::Truncated {
+                what: "an MCAP chunk",
+                needed: 9599,
+                got: 8320
+            }),
+            Reason::TruncatedFile
+        );
+        assert_eq!(
+            reason_of(BagErrorKind::BadCrc {
+                what: "MCAP chunk",
+                stored: 1,
+                computed: 2
+            }),
+            Reason::BadChecksum
+        );
+        assert_eq!(
+            reason_of(BagErrorKind::RecordPastChunk {
+                chunk_at: 43,
+                len: 1147,
+                left: 123
+            }),
+            Reason::AbsurdSize
+        );
+        assert_eq!(
+            reason_of(BagErrorKind::Mcap("Bad magic number".into())),
+            Reason::UnreadableTable
+        );
+        let f = BagFault::of(
+            &BagError::new(
+                media::Location::Byte(43),
+                BagErrorKind::BadCrc {
+                    what: "MCAP chunk",
+                    stored: 0x48a5_48d6,
+                    computed: 0x5fd3_e4a0,
+                },
+            )
+            .in_file(Path::new("/bags/x/x.mcap")),
+            "<file>",
+        );
+        assert_eq!(
+            f.message,
+            "/bags/x/x.mcap: at byte 43: MCAP chunk CRC mismatch: the file stores 0x48a548d6, \
+             the data gives 0x5fd3e4a0"
+        );
     }
 }

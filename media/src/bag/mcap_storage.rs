@@ -8,12 +8,14 @@ use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use mcap::McapError;
 use mcap::records::Record;
 use mcap::sans_io::{
     LinearReadEvent, LinearReader, LinearReaderOptions, MessageReadEvent, MessageReader,
     SummaryReadEvent, SummaryReader, SummaryReaderOptions,
 };
 
+use super::mcap_framing::Framing;
 use super::{
     BagError, BagErrorKind, BagMessage, Encoding, Location, MessageFilter, MsgType, Topic,
 };
@@ -30,9 +32,63 @@ fn mcap_err(offset: u64, e: impl std::fmt::Display) -> BagError {
     BagError::new(Location::Byte(offset), BagErrorKind::Mcap(e.to_string()))
 }
 
-/// Runs one step of an `mcap` reader, turning a panic inside the crate into an error: mcap 0.26
-/// can overflow an unsigned subtraction on a chunk whose inner record is longer than the chunk
-/// (found by tests/bag_fuzz.rs). The reader is not used after that.
+/// An error of a linear reader: a chunk CRC mismatch placed at its chunk (by the CRC the
+/// framing saw in the chunk's header), anything else at the bytes read so far.
+fn read_err(offset: u64, framing: &Framing, e: McapError) -> BagError {
+    match e {
+        McapError::BadChunkCrc { saved, calculated } => BagError::new(
+            framing
+                .chunk_with_crc(saved)
+                .map_or(Location::File, Location::Byte),
+            BagErrorKind::BadCrc {
+                what: "MCAP chunk",
+                stored: saved,
+                computed: calculated,
+            },
+        ),
+        e => mcap_err(offset, e),
+    }
+}
+
+/// Why [`fill`] gave no bytes.
+enum FillError {
+    Io(std::io::Error),
+    /// Damage the framing found: a record past its chunk, or a file cut inside a record.
+    Damage(BagError),
+}
+
+/// Reads the next bytes of the file into `buf` (a linear reader's insert buffer) and follows
+/// them with `framing`; returns how many to notify the reader of (0: the file ends where its
+/// framing may end). Bytes from a record that runs past its chunk on are never handed on: the
+/// reader reads the messages before it, and the next call gives the damage.
+fn fill(f: &mut std::fs::File, framing: &mut Framing, buf: &mut [u8]) -> Result<usize, FillError> {
+    if let Some(e) = framing.fault() {
+        return Err(FillError::Damage(e.clone()));
+    }
+    let n = read_some(f, buf).map_err(FillError::Io)?;
+    if n == 0 {
+        return match framing.at_eof() {
+            Some(e) => Err(FillError::Damage(e)),
+            None => Ok(0),
+        };
+    }
+    match framing.feed(&buf[..n]) {
+        0 => Err(FillError::Damage(
+            framing
+                .fault()
+                .cloned()
+                .expect("bytes are held back only at a fault"),
+        )),
+        k => Ok(k),
+    }
+}
+
+/// Runs one step of an `mcap` reader, turning a panic inside the crate into an error. mcap 0.26
+/// overflows an unsigned subtraction on an uncompressed chunk whose inner record is longer than
+/// the chunk (found by tests/bag_fuzz.rs): a panic with overflow checks, a wrapped count and a
+/// wrong read without them. The linear readers are fed through [`Framing`], which stops such a
+/// record before mcap sees it; this guard stays for what the framing does not follow. The reader
+/// is not used after a panic.
 fn guarded<T>(offset: u64, step: impl FnOnce() -> T) -> Result<T, BagError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(step)).map_err(|p| {
         let what = p
@@ -180,6 +236,7 @@ fn scan(path: &Path) -> Result<(Channels, Counts, Option<BagError>), BagError> {
     let mut counts = Counts::new();
     let mut pos = 0u64;
     let mut damage = None;
+    let mut framing = Framing::new();
     loop {
         let event = match guarded(pos, || reader.next_event()) {
             Ok(Some(e)) => e,
@@ -192,16 +249,23 @@ fn scan(path: &Path) -> Result<(Channels, Counts, Option<BagError>), BagError> {
         let event = match event {
             Ok(e) => e,
             Err(e) => {
-                damage = Some(mcap_err(pos, e).in_file(path));
+                damage = Some(read_err(pos, &framing, e).in_file(path));
                 break;
             }
         };
         match event {
             LinearReadEvent::ReadRequest(n) => {
-                let n = read_some(&mut f, reader.insert(n.min(READ_STEP)))
-                    .map_err(|e| BagError::file(path, e.into()))?;
-                pos += n as u64;
-                reader.notify_read(n);
+                match fill(&mut f, &mut framing, reader.insert(n.min(READ_STEP))) {
+                    Ok(n) => {
+                        pos += n as u64;
+                        reader.notify_read(n);
+                    }
+                    Err(FillError::Io(e)) => return Err(BagError::file(path, e.into())),
+                    Err(FillError::Damage(e)) => {
+                        damage = Some(e.in_file(path));
+                        break;
+                    }
+                }
             }
             LinearReadEvent::Record { opcode, data } => match mcap::parse_record(opcode, data) {
                 Ok(Record::Schema { header, data }) => {
@@ -253,7 +317,7 @@ fn scan(path: &Path) -> Result<(Channels, Counts, Option<BagError>), BagError> {
 pub(crate) struct McapMessages {
     files: Vec<PathBuf>,
     file_idx: usize,
-    current: Option<(std::fs::File, MessageReader)>,
+    current: Option<(std::fs::File, MessageReader, Framing)>,
     pos: u64,
     filter: MessageFilter,
     /// topic name → (topic index, encoding)
@@ -296,11 +360,11 @@ impl McapMessages {
                         .with_record_length_limit(MAX_RECORD_LEN)
                         .with_validate_chunk_crcs(true),
                 );
-                self.current = Some((f, reader));
+                self.current = Some((f, reader, Framing::new()));
                 self.pos = 0;
             }
             let path = &self.files[self.file_idx];
-            let (f, reader) = self.current.as_mut().expect("set above");
+            let (f, reader, framing) = self.current.as_mut().expect("set above");
             let Some(event) =
                 guarded(self.pos, || reader.next_event()).map_err(|e| e.in_file(path))?
             else {
@@ -308,10 +372,13 @@ impl McapMessages {
                 self.file_idx += 1;
                 continue;
             };
-            match event.map_err(|e| mcap_err(self.pos, e).in_file(path))? {
+            match event.map_err(|e| read_err(self.pos, framing, e).in_file(path))? {
                 MessageReadEvent::ReadRequest(n) => {
-                    let n = read_some(f, reader.insert(n.min(READ_STEP)))
-                        .map_err(|e| BagError::file(path, e.into()))?;
+                    let n =
+                        fill(f, framing, reader.insert(n.min(READ_STEP))).map_err(|e| match e {
+                            FillError::Io(e) => BagError::file(path, e.into()),
+                            FillError::Damage(e) => e.in_file(path),
+                        })?;
                     self.pos += n as u64;
                     reader.notify_read(n);
                 }

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 pub mod frames;
+mod mcap_framing;
 mod mcap_storage;
 pub mod msg;
 pub mod ros1;
@@ -465,6 +466,29 @@ pub enum BagErrorKind {
     /// The MCAP reader failed.
     #[error("mcap: {0}")]
     Mcap(String),
+    /// A record inside an MCAP chunk declares more bytes than the chunk has left (a corrupt
+    /// length; caught before the `mcap` reader sees it, see `mcap_framing`).
+    #[error(
+        "a record inside the MCAP chunk at byte {chunk_at} declares {len} bytes (with its opcode and length), but the chunk has {left} left"
+    )]
+    RecordPastChunk {
+        /// The chunk record's offset.
+        chunk_at: u64,
+        /// The record's declared length, with its 9-byte opcode and length.
+        len: u64,
+        /// The chunk's bytes left at the record.
+        left: u64,
+    },
+    /// Data whose checksum does not match the one stored (an MCAP chunk CRC).
+    #[error("{what} CRC mismatch: the file stores {stored:#010x}, the data gives {computed:#010x}")]
+    BadCrc {
+        /// What the CRC covers.
+        what: &'static str,
+        /// The CRC stored in the file.
+        stored: u32,
+        /// The CRC of the data read.
+        computed: u32,
+    },
     /// SQLite failed (not a database, corrupt pages, missing tables).
     #[error("sqlite3: {0}")]
     Sqlite(String),

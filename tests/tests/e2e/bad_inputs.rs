@@ -147,7 +147,7 @@ fn every_corpus_file_is_inventoried_once_and_every_entry_exists() {
         "INVENTORY.toml lists files that do not exist: {missing:#?}"
     );
     // every context has a test below
-    let tested: BTreeSet<String> = ["lerobot_v21", "egodex", "droid_rlds", "pipeline"]
+    let tested: BTreeSet<String> = ["lerobot_v21", "egodex", "droid_rlds", "rosbag", "pipeline"]
         .iter()
         .map(|s| s.to_string())
         .collect();
@@ -373,6 +373,11 @@ fn egodex_cases() {
 #[test]
 fn droid_rlds_cases() {
     check_ingest_context("droid_rlds");
+}
+
+#[test]
+fn rosbag_cases() {
+    check_ingest_context("rosbag");
 }
 
 /// The pipeline context: ingest, curate, mix, shard and one training step on its good episodes,
