@@ -110,19 +110,15 @@ pub fn ingest(
             Out::Kept(r, _, _, map) if run.index_maps.insert(&map).is_err() => {
                 // another source declared a different map under this id: the id in the
                 // episode table would be ambiguous
-                run.rejects.push(RejectRecord {
-                    episode_id: r.episode_id.clone(),
-                    source: r.source.clone(),
-                    sub_dataset: r.sub_dataset.clone(),
-                    native_id: r.native_id.clone(),
-                    reason: Reason::InvalidMetadata,
-                    file: "sources.toml".into(),
-                    field: "index_map.id".into(),
-                    message: format!(
+                run.rejects.push(reject_row(
+                    &r,
+                    "sources.toml",
+                    "index_map.id",
+                    format!(
                         "another source declares a different index map with the id '{}'; give each map its own id",
                         map.id
                     ),
-                });
+                ));
             }
             Out::Kept(r, u, subs, _) => {
                 run.uncovered_frames += u;
@@ -140,16 +136,12 @@ pub fn ingest(
     let mut kept: Vec<EpisodeRecord> = Vec::with_capacity(run.episodes.len());
     for r in std::mem::take(&mut run.episodes) {
         if kept.last().is_some_and(|k| k.episode_id == r.episode_id) {
-            run.rejects.push(RejectRecord {
-                episode_id: r.episode_id.clone(),
-                source: r.source.clone(),
-                sub_dataset: r.sub_dataset.clone(),
-                native_id: r.native_id.clone(),
-                reason: Reason::InvalidMetadata,
-                file: r.native_signal_uri.clone(),
-                field: "<id>".into(),
-                message: "the episode is listed twice".into(),
-            });
+            run.rejects.push(reject_row(
+                &r,
+                &r.native_signal_uri,
+                "<id>",
+                "the episode is listed twice".into(),
+            ));
         } else {
             kept.push(r);
         }
@@ -159,6 +151,20 @@ pub fn ingest(
         (&a.episode_id, &a.file, &a.message).cmp(&(&b.episode_id, &b.file, &b.message))
     });
     Ok(run)
+}
+
+/// The reject row of an episode that was read but cannot be kept (`ingest.invalid_metadata`).
+fn reject_row(r: &EpisodeRecord, file: &str, field: &str, message: String) -> RejectRecord {
+    RejectRecord {
+        episode_id: r.episode_id.clone(),
+        source: r.source.clone(),
+        sub_dataset: r.sub_dataset.clone(),
+        native_id: r.native_id.clone(),
+        reason: Reason::InvalidMetadata,
+        file: file.to_string(),
+        field: field.to_string(),
+        message,
+    }
 }
 
 /// Totals of one sub-dataset.

@@ -896,3 +896,69 @@ cameras = { head = "observation.images.exterior_1_left", wrist_right = "observat
         assert_eq!(s.native_index[2], 3);
     }
 }
+
+/// `index_maps.json` declares every map the rows name (what the shard index and `predict`
+/// invert); two different maps under one id make the later source's episodes rejects naming
+/// the id, and every other episode is unaffected.
+#[test]
+fn index_maps_json_declares_the_rows_maps_and_one_id_must_mean_one_map() {
+    use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
+    let (sample, got, tmp) = sample_ingested();
+    let read_catalog = |dir: &Path| {
+        let p = dir.join(INDEX_MAPS_FILE);
+        IndexMapCatalog::from_json_bytes(&std::fs::read(&p).unwrap(), &p.display().to_string())
+            .unwrap()
+    };
+    let catalog = read_catalog(&got.dir);
+    let mut ids: Vec<&str> = got
+        .episodes
+        .iter()
+        .map(|e| e.index_map_id.as_str())
+        .collect();
+    ids.sort();
+    ids.dedup();
+    assert_eq!(
+        catalog.maps.keys().map(String::as_str).collect::<Vec<_>>(),
+        ids
+    );
+
+    // the G1 inline map declared under the AgiBot map's id (roots made absolute)
+    let text = std::fs::read_to_string(sample.join("sources.toml")).unwrap();
+    assert!(text.contains("id = \"robocoin.g1edu.sample\""));
+    let mut clash = text.replace(
+        "id = \"robocoin.g1edu.sample\"",
+        "id = \"agibot.end_effector.sample\"",
+    );
+    for line in text.lines().filter(|l| l.starts_with("root = \"")) {
+        let rel = line.trim_start_matches("root = \"").trim_end_matches('"');
+        clash = clash.replace(line, &format!("root = \"{}\"", sample.join(rel).display()));
+    }
+    let cfg = tmp.path().join("clash.toml");
+    std::fs::write(&cfg, clash).unwrap();
+    let c = ingest(&cfg, &tmp.path().join("clash"), &[]);
+    let g1 = |sub: &str| sub.contains("G1");
+    let clashed: Vec<&RejectRecord> = c
+        .rejects
+        .iter()
+        .filter(|r| r.field == "index_map.id")
+        .collect();
+    let g1_before = got.episodes.iter().filter(|e| g1(&e.sub_dataset)).count();
+    assert!(g1_before > 0);
+    assert_eq!(clashed.len(), g1_before, "{clashed:#?}");
+    for r in &clashed {
+        assert!(g1(&r.sub_dataset), "{r:?}");
+        assert_eq!(r.reason, Reason::InvalidMetadata);
+        assert!(
+            r.message.contains("agibot.end_effector.sample"),
+            "{}",
+            r.message
+        );
+    }
+    assert!(c.episodes.iter().all(|e| !g1(&e.sub_dataset)));
+    assert_eq!(c.episodes.len() + clashed.len(), got.episodes.len());
+    assert_eq!(c.rejects.len(), got.rejects.len() + clashed.len());
+    assert_eq!(
+        read_catalog(&c.dir).maps["agibot.end_effector.sample"],
+        catalog.maps["agibot.end_effector.sample"]
+    );
+}
