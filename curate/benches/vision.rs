@@ -57,7 +57,8 @@ fn decode_only(path: &Path, size: (u32, u32)) -> u64 {
 fn ffmpeg_null(path: &Path) -> Option<f64> {
     let t = Instant::now();
     let ok = std::process::Command::new("ffmpeg")
-        .args(["-v", "error", "-threads", "1", "-i"])
+        // quiet: the sample's corrupt video would print one error per damaged packet
+        .args(["-v", "quiet", "-threads", "1", "-i"])
         .arg(path)
         .args(["-f", "null", "-"])
         .status()
@@ -79,7 +80,12 @@ fn bench(name: &str, files: &[PathBuf]) {
     for (f, s) in &files {
         decode_only(f, *s);
     }
-    let reps = 3;
+    // best of `WAMDATA_BENCH_REPS` (default 5) alternating passes: a shared machine's load
+    // hits both passes alike
+    let reps: usize = std::env::var("WAMDATA_BENCH_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
     let (mut best_dec, mut best_met, mut frames) = (f64::MAX, f64::MAX, 0u64);
     for _ in 0..reps {
         let t = Instant::now();
