@@ -7,10 +7,15 @@
 #   wamdata-ingest  tests/fuzz_lerobot_meta.rs  LeRobot info.json, episodes/tasks jsonl and
 #                                               parquet, path templates, frame tables
 #   wamdata-shards  tests/fuzz_index.rs         the shard-set index.json + index.parquet reader
+#   wamdata-media   tests/bag_fuzz.rs           ROS1 bags, MCAP (and a sqlite3 bag), CDR and
+#                                               ROS1 message payloads
 #
 # Usage: scripts/fuzz.sh [CASES]   (default 20000 per property; FUZZ_SHARD_CASES for the shard
-# index, whose cases each copy and reopen a shard set: default CASES / 10; FUZZ_PROFILE=dev runs
-# the dev profile instead of release, with overflow checks on).
+# index, whose cases each copy and reopen a shard set: default CASES / 10; FUZZ_BAG_CASES for the
+# bags, whose cases each write and read four bag files: default CASES / 10; FUZZ_PROFILE=dev runs
+# the dev profile instead of release, with overflow checks on). The targets are built and run
+# with --workspace (the features unified as in the workspace build, so no target rebuilds
+# another's dependencies).
 # Prints, per target, the properties run, the cases, the CPU-minutes (user + sys) and the crashes
 # found (failing properties: proptest prints the minimal failing input above the table). Exits 1
 # when a target failed.
@@ -22,17 +27,21 @@ cases=${1:-20000}
 profile=${FUZZ_PROFILE:-release}
 if [ "$profile" = release ]; then pflag=(--release); else pflag=(); fi
 shard_cases=${FUZZ_SHARD_CASES:-$((cases / 10))}
+bag_cases=${FUZZ_BAG_CASES:-$((cases / 10))}
 targets=(
   "wamdata-media fuzz_tfrecord $cases"
   "wamdata-ingest fuzz_lerobot_meta $cases"
   "wamdata-shards fuzz_index $shard_cases"
+  "wamdata-media bag_fuzz $bag_cases"
 )
 
 echo "[fuzz] building the targets ($profile)" >&2
+tflags=()
 for t in "${targets[@]}"; do
-  read -r pkg test _ <<<"$t"
-  cargo test "${pflag[@]}" -q -p "$pkg" --test "$test" --no-run >&2 || exit 1
+  read -r _ test _ <<<"$t"
+  tflags+=(--test "$test")
 done
+cargo test "${pflag[@]}" -q --locked --workspace "${tflags[@]}" --no-run >&2 || exit 1
 
 rows=()
 failed=0
@@ -43,7 +52,7 @@ for t in "${targets[@]}"; do
   echo "[fuzz] $pkg/$test with PROPTEST_CASES=$n" >&2
   # GNU time: user and system CPU seconds of the test process and its threads
   PROPTEST_CASES=$n /usr/bin/time -f "%U %S %e" -o "$log.time" \
-    cargo test "${pflag[@]}" -q -p "$pkg" --test "$test" -- --test-threads=2 >"$log" 2>&1
+    cargo test "${pflag[@]}" -q --locked --workspace --test "$test" -- --test-threads=2 >"$log" 2>&1
   rc=$?
   read -r user sys wall <"$log.time"
   cpu=$(awk -v u="$user" -v s="$sys" 'BEGIN { printf "%.2f", (u + s) / 60 }')

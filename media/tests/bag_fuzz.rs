@@ -259,3 +259,30 @@ fn a_cut_mcap_names_the_chunk_it_ends_inside() {
     let last = bag.messages(&MessageFilter::all()).unwrap().last().unwrap();
     assert_eq!(last.unwrap_err(), *e);
 }
+
+/// Found by `scripts/fuzz.sh 600000` (release): bit 4 of byte 22235 of the sqlite3 fixture turns
+/// a message row id 6 into 22 inside its b-tree leaf, so `WHERE id > 7 ORDER BY id` returns rows
+/// 22 and 7 again and again: the paged stream never ended. Row ids that do not increase are an
+/// error now.
+#[test]
+fn a_sqlite_bag_whose_row_ids_go_back_is_an_error_not_a_loop() {
+    let mut b = std::fs::read(fixtures().join("ros2_sqlite3/cdr_test/cdr_test_0.db3")).unwrap();
+    assert_eq!(b[22235], 0x06);
+    b[22235] ^= 0x10;
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("x.db3");
+    std::fs::write(&p, &b).unwrap();
+    let bag = Bag::open(&p).unwrap();
+    let items: Vec<_> = bag
+        .messages(&MessageFilter::all())
+        .unwrap()
+        .take(100)
+        .collect();
+    assert!(items.len() < 100, "the stream does not end");
+    let e = items.last().unwrap().as_ref().unwrap_err().to_string();
+    assert!(
+        e.contains("x.db3: message row 7: ") && e.contains("comes after row 22"),
+        "{e}"
+    );
+    assert_eq!(exercise(&p), items.len() - 1);
+}

@@ -216,6 +216,18 @@ impl SqliteMessages {
                 .get(0)
                 .map_err(|e| sql_err(path, Location::Row(self.last_id), e))?;
             let at = || Location::Row(id);
+            if id <= self.last_id {
+                // `ORDER BY id` over a corrupt b-tree: the next page would start again before
+                // this row and the stream would never end (found by tests/bag_fuzz.rs)
+                return Err(BagError {
+                    path: Some(path.clone()),
+                    at: at(),
+                    kind: BagErrorKind::Sqlite(format!(
+                        "message row {id} comes after row {} in id order: the database is corrupt",
+                        self.last_id
+                    )),
+                });
+            }
             let topic_id: i64 = row.get(1).map_err(|e| sql_err(path, at(), e))?;
             let ts: i64 = row.get(2).map_err(|e| sql_err(path, at(), e))?;
             let data: Vec<u8> = row.get(3).map_err(|e| sql_err(path, at(), e))?;
