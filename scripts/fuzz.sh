@@ -54,7 +54,8 @@ for t in "${targets[@]}"; do
   PROPTEST_CASES=$n /usr/bin/time -f "%U %S %e" -o "$log.time" \
     cargo test "${pflag[@]}" -q --locked --workspace --test "$test" -- --test-threads=2 >"$log" 2>&1
   rc=$?
-  read -r user sys wall <"$log.time"
+  # the last line: GNU time writes "Command exited with non-zero status N" above it
+  read -r user sys wall < <(tail -n 1 "$log.time")
   cpu=$(awk -v u="$user" -v s="$sys" 'BEGIN { printf "%.2f", (u + s) / 60 }')
   total_cpu=$(awk -v a="$total_cpu" -v b="$cpu" 'BEGIN { printf "%.2f", a + b }')
   passed=$(grep -Eo '[0-9]+ passed' "$log" | awk '{s += $1} END {print s + 0}')
