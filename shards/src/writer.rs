@@ -781,7 +781,8 @@ impl<'a> SetWriter<'a> {
         Ok(s)
     }
 
-    /// Syncs and renames `s` into place; a shard that fails to close removes its temporary file.
+    /// Flushes and syncs `s` and stages it for `finish` to rename; a shard that fails to close
+    /// removes its temporary file.
     fn close(&mut self, s: OpenShard, source: &str) -> Result<(), ShardError> {
         let tmp = s.tmp.clone();
         let r = self.close_inner(s, source);
@@ -1037,7 +1038,7 @@ fn dataset_index_maps(
     let Some(catalog) = catalog else {
         return Ok(Vec::new());
     };
-    let mut by_dataset: BTreeMap<(String, String), (&str, &str)> = BTreeMap::new();
+    let mut by_dataset: BTreeMap<(String, String), &str> = BTreeMap::new();
     for j in jobs {
         let e = j.episode;
         let id = e.index_map_id.as_str();
@@ -1052,7 +1053,7 @@ fn dataset_index_maps(
         }
         let key = (e.source.clone(), e.sub_dataset.clone());
         match by_dataset.get(&key) {
-            Some((other, _)) if *other != id => {
+            Some(other) if *other != id => {
                 return Err(ShardError::episode(
                     "episodes.parquet",
                     e.episode_id.as_str(),
@@ -1064,13 +1065,13 @@ fn dataset_index_maps(
             }
             Some(_) => {}
             None => {
-                by_dataset.insert(key, (id, e.episode_id.as_str()));
+                by_dataset.insert(key, id);
             }
         }
     }
     Ok(by_dataset
         .into_iter()
-        .map(|((source, sub_dataset), (id, _))| DatasetIndexMap {
+        .map(|((source, sub_dataset), id)| DatasetIndexMap {
             source,
             sub_dataset,
             index_map: catalog.maps[id].clone(),

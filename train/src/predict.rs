@@ -403,6 +403,16 @@ impl Predictor {
     }
 }
 
+/// The flat window index (shards in order, windows in shard order) of `r`: the inverse of
+/// [`window_ref`].
+pub fn flat_index(set: &ShardSet, r: &WindowRef) -> u64 {
+    let before: u64 = set.shard_specs()[..r.shard as usize]
+        .iter()
+        .map(|s| s.n_windows)
+        .sum();
+    before + r.local
+}
+
 /// The `k`-th window of a shard set in its flat numbering (shards in order, windows in shard
 /// order).
 pub fn window_ref(set: &ShardSet, k: u64) -> Result<WindowRef> {

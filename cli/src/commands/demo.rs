@@ -290,7 +290,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let example = predictor
         .held_out_windows(&set)
         .first()
-        .map(|r| predict::flat_index(&set, r))
+        .map(|r| wamdata_train::predict::flat_index(&set, r))
         .context("no held-out window for the example prediction")?;
     let doc = predict::window_output(&predictor, &set, example, 0, 1)?;
     let example_path = run_dir.join("predict.json");

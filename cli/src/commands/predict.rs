@@ -175,20 +175,11 @@ pub(crate) fn window_output(
         sub_dataset: &pv.sub_dataset,
         start_frame: pv.start,
         language: &w.language,
-        units: "prediction.actions: slot units of the shard set (SPEC §3: metres, 6D rotation, gripper 0-1, native hand/joint units); prediction.native: the source's native fields through the inverse index map (with --sources)",
+        units: "prediction.actions: slot units of the shard set (SPEC §3: metres, 6D rotation, gripper 0-1, native hand/joint units); prediction.native: the source's native fields through the dataset's inverse index map (the shard index's, or --sources)",
         prediction: pred,
         recorded,
         error,
     })?)
-}
-
-/// The flat window index (shards in order, windows in shard order) of `r`.
-pub(crate) fn flat_index(set: &ShardSet, r: &wamdata_shards::WindowRef) -> u64 {
-    let before: u64 = set.shard_specs()[..r.shard as usize]
-        .iter()
-        .map(|s| s.n_windows)
-        .sum();
-    before + r.local
 }
 
 #[cfg(test)]
