@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use wamdata_curate::vision::decode::{DecodeConfig, decode_metrics};
-use wamdata_curate::vision::metrics::metric_size;
+use wamdata_curate::vision::metrics::{MetricsComputer, metric_size};
 use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
 
 fn mp4s(dir: &Path, out: &mut Vec<PathBuf>, keep: &dyn Fn(&Path) -> bool) {
@@ -54,6 +54,50 @@ fn decode_only(path: &Path, size: (u32, u32)) -> u64 {
     n
 }
 
+/// The metrics alone: the first video's metric planes are decoded once into memory, then
+/// measured again and again (µs per frame on one core, best of the passes).
+fn metrics_only(name: &str, path: &Path, size: (u32, u32)) {
+    let plane = metric_size(size.0, size.1);
+    let opts = DecodeOptions {
+        threads: 1,
+        format: PixelFormat::Rgb24,
+        size: Some(plane),
+        strict: true,
+    };
+    let Ok(mut r) = VideoReader::open(path, &opts) else {
+        return;
+    };
+    let mut frames = Vec::new();
+    let mut buf = Vec::new();
+    while let Ok(Some(_)) = r.read_into(&mut buf) {
+        frames.push(buf.clone());
+        if frames.len() == 1000 {
+            break;
+        }
+    }
+    if frames.is_empty() {
+        return;
+    }
+    let mut best = f64::MAX;
+    let mut check = 0.0f64;
+    for _ in 0..20 {
+        let mut m = MetricsComputer::new(plane.0, plane.1);
+        let t = Instant::now();
+        for (i, f) in frames.iter().enumerate() {
+            check += m.push_rgb(i as u64, 0.0, f).sharpness as f64;
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    println!(
+        "{name}: metrics only on {}x{} planes: {:.1} µs/frame ({} frames of {}; checksum {check:.0})",
+        plane.0,
+        plane.1,
+        best * 1e6 / frames.len() as f64,
+        frames.len(),
+        path.display()
+    );
+}
+
 fn ffmpeg_null(path: &Path) -> Option<f64> {
     let t = Instant::now();
     let ok = std::process::Command::new("ffmpeg")
@@ -76,6 +120,7 @@ fn bench(name: &str, files: &[PathBuf]) {
         println!("{name}: no videos found, skipped");
         return;
     }
+    metrics_only(name, &files[0].0, files[0].1);
     // Warm the page cache and the decoders once.
     for (f, s) in &files {
         decode_only(f, *s);
