@@ -284,22 +284,25 @@ fn laplacian_variance(y: &[u8], w: usize, h: usize, kernels: Kernels) -> f64 {
             &y[r * w..(r + 1) * w],
             &y[(r + 1) * w..(r + 2) * w],
         );
-        let mut from = 1;
-        #[cfg(target_arch = "x86_64")]
-        if kernels >= Kernels::Sse2 {
-            let (rs, rs2, next) = x86::laplacian_row(rows.0, rows.1, rows.2);
-            s += rs;
-            s2 += rs2;
-            from = next;
-        }
-        let _ = kernels;
+        let (vs, vs2, from) = laplacian_row_simd(rows.0, rows.1, rows.2, kernels);
         let (rs, rs2) = laplacian_row_scalar(rows.0, rows.1, rows.2, from);
-        s += rs;
-        s2 += rs2;
+        s += vs + rs;
+        s2 += vs2 + rs2;
     }
     let n = ((w - 2) * (h - 2)) as f64;
     let m = s as f64 / n;
     (s2 as f64 / n - m * m).max(0.0)
+}
+
+/// `(Σ l, Σ l², next)`: the Laplacian sums of the middle row from column 1 as far as the SIMD
+/// kernel goes, and the first column it left (1 when there is no kernel).
+fn laplacian_row_simd(up: &[u8], mid: &[u8], down: &[u8], kernels: Kernels) -> (i64, u64, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if kernels >= Kernels::Sse2 {
+        return x86::laplacian_row(up, mid, down);
+    }
+    let _ = (up, mid, down, kernels);
+    (0, 0, 1)
 }
 
 /// `(Σ l, Σ l²)` of the Laplacian `l` at columns `from..w − 1` of the middle row.
@@ -319,13 +322,7 @@ fn laplacian_row_scalar(up: &[u8], mid: &[u8], down: &[u8], from: usize) -> (i64
 
 /// Mean absolute difference and the cross term `Σ (a − ma)(b − mb)` of two planes.
 fn compare(a: &[u8], b: &[u8], ma: f64, mb: f64, kernels: Kernels) -> (f64, f64) {
-    let (mut sad, mut sab) = (0u64, 0u64);
-    let mut from = 0;
-    #[cfg(target_arch = "x86_64")]
-    if kernels >= Kernels::Sse2 {
-        (sad, sab, from) = x86::compare(a, b);
-    }
-    let _ = kernels;
+    let (mut sad, mut sab, from) = compare_simd(a, b, kernels);
     for (&x, &y) in a[from..].iter().zip(&b[from..]) {
         sad += x.abs_diff(y) as u64;
         sab += x as u64 * y as u64;
@@ -336,7 +333,18 @@ fn compare(a: &[u8], b: &[u8], ma: f64, mb: f64, kernels: Kernels) -> (f64, f64)
     (sad as f64 / n, cross)
 }
 
-/// The hot loops in SSE2/SSSE3 intrinsics, 16 pixels a step. Each returns how far it got; the
+/// `(Σ |a − b|, Σ a b, n)` over the first `n` values, as far as the SIMD kernel goes (0 when
+/// there is no kernel).
+fn compare_simd(a: &[u8], b: &[u8], kernels: Kernels) -> (u64, u64, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if kernels >= Kernels::Sse2 {
+        return x86::compare(a, b);
+    }
+    let _ = (a, b, kernels);
+    (0, 0, 0)
+}
+
+/// The hot loops in SSE2, SSSE3 and AVX2 intrinsics. Each returns how far it got; the
 /// scalar code does the rest, so every result is the exact integer the scalar code gives.
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
