@@ -355,10 +355,13 @@ impl McapMessages {
                     return Ok(None);
                 };
                 let f = std::fs::File::open(path).map_err(|e| BagError::file(path, e.into()))?;
+                // The CRC of a chunk is checked before any of its messages is handed out, so
+                // a reader that stops inside a chunk (one camera interval) sees its damage too;
+                // a chunk is held whole for it (at most MAX_RECORD_LEN).
                 let reader = MessageReader::new_with_options(
                     LinearReaderOptions::default()
                         .with_record_length_limit(MAX_RECORD_LEN)
-                        .with_validate_chunk_crcs(true),
+                        .with_prevalidate_chunk_crcs(true),
                 );
                 self.current = Some((f, reader, Framing::new()));
                 self.pos = 0;

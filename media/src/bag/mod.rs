@@ -994,4 +994,21 @@ mod tests {
         let f = f.topic("/a");
         assert!(f.wants_topic("/a") && !f.wants_topic("/b"));
     }
+
+    /// A reader that stops after the first message of a damaged chunk (curate reading one
+    /// camera interval) must see the damage too: the chunk's CRC is checked before any of its
+    /// messages is handed out.
+    #[test]
+    fn a_chunk_crc_mismatch_comes_before_the_chunks_first_message() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/fixtures/bad/rosbag/bags/bad/chunk_crc/chunk_crc.mcap");
+        let bag = Bag::open(&path).unwrap();
+        let first = bag
+            .messages(&MessageFilter::all())
+            .unwrap()
+            .next()
+            .expect("an item");
+        let e = first.expect_err("the first message of the damaged chunk is not handed out");
+        assert!(matches!(e.kind, BagErrorKind::BadCrc { .. }), "{e}");
+    }
 }
