@@ -14,7 +14,9 @@
 //! `state/effector/position` (N,2). An action dataset with fewer rows than the state is scattered
 //! by `action/<group>/index` (falling back to `action/joint/index`) into a copy of the
 //! same-named state dataset; the state gripper runs 0..120 while the action runs 0..1, so the
-//! copy of `state/effector/position` is divided by 120 when it exceeds 1. More action rows than
+//! copy of `state/effector/position` is divided by 120 when that brings it closer to the
+//! recorded commands on their frames (not when it merely exceeds 1: an idle gripper's 0..120
+//! state stays below 1, and dexterous-hand values are not on that scale). More action rows than
 //! state rows ("dirty tasks") is a reject. Timestamps are int64 nanoseconds, jittery: native
 //! fps is the mean rate over the episode, and resampling to the target fps is on the
 //! timestamps.
@@ -374,6 +376,29 @@ fn mean_rate(ts: &[f64]) -> Option<f64> {
     })
 }
 
+/// The divisor that brings `state/effector/position` onto the scale of the recorded
+/// `action/effector/position` rows (`at[k]` is the frame of action row `k`):
+/// [`STATE_GRIPPER_MAX`] when the state divided by it is closer to the commands on those frames
+/// than the raw state is (the 0..120 state gripper of the examined file), else 1 (a state
+/// already on the commands' scale, dexterous-hand DoF in the commands' units). Decided from how
+/// state and commands relate, not from the state's magnitude alone, so an episode whose gripper
+/// stays open (a 0..120 state below 1 throughout) is still rescaled, and values above 1 that
+/// are not on the gripper's scale are not.
+fn effector_state_scale(state: &Field, action: &Field, at: &[usize]) -> f64 {
+    let misfit = |k: f64| -> f64 {
+        at.iter()
+            .enumerate()
+            .flat_map(|(r, &i)| state.frame(i).iter().zip(action.frame(r)))
+            .map(|(s, a)| (s / k - a).abs())
+            .sum()
+    };
+    if misfit(STATE_GRIPPER_MAX) < misfit(1.0) {
+        STATE_GRIPPER_MAX
+    } else {
+        1.0
+    }
+}
+
 /// Reads the proprio file (under the hdf5 lock) into checked native signals.
 fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, EpisodeReject> {
     let file_s = path.display().to_string();
@@ -491,21 +516,10 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
                     format!("'{name}' has {rows} of {n} rows but no index of that length says which frames"),
                 )
             })?;
-        let state_name = format!("state/{rest}");
-        let mut values = match fields.get(&state_name).filter(|s| s.width == action.width) {
-            Some(s) => {
-                let mut v = s.values.clone();
-                if state_name == "state/effector/position" && v.iter().any(|x| x.abs() > 1.0) {
-                    v.iter_mut().for_each(|x| *x /= STATE_GRIPPER_MAX);
-                }
-                v
-            }
-            None => vec![f64::NAN; action.width * n],
-        };
-        let mut prev: Option<usize> = None;
+        let mut at = Vec::with_capacity(index.len());
         for (k, &i) in index.iter().enumerate() {
             let iu = usize::try_from(i).ok().filter(|&iu| iu < n);
-            let Some(iu) = iu.filter(|&iu| prev.is_none_or(|p| iu > p)) else {
+            let Some(iu) = iu.filter(|&iu| at.last().is_none_or(|&p| iu > p)) else {
                 return Err(h.reject(
                     Reason::SchemaMismatch,
                     &file_s,
@@ -513,7 +527,23 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
                     format!("entry {k} = {i} is out of 0..{n} or not increasing"),
                 ));
             };
-            prev = Some(iu);
+            at.push(iu);
+        }
+        let state_name = format!("state/{rest}");
+        let mut values = match fields.get(&state_name).filter(|s| s.width == action.width) {
+            Some(s) => {
+                let mut v = s.values.clone();
+                if state_name == "state/effector/position" {
+                    let k = effector_state_scale(s, &action, &at);
+                    if k != 1.0 {
+                        v.iter_mut().for_each(|x| *x /= k);
+                    }
+                }
+                v
+            }
+            None => vec![f64::NAN; action.width * n],
+        };
+        for (k, &iu) in at.iter().enumerate() {
             values[iu * action.width..(iu + 1) * action.width].copy_from_slice(action.frame(k));
         }
         if values.iter().any(|v| v.is_nan()) {
@@ -542,6 +572,125 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const N: usize = 12;
+
+    /// A proprio file: `state/effector/position` of width `w` from `state(i, c)`, and
+    /// `action/effector/position` recorded on every frame but 3 and 8 from `action(i, c)`.
+    fn effector_file(
+        path: &Path,
+        w: usize,
+        state: impl Fn(usize, usize) -> f64,
+        action: impl Fn(usize, usize) -> f64,
+    ) {
+        let f = hdf5::File::create(path).unwrap();
+        let ts: Vec<i64> = (0..N as i64).map(|i| i * 33_333_333).collect();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::from(ts))
+            .create("timestamp")
+            .unwrap();
+        let put = |name: &str, rows: usize, v: Vec<f64>| {
+            f.new_dataset_builder()
+                .with_data(&ndarray::Array2::from_shape_vec((rows, w), v).unwrap())
+                .create(name)
+                .unwrap();
+        };
+        let idx: Vec<i64> = (0..N as i64).filter(|i| *i != 3 && *i != 8).collect();
+        put(
+            "state/effector/position",
+            N,
+            (0..N * w).map(|k| state(k / w, k % w)).collect(),
+        );
+        put(
+            "action/effector/position",
+            idx.len(),
+            idx.iter()
+                .flat_map(|&i| (0..w).map(move |c| (i as usize, c)))
+                .map(|(i, c)| action(i, c))
+                .collect(),
+        );
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::from(idx))
+            .create("action/effector/index")
+            .unwrap();
+    }
+
+    fn handle() -> EpisodeHandle {
+        EpisodeHandle {
+            native_id: "7/1".into(),
+            sub_dataset: "task_7".into(),
+            locator: Locator::AgiBot {
+                task_id: "7".into(),
+                episode_id: "1".into(),
+                task_entry: None,
+            },
+        }
+    }
+
+    fn filled(w: usize, state: fn(usize, usize) -> f64, action: fn(usize, usize) -> f64) -> Field {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("proprio_stats.h5");
+        effector_file(&p, w, state, action);
+        let native = read_proprio(&handle(), &p).unwrap_or_else(|e| panic!("{e}"));
+        native.fields["action/effector/position"].clone()
+    }
+
+    #[test]
+    fn an_idle_state_gripper_on_the_0_120_scale_fills_the_action_divided_by_120() {
+        // The gripper stays open: the state (0..120) jitters below 1, the recorded commands
+        // are 0 (open). The frames without a command get the state on the action's 0..1
+        // scale, not the raw value (0.9 would read as 90 % closed).
+        let a = filled(2, |i, c| 0.3 + 0.05 * (i + c) as f64, |_, _| 0.0);
+        for i in [3, 8] {
+            for c in 0..2 {
+                let want = (0.3 + 0.05 * (i + c) as f64) / STATE_GRIPPER_MAX;
+                assert!(
+                    (a.frame(i)[c] - want).abs() < 1e-12,
+                    "frame {i} arm {c}: {} (want {want})",
+                    a.frame(i)[c]
+                );
+            }
+        }
+        assert_eq!(a.frame(2), &[0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_gripper_state_already_on_the_action_scale_is_copied_as_is() {
+        // state == command on the recorded frames, both on 0..1: nothing to rescale
+        let f = |i: usize, c: usize| 0.1 * ((i + c) % 8) as f64;
+        let a = filled(2, f, f);
+        for i in [3, 8] {
+            for c in 0..2 {
+                assert!((a.frame(i)[c] - f(i, c)).abs() < 1e-12, "frame {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_closing_gripper_on_the_0_120_scale_is_divided_by_120() {
+        let a = filled(2, |i, _| 10.0 * i as f64, |i, _| 10.0 * i as f64 / 120.0);
+        assert!(
+            (a.frame(3)[0] - 0.25).abs() < 1e-12 && (a.frame(8)[1] - 80.0 / 120.0).abs() < 1e-12
+        );
+    }
+
+    #[test]
+    fn dexhand_effector_values_are_not_rescaled_by_the_gripper_range() {
+        // (N,12) dexhand DoF in the same units as the commands: the 0..120 gripper scale does
+        // not apply, whatever the magnitudes (here up to 1.5 rad)
+        let f = |i: usize, c: usize| 0.1 * c as f64 + 0.02 * i as f64;
+        let a = filled(12, f, f);
+        for i in [3, 8] {
+            for c in 0..12 {
+                assert!(
+                    (a.frame(i)[c] - f(i, c)).abs() < 1e-12,
+                    "frame {i} dof {c}: {} (want {})",
+                    a.frame(i)[c],
+                    f(i, c)
+                );
+            }
+        }
+    }
 
     #[test]
     fn language_joins_task_and_scene() {
