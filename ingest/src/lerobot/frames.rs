@@ -356,6 +356,11 @@ fn select_rows(
                 return Err(format!("null index at row {i}"));
             }
             let v = idx.value(i);
+            if next > r.start && next < r.end && !r.contains(&v) {
+                return Err(format!(
+                    "index {v} where {next} was expected: the episode's rows are not contiguous"
+                ));
+            }
             if r.contains(&v) {
                 if v != next {
                     return Err(format!(
@@ -478,4 +483,60 @@ fn append_vectors(a: &ArrayRef, width: usize, out: &mut Vec<f64>) -> Result<(), 
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    fn batch(index: &[i64], value: &[f64]) -> arrow_array::RecordBatch {
+        arrow_array::RecordBatch::try_from_iter([
+            (
+                "index",
+                Arc::new(arrow_array::Int64Array::from(index.to_vec())) as ArrayRef,
+            ),
+            (
+                "value",
+                Arc::new(Float64Array::from(value.to_vec())) as ArrayRef,
+            ),
+        ])
+        .unwrap()
+    }
+
+    fn values(batches: &[arrow_array::RecordBatch]) -> Vec<f64> {
+        batches
+            .iter()
+            .flat_map(|b| {
+                let a = b.column_by_name("value").unwrap();
+                let a = a.as_any().downcast_ref::<Float64Array>().unwrap();
+                a.values().to_vec()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_episodes_rows_are_selected_by_their_global_index() {
+        let b = vec![
+            batch(&[3, 4, 5], &[0.3, 0.4, 0.5]),
+            batch(&[6, 7], &[0.6, 0.7]),
+        ];
+        let got = select_rows(b, &(4..7)).unwrap();
+        assert_eq!(values(&got), [0.4, 0.5, 0.6]);
+    }
+
+    #[test]
+    fn another_episodes_row_between_an_episodes_rows_is_an_error_not_its_data() {
+        // rows 5 and 6 of the episode with a row of another episode (index 99) between them:
+        // slicing from the first match would hand the episode row 99's values as its frame 1
+        for b in [
+            vec![batch(&[5, 99, 6], &[0.5, 9.9, 0.6])],
+            vec![batch(&[5, 99], &[0.5, 9.9]), batch(&[6], &[0.6])],
+        ] {
+            match select_rows(b, &(5..7)) {
+                Err(m) => assert!(m.contains("contiguous"), "{m}"),
+                Ok(got) => panic!("selected {:?}", values(&got)),
+            }
+        }
+    }
 }
