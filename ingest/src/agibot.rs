@@ -442,7 +442,11 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
         }
     }
     let t0 = ns.first().copied().unwrap_or(0);
-    let timestamps: Vec<f64> = ns.iter().map(|&t| (t - t0) as f64 / 1e9).collect();
+    // in i128: a corrupt file can hold stamps more than i64::MAX apart
+    let timestamps: Vec<f64> = ns
+        .iter()
+        .map(|&t| (i128::from(t) - i128::from(t0)) as f64 / 1e9)
+        .collect();
 
     let all = h5::datasets(&f).map_err(|m| rej("<file>", (Reason::UnreadableTable, m)))?;
     let mut fields: BTreeMap<String, Field> = BTreeMap::new();
@@ -672,6 +676,21 @@ mod tests {
         assert!(
             (a.frame(3)[0] - 0.25).abs() < 1e-12 && (a.frame(8)[1] - 80.0 / 120.0).abs() < 1e-12
         );
+    }
+
+    #[test]
+    fn timestamps_spanning_more_than_i64_are_read_without_overflow() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("proprio_stats.h5");
+        let f = hdf5::File::create(&p).unwrap();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::from(vec![i64::MIN + 1, 0, i64::MAX]))
+            .create("timestamp")
+            .unwrap();
+        drop(f);
+        let native = read_proprio(&handle(), &p).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(native.timestamps[0], 0.0);
+        assert!((native.timestamps[2] - 2.0 * i64::MAX as f64 / 1e9).abs() < 1e3);
     }
 
     #[test]
