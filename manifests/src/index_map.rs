@@ -525,21 +525,36 @@ impl Mapping {
     /// C⁻¹: the slot representation → native values (rotations re-orthonormalised by
     /// Gram–Schmidt, quaternions canonical with w ≥ 0).
     pub fn invert(&self, local: &[f64]) -> Result<NativeValues, ConvertError> {
+        self.invert_where(local, &vec![true; local.len()])
+    }
+
+    /// [`invert`](Self::invert) for the entries whose slots are all `valid` (one flag per
+    /// local slot); the components of an entry with a masked slot stay `None` (a step whose
+    /// gripper was not recorded gives a pose and no gripper, never a made-up value).
+    pub fn invert_where(
+        &self,
+        local: &[f64],
+        valid: &[bool],
+    ) -> Result<NativeValues, ConvertError> {
         check_width(local.len(), self.local_dim())?;
+        check_width(valid.len(), self.local_dim())?;
         let mut out = NativeValues::new();
         for e in &self.entries {
-            let src = &local[e.local_start..e.local_start + e.n_slots];
-            let mut native = [0.0f64; 24];
-            let n = e.components.len();
-            inverse(&e.conversion, src, &mut native[..n]).map_err(|r| ConvertError {
-                field: e.field.clone(),
-                kind: r.into(),
-            })?;
+            let span = e.local_start..e.local_start + e.n_slots;
             let width = e.components.iter().max().map_or(0, |m| m + 1);
             let field = out.entry(e.field.clone()).or_default();
             if field.len() < width {
                 field.resize(width, None);
             }
+            if !valid[span.clone()].iter().all(|&v| v) {
+                continue;
+            }
+            let mut native = [0.0f64; 24];
+            let n = e.components.len();
+            inverse(&e.conversion, &local[span], &mut native[..n]).map_err(|r| ConvertError {
+                field: e.field.clone(),
+                kind: r.into(),
+            })?;
             for (i, &c) in e.components.iter().enumerate() {
                 field[c] = Some(native[i]);
             }

@@ -103,10 +103,11 @@ pub struct NativeChunk {
     pub steps: Vec<NativeValues>,
 }
 
-/// Converts a chunk of `H` rows of 80 slot-unit values (masked slots ignored) back to native
-/// units through `map`'s action mapping. `mask` is the chunk's validity (`H × 80`); every slot
-/// the map writes must be valid in every step, otherwise the map is not this dataset's (the
-/// error names the dataset, the step and the slot).
+/// Converts a chunk of `H` rows of 80 slot-unit values back to native units through `map`'s
+/// action mapping. `mask` is the chunk's validity (`H × 80`). A field whose slots are masked at
+/// a step (a topic missing there, a reserved channel) is `null` at that step; a slot valid in
+/// the chunk that the map does not write means the map is not this dataset's, and is an error
+/// naming the dataset, the step and the slot.
 pub fn to_native(
     map: &IndexMap,
     dataset: &str,
@@ -114,24 +115,31 @@ pub fn to_native(
     mask: &[f32],
 ) -> Result<NativeChunk> {
     let m = map.action();
+    let mut written = [false; ACTION_DIM];
+    for &s in m.slots() {
+        written[s] = true;
+    }
     let mut steps = Vec::with_capacity(slot_rows.len());
     let mut local = vec![0f64; m.local_dim()];
+    let mut valid = vec![false; m.local_dim()];
     for (k, row) in slot_rows.iter().enumerate() {
-        // Gather_π: the mapped slots in the map's local order (f64, not through f32).
-        for (l, &s) in local.iter_mut().zip(m.slots()) {
-            if mask.get(k * ACTION_DIM + s).copied().unwrap_or(0.0) == 0.0 {
-                return Err(TrainError::new(
-                    dataset,
-                    format!(
-                        "step {k}: the index map '{}' writes slot {s}, which the chunk's validity \
-                         mask does not hold (is it this dataset's map?)",
-                        map.id()
-                    ),
-                ));
-            }
-            *l = row[s];
+        let step_mask = |s: usize| mask.get(k * ACTION_DIM + s).copied().unwrap_or(0.0) != 0.0;
+        if let Some(s) = (0..ACTION_DIM).find(|&s| step_mask(s) && !written[s]) {
+            return Err(TrainError::new(
+                dataset,
+                format!(
+                    "step {k}: slot {s} is valid in the chunk, but the index map '{}' does not \
+                     write it (is it this dataset's map?)",
+                    map.id()
+                ),
+            ));
         }
-        let native = m.invert(&local).map_err(|e| {
+        // Gather_π: the mapped slots in the map's local order (f64, not through f32).
+        for ((l, v), &s) in local.iter_mut().zip(valid.iter_mut()).zip(m.slots()) {
+            *l = row[s];
+            *v = step_mask(s);
+        }
+        let native = m.invert_where(&local, &valid).map_err(|e| {
             TrainError::new(dataset, format!("step {k}: index map '{}': {e}", map.id()))
         })?;
         steps.push(native);
@@ -209,13 +217,25 @@ to = "right.position"
         }
         let grip = c.steps[0]["grip"][0].unwrap();
         assert!((grip - 0.02).abs() < 1e-12, "{grip}");
-        // A chunk whose mask lacks a slot the map writes is not this dataset's.
+        // A gripper masked at step 1 (not recorded there): null at that step, the pose kept,
+        // step 0 untouched.
         mask[ACTION_DIM + 43] = 0.0;
+        let c = to_native(&map, "test/ds", &[row, row], &mask).unwrap();
+        assert_eq!(c.steps[1]["grip"], vec![None]);
+        assert!(c.steps[1]["pose"].iter().all(Option::is_some));
+        assert!(c.steps[0]["grip"][0].is_some());
+        // One masked slot of the rotation: its three Euler angles are null, the position kept.
+        mask[38] = 0.0;
+        let c = to_native(&map, "test/ds", &[row, row], &mask).unwrap();
+        let pose = &c.steps[0]["pose"];
+        assert!(pose[..3].iter().all(Option::is_some) && pose[3..].iter().all(Option::is_none));
+        // A chunk with a valid slot the map does not write is not this dataset's.
+        mask[ACTION_DIM + 10] = 1.0;
         let e = to_native(&map, "test/ds", &[row, row], &mask)
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("test/ds") && e.contains("step 1") && e.contains("slot 43"),
+            e.contains("test/ds") && e.contains("step 1") && e.contains("slot 10"),
             "{e}"
         );
     }
