@@ -246,7 +246,7 @@ common_keys! {
     /// field = "/joint_states/position"
     /// components = [2]
     /// to = "right.gripper"
-    /// convert = { kind = "gripper", min = 0.0, max = 0.04 }
+    /// convert = { kind = "gripper", flip = true, min = 0.0, max = 0.04 }   # a Franka finger: 0.04 m = open
     /// ```
     RosbagSourceConfig {
         /// Camera roles → image topics (`sensor_msgs/Image` or `sensor_msgs/CompressedImage`);
