@@ -7,14 +7,17 @@
 //! the held-out evaluation of its predicted action chunks against the mean-action baseline
 //! (`run/eval.json`), one held-out window's predicted chunk in slot and native units through
 //! the index maps the shard index records (`run/predict.json`) and the dataset card (`card/`). `--scale tiny`
-//! runs the same on the tiny sample (the tests), `--max-steps` stops training early.
+//! runs the same on the tiny sample, `--sample DIR` on a copy of a sample `wamdata sample-data`
+//! wrote before (the tests pass the tiny sample they share), `--max-steps` stops training early
+//! and `--eval N` evaluates N held-out windows instead of 64.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
+use wamdata_manifests::ground_truth::{GROUND_TRUTH_FILE, GroundTruth};
 use wamdata_manifests::store::Location;
 
 use crate::GlobalArgs;
@@ -36,6 +39,14 @@ pub(crate) struct DemoArgs {
     /// run it) or medium.
     #[arg(long, default_value = "small", value_parser = ["tiny", "small", "medium"])]
     scale: String,
+    /// Use the sample `wamdata sample-data` wrote into DIR (copied into `sample/`) instead of
+    /// generating one; the stages after it are the same.
+    #[arg(long, value_name = "DIR", conflicts_with = "scale")]
+    sample: Option<PathBuf>,
+    /// Held-out windows the predict stage evaluates, the model against the mean-action
+    /// baseline (spread evenly over the held-out episodes).
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    eval: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -92,22 +103,34 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         outputs: written,
     }];
 
-    // sample-data: the small sample, in native layouts, with its ground truth
-    if !global.quiet {
-        eprintln!("writing the sample (scale {}, seed 0) …", args.scale);
-    }
+    // sample-data: the small sample, in native layouts, with its ground truth (or a copy of
+    // the one `--sample` names)
     let sample_dir = args.out.join("sample");
-    let scale = Scale::parse(&args.scale).context("clap checked the scale")?;
-    let report = sample_data::write(&sample_dir, 0, scale, true)?;
-    let n_episodes: usize = report.sources.iter().map(|s| s.n_episodes).sum();
+    let status = match &args.sample {
+        None => {
+            if !global.quiet {
+                eprintln!("writing the sample (scale {}, seed 0) …", args.scale);
+            }
+            let scale = Scale::parse(&args.scale).context("clap checked the scale")?;
+            let report = sample_data::write(&sample_dir, 0, scale, true)?;
+            let n_episodes: usize = report.sources.iter().map(|s| s.n_episodes).sum();
+            format!(
+                "done: {n_episodes} episodes of {} sources, {} files",
+                report.sources.len(),
+                report.n_files
+            )
+        }
+        Some(from) => {
+            if !global.quiet {
+                eprintln!("copying the sample {} …", from.display());
+            }
+            copy_sample(from, &sample_dir)?
+        }
+    };
     stages.push(StageJson {
         seconds: lap(&mut clock),
         stage: "sample-data",
-        status: format!(
-            "done: {n_episodes} episodes of {} sources, {} files",
-            report.sources.len(),
-            report.n_files
-        ),
+        status,
         outputs: vec!["sample/".into(), "sample/ground_truth.json".into()],
     });
 
@@ -282,7 +305,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         .with_context(|| format!("opening the shard set {}", shards_dir.display()))?;
     // the index maps the shard index recorded: the example chunk comes back in native units
     predictor.set_index_maps(wamdata_train::native::IndexMaps::of_shard_set(set.index())?);
-    let eval = predictor.evaluate(&set, 64, 0, 1)?;
+    let eval = predictor.evaluate(&set, args.eval, 0, 1)?;
     let eval_bytes = to_json(&eval)?;
     let eval_path = run_dir.join("eval.json");
     Location::parse(&eval_path.to_string_lossy())?.write(eval_bytes)?;
@@ -363,6 +386,94 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     ));
     output::print(&text)?;
     Ok(())
+}
+
+/// Copies the sample `wamdata sample-data` wrote into `from` to `to` (replacing a previous
+/// demo's sample; nothing to do when both name the same directory); the stage's status line.
+fn copy_sample(from: &Path, to: &Path) -> anyhow::Result<String> {
+    let truth_path = from.join(GROUND_TRUTH_FILE);
+    let bytes = std::fs::read(&truth_path).with_context(|| {
+        format!(
+            "--sample {}: no readable {GROUND_TRUTH_FILE}; pass a directory `wamdata sample-data` wrote",
+            from.display()
+        )
+    })?;
+    let truth = GroundTruth::from_json(&bytes, &truth_path.to_string_lossy())?;
+    for name in ["sources.toml", "recipe.toml"] {
+        anyhow::ensure!(
+            from.join(name).is_file(),
+            "--sample {}: no {name}; pass a directory `wamdata sample-data` wrote",
+            from.display()
+        );
+    }
+    let same = match (from.canonicalize(), to.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    let inside = match (from.canonicalize(), std::path::absolute(to)) {
+        (Ok(a), Ok(b)) => !same && b.starts_with(&a),
+        _ => false,
+    };
+    anyhow::ensure!(
+        !inside,
+        "--sample {}: the demo's output {} lies inside it; choose another --out",
+        from.display(),
+        to.display()
+    );
+    let n_files = if same {
+        count_files(to)?
+    } else {
+        if to.exists() {
+            std::fs::remove_dir_all(to)
+                .with_context(|| format!("cannot replace {}", to.display()))?;
+        }
+        copy_dir(from, to)?
+    };
+    let mut sources: Vec<&str> = truth.episodes.iter().map(|e| e.source.as_str()).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    Ok(format!(
+        "done: {} episodes of {} sources, {n_files} files (copied from {}, scale {}, seed {})",
+        truth.episodes.len(),
+        sources.len(),
+        from.display(),
+        truth.scale,
+        truth.seed
+    ))
+}
+
+/// Copies the tree `from` into `to` (created); the number of files.
+fn copy_dir(from: &Path, to: &Path) -> anyhow::Result<usize> {
+    std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
+    let mut n = 0;
+    for entry in
+        std::fs::read_dir(from).with_context(|| format!("cannot read {}", from.display()))?
+    {
+        let entry = entry.with_context(|| format!("cannot read {}", from.display()))?;
+        let (src, dst) = (entry.path(), to.join(entry.file_name()));
+        if entry.file_type()?.is_dir() {
+            n += copy_dir(&src, &dst)?;
+        } else {
+            std::fs::copy(&src, &dst)
+                .with_context(|| format!("cannot copy {} to {}", src.display(), dst.display()))?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// The number of files under `dir`.
+fn count_files(dir: &Path) -> anyhow::Result<usize> {
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("cannot read {}", dir.display()))?;
+        n += if entry.file_type()?.is_dir() {
+            count_files(&entry.path())?
+        } else {
+            1
+        };
+    }
+    Ok(n)
 }
 
 /// Seconds since `clock`, which restarts.

@@ -3,7 +3,7 @@
 use std::process::{Command, Stdio};
 
 use serde_json::Value;
-use wamdata_tests::{wamdata, wamdata_bin, wamdata_ok};
+use wamdata_tests::{tiny_sample, wamdata, wamdata_bin, wamdata_ok};
 
 #[test]
 fn action_space_json_lists_the_80_slots_of_spec_section_3() {
@@ -156,16 +156,21 @@ fn fatal_errors_exit_1_with_the_location_named() {
 fn demo_runs_every_stage_and_its_shards_verify() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a");
-    // the tiny sample and two training steps: the whole pipeline, not the whole epoch of the
-    // small sample (that is `wamdata demo` itself, run by scripts/setup.sh)
+    // the tiny sample the other tests share (`--sample`: copied, not generated again; the
+    // generator is tested in sample_data), two training steps and 4 evaluated windows: the
+    // whole pipeline, not the whole epoch of the small sample (that is `wamdata demo` itself,
+    // run by scripts/setup.sh)
+    let sample = tiny_sample(0);
     let doc: Value = serde_json::from_str(&wamdata_ok(&[
         "demo",
         "--json",
         "--quiet",
-        "--scale",
-        "tiny",
+        "--sample",
+        sample.to_str().unwrap(),
         "--max-steps",
         "2",
+        "--eval",
+        "4",
         "--out",
         a.to_str().unwrap(),
     ]))
@@ -250,6 +255,10 @@ fn demo_runs_every_stage_and_its_shards_verify() {
     );
     assert_eq!(verified["order"]["check"]["n_duplicates"], 0, "{verified}");
     // the example prediction comes back in native units through the sample's index maps
+    let eval: Value =
+        serde_json::from_slice(&std::fs::read(a.join("run/eval.json")).unwrap()).unwrap();
+    let n_eval = eval["n_windows"].as_u64().unwrap();
+    assert!((1..=4).contains(&n_eval), "--eval 4: {eval}");
     let example: Value =
         serde_json::from_slice(&std::fs::read(a.join("run/predict.json")).unwrap()).unwrap();
     let native = &example["prediction"]["native"];
@@ -265,6 +274,39 @@ fn demo_runs_every_stage_and_its_shards_verify() {
     assert_eq!(manifest["format"], "wamdata.artifact");
     assert_eq!(manifest["kind"], "demo");
     assert_eq!(manifest["outputs"].as_array().unwrap().len(), 3);
+    assert_eq!(
+        std::fs::read(a.join("sample/ground_truth.json")).unwrap(),
+        std::fs::read(sample.join("ground_truth.json")).unwrap(),
+        "the demo ran on a copy of the sample --sample names"
+    );
+}
+
+#[test]
+fn demo_sample_must_be_a_sample_and_excludes_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_a_sample = dir.path().join("empty");
+    std::fs::create_dir_all(&not_a_sample).unwrap();
+    let out = wamdata(&[
+        "demo",
+        "--sample",
+        not_a_sample.to_str().unwrap(),
+        "--out",
+        dir.path().join("a").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("empty") && err.contains("ground_truth.json"),
+        "{err}"
+    );
+    let out = wamdata(&[
+        "demo",
+        "--sample",
+        not_a_sample.to_str().unwrap(),
+        "--scale",
+        "tiny",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
 }
 
 #[test]
