@@ -112,12 +112,9 @@ pub fn run_python(script: &str, args: &[&str]) -> String {
     String::from_utf8(out.stdout).expect("stdout is UTF-8")
 }
 
-/// A `--scale tiny` sample written by this build's `wamdata sample-data --seed <seed>`, shared by
-/// every test (nextest runs each test in its own process, so the sample is cached on disk under
-/// `target/`, keyed by the binary's size and modification time: a rebuilt generator writes a
-/// fresh one). Concurrent first calls race harmlessly: `sample-data` writes to a temporary
-/// directory and renames it, and a loser of the race uses the winner's directory.
-pub fn tiny_sample(seed: u64) -> PathBuf {
+/// `<size>-<modification time in ns>` of this build's `wamdata` binary: the key of the on-disk
+/// test caches, so a rebuilt binary makes fresh ones.
+fn binary_stamp() -> String {
     let bin = wamdata_bin();
     let meta = std::fs::metadata(&bin).expect("the wamdata binary exists");
     let stamp = meta
@@ -125,9 +122,21 @@ pub fn tiny_sample(seed: u64) -> PathBuf {
         .ok()
         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
         .map_or(0, |d| d.as_nanos());
-    let dir = profile_dir()
-        .join("wamdata-test-samples")
-        .join(format!("tiny-seed{seed}-{}-{stamp}", meta.len()));
+    format!("{}-{stamp}", meta.len())
+}
+
+/// The directory of the on-disk test caches (`target/debug/wamdata-test-samples`).
+fn cache_root() -> PathBuf {
+    profile_dir().join("wamdata-test-samples")
+}
+
+/// A `--scale tiny` sample written by this build's `wamdata sample-data --seed <seed>`, shared by
+/// every test (nextest runs each test in its own process, so the sample is cached on disk under
+/// `target/`, keyed by the binary's size and modification time: a rebuilt generator writes a
+/// fresh one). Concurrent first calls race harmlessly: `sample-data` writes to a temporary
+/// directory and renames it, and a loser of the race uses the winner's directory.
+pub fn tiny_sample(seed: u64) -> PathBuf {
+    let dir = cache_root().join(format!("tiny-seed{seed}-{}", binary_stamp()));
     if dir.join("ground_truth.json").exists() {
         return dir;
     }
@@ -170,6 +179,191 @@ pub fn tiny_sample(seed: u64) -> PathBuf {
         String::from_utf8_lossy(&out.stderr)
     );
     dir
+}
+
+/// Removes a lock file when dropped (also when the builder panics, so waiters go on at once).
+struct LockGuard(PathBuf);
+
+impl Drop for LockGuard {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// A directory of the on-disk test cache, `<cache>/<name>-<binary stamp>`, made once by `build`
+/// for all the test processes of a run (nextest runs each test in its own process).
+///
+/// The directory is built in place, not renamed into place, because the stages record their
+/// inputs' absolute paths (the lineage `wamdata shard` follows): one process takes the lock file
+/// `<name>-<stamp>.lock`, removes what a crashed builder may have left, runs `build` into the
+/// directory and then writes `<name>-<stamp>.done`; the others wait for that marker. A lock older
+/// than 20 minutes is stale. Tests only read what these directories hold: a test that changes
+/// an input works on its own copy.
+fn cached_dir(name: &str, build: impl FnOnce(&Path)) -> PathBuf {
+    let dir = cache_root().join(format!("{name}-{}", binary_stamp()));
+    let done = dir.with_extension("done");
+    let lock = dir.with_extension("lock");
+    std::fs::create_dir_all(cache_root()).expect("cache directory");
+    loop {
+        if done.exists() {
+            return dir;
+        }
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&lock)
+        {
+            Ok(_) => break,
+            Err(_) => {
+                let stale = std::fs::metadata(&lock)
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > std::time::Duration::from_secs(1200));
+                if stale {
+                    let _ = std::fs::remove_file(&lock);
+                } else {
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                }
+            }
+        }
+    }
+    let _guard = LockGuard(lock);
+    if done.exists() {
+        // finished between our last look and taking the lock
+        return dir;
+    }
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).expect("remove a partial cache directory");
+    }
+    std::fs::create_dir_all(&dir).expect("cache directory");
+    build(&dir);
+    std::fs::write(&done, b"").expect("cache marker");
+    dir
+}
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
+
+/// The episode manifest of [`tiny_sample`]`(seed)`: `wamdata ingest` with the sample's
+/// `sources.toml`, cached on disk for every test process ([`cached_dir`]). For the tests that
+/// need an episode manifest as their input; ingest itself is tested in `ingest`, which runs it.
+pub fn tiny_episodes(seed: u64) -> PathBuf {
+    let sample = tiny_sample(seed);
+    cached_dir(&format!("tiny-seed{seed}-ingest"), |dir| {
+        wamdata_ok(&[
+            "--quiet",
+            "ingest",
+            "--config",
+            path_str(&sample.join("sources.toml")),
+            "--out",
+            path_str(&dir.join("episodes")),
+        ]);
+    })
+    .join("episodes")
+}
+
+/// [`tiny_episodes`] through `wamdata curate` (the built-in config) and `wamdata mix` (the
+/// built-in recipe), as the tests that need a curated manifest or a plan as their input use it.
+#[derive(Debug, Clone)]
+pub struct TinyPlan {
+    /// The episode manifest ([`tiny_episodes`]).
+    pub episodes: PathBuf,
+    /// The curated manifest.
+    pub curated: PathBuf,
+    /// The mixture plan of the curated manifest.
+    pub plan: PathBuf,
+}
+
+/// [`TinyPlan`] of the tiny sample of `seed`, cached on disk ([`cached_dir`]). Curation and
+/// mixing are tested (determinism included) in `curate_job`, `curate_signal` and `mix`.
+pub fn tiny_plan(seed: u64) -> TinyPlan {
+    let episodes = tiny_episodes(seed);
+    let dir = cached_dir(&format!("tiny-seed{seed}-plan"), |dir| {
+        let (c, p) = (dir.join("curated"), dir.join("plan"));
+        wamdata_ok(&[
+            "--quiet",
+            "curate",
+            "--in",
+            path_str(&episodes),
+            "--out",
+            path_str(&c),
+        ]);
+        wamdata_ok(&[
+            "--quiet",
+            "mix",
+            "--in",
+            path_str(&c),
+            "--out",
+            path_str(&p),
+        ]);
+    });
+    TinyPlan {
+        episodes,
+        curated: dir.join("curated"),
+        plan: dir.join("plan"),
+    }
+}
+
+/// Writes into `out` the plan of `tp` cut down to its first selected episode (with clip
+/// windows) of each source, so the tests that shard it stay fast: `plan.parquet`, the whole
+/// plan's `plan.json`, and a `wamdata.json` whose input is the curated manifest (the lineage
+/// `wamdata shard` follows to the episode manifest). Returns the cut plan's clip windows.
+pub fn write_plan_one_per_source(tp: &TinyPlan, out: &Path) -> u64 {
+    use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+    use wamdata_manifests::plan::{PlanRecord, read_plan, write_plan};
+    let rows = read_plan(
+        bytes::Bytes::from(std::fs::read(tp.plan.join("plan.parquet")).expect("plan.parquet")),
+        "plan.parquet",
+    )
+    .expect("a plan");
+    let mut keep: Vec<PlanRecord> = Vec::new();
+    for r in rows {
+        if r.windows() > 0 && !keep.iter().any(|k| k.source == r.source) {
+            keep.push(r);
+        }
+    }
+    assert!(
+        keep.len() >= 4,
+        "one episode of each source: {}",
+        keep.len()
+    );
+    std::fs::create_dir_all(out).expect("plan directory");
+    std::fs::write(
+        out.join("plan.parquet"),
+        write_plan(&keep, "plan.parquet").expect("plan bytes"),
+    )
+    .expect("write plan.parquet");
+    std::fs::copy(tp.plan.join("plan.json"), out.join("plan.json")).expect("copy plan.json");
+    let mut m = ArtifactManifest::new(ArtifactKind::Plan, "mix", "test", serde_json::Value::Null);
+    m.inputs = vec![InputDigest {
+        uri: path_str(&tp.curated).to_string(),
+        bytes: 0,
+        blake3: digest(b""),
+    }];
+    std::fs::write(out.join("wamdata.json"), m.to_json_bytes()).expect("write wamdata.json");
+    keep.iter().map(PlanRecord::windows).sum()
+}
+
+/// The plan of one episode per source ([`write_plan_one_per_source`]) and its shard set
+/// (`wamdata shard`, default config), cached on disk ([`cached_dir`]): `(plan, shards)`, the
+/// inputs of the dataset card's test.
+pub fn tiny_shards_one_per_source(seed: u64) -> (PathBuf, PathBuf) {
+    let tp = tiny_plan(seed);
+    let dir = cached_dir(&format!("tiny-seed{seed}-shards-one-per-source"), |dir| {
+        let plan = dir.join("plan");
+        write_plan_one_per_source(&tp, &plan);
+        wamdata_ok(&[
+            "--quiet",
+            "shard",
+            "--plan",
+            path_str(&plan),
+            "--out",
+            path_str(&dir.join("shards")),
+        ]);
+    });
+    (dir.join("plan"), dir.join("shards"))
 }
 
 /// `(relative path, blake3 hex)` of every file under `root`, sorted.

@@ -1,17 +1,19 @@
 //! `wamdata card` end to end on the tiny sample: ingest → curate → mix → a plan cut down to one
-//! episode per source (as the shards test does, so the test stays fast) → shard → card. Checks
-//! the summary, byte-identical cards (PNGs included) from two runs, the `--licenses` input, the
-//! refusal of a plan the shards were not made from, and — with third-party tools only
-//! (tests/py/check_card.py) — `mlcroissant validate` on croissant.json, every file's SHA-256, the
-//! segments read through mlcroissant, the YAML front matter parsed by PyYAML and every image a PNG.
+//! episode per source (as the shards test does, so the test stays fast) → shard, the chain the
+//! tests share through the on-disk cache (`wamdata_tests::tiny_shards_one_per_source`; each stage
+//! is tested where it is) → card. Checks the summary, byte-identical cards (PNGs included) from
+//! two runs, the `--licenses` input, the refusal of a plan the shards were not made from, and —
+//! with third-party tools only (tests/py/check_card.py) — `mlcroissant validate` on
+//! croissant.json, every file's SHA-256, the segments read through mlcroissant, the YAML front
+//! matter parsed by PyYAML and every image a PNG.
 
 use std::path::{Path, PathBuf};
 
-use bytes::Bytes;
 use serde_json::Value;
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
-use wamdata_manifests::plan::{PlanRecord, read_plan, write_plan};
-use wamdata_tests::{run_python, tiny_sample, tree_digest, wamdata, wamdata_ok};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest};
+use wamdata_tests::{
+    run_python, tiny_plan, tiny_shards_one_per_source, tree_digest, wamdata, wamdata_ok,
+};
 
 struct Chain {
     work: tempfile::TempDir,
@@ -24,64 +26,14 @@ fn s(p: &Path) -> String {
     p.to_str().unwrap().to_string()
 }
 
-/// ingest → curate → mix → a plan of the first selected episode of each source → shard.
+/// The cached chain: the whole plan, the plan of one episode per source and its shard set, and
+/// a fresh work directory for the cards.
 fn chain() -> Chain {
-    let sample = tiny_sample(0);
-    let work = tempfile::tempdir().unwrap();
-    let p = |n: &str| work.path().join(n);
-    let (e, c, full, plan, shards) = (
-        p("episodes"),
-        p("curated"),
-        p("plan_full"),
-        p("plan"),
-        p("shards"),
-    );
-    let cfg = sample.join("sources.toml");
-    wamdata_ok(&["--quiet", "ingest", "--config", &s(&cfg), "--out", &s(&e)]);
-    wamdata_ok(&["--quiet", "curate", "--in", &s(&e), "--out", &s(&c)]);
-    wamdata_ok(&["--quiet", "mix", "--in", &s(&c), "--out", &s(&full)]);
-    let rows = read_plan(
-        Bytes::from(std::fs::read(full.join("plan.parquet")).unwrap()),
-        "plan.parquet",
-    )
-    .unwrap();
-    let mut keep: Vec<PlanRecord> = Vec::new();
-    for r in rows {
-        if r.windows() > 0 && !keep.iter().any(|k| k.source == r.source) {
-            keep.push(r);
-        }
-    }
-    assert!(
-        keep.len() >= 4,
-        "one episode of each source: {}",
-        keep.len()
-    );
-    std::fs::create_dir_all(&plan).unwrap();
-    std::fs::write(
-        plan.join("plan.parquet"),
-        write_plan(&keep, "plan.parquet").unwrap(),
-    )
-    .unwrap();
-    std::fs::copy(full.join("plan.json"), plan.join("plan.json")).unwrap();
-    let mut m = ArtifactManifest::new(ArtifactKind::Plan, "mix", "test", Value::Null);
-    m.inputs = vec![InputDigest {
-        uri: s(&c),
-        bytes: 0,
-        blake3: digest(b""),
-    }];
-    std::fs::write(plan.join("wamdata.json"), m.to_json_bytes()).unwrap();
-    wamdata_ok(&[
-        "--quiet",
-        "shard",
-        "--plan",
-        &s(&plan),
-        "--out",
-        &s(&shards),
-    ]);
+    let (plan, shards) = tiny_shards_one_per_source(0);
     Chain {
-        work,
+        work: tempfile::tempdir().unwrap(),
         plan,
-        full_plan: full,
+        full_plan: tiny_plan(0).plan,
         shards,
     }
 }

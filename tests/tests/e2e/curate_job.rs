@@ -16,22 +16,21 @@ use serde_json::Value;
 use wamdata_manifests::Reason;
 use wamdata_manifests::curated::{CuratedRecord, read_curated};
 use wamdata_manifests::episode::{EpisodeRecord, SourceType, read_episodes};
-use wamdata_tests::{tiny_sample, tree_digest, wamdata, wamdata_bin, wamdata_ok};
+use wamdata_tests::{tiny_episodes, tree_digest, wamdata, wamdata_bin, wamdata_ok};
 
 const SEED: u64 = 0;
 
-/// The tiny sample ingested into `dir/episodes`.
-fn ingested(dir: &Path) -> PathBuf {
-    let sample = tiny_sample(SEED);
+/// The tiny sample's episode manifest, ingested once for every test process
+/// (`wamdata_tests::tiny_episodes`): the input of these tests, which only read it.
+fn ingested() -> PathBuf {
+    tiny_episodes(SEED)
+}
+
+/// A copy of the tiny sample's episode manifest in `dir/episodes`, for a test that changes it
+/// (its signal tables are relative to it; the videos stay in the sample).
+fn ingested_copy(dir: &Path) -> PathBuf {
     let out = dir.join("episodes");
-    wamdata_ok(&[
-        "--quiet",
-        "ingest",
-        "--config",
-        sample.join("sources.toml").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    wamdata_tests::faults::copy_tree(&ingested(), &out);
     out
 }
 
@@ -150,7 +149,7 @@ fn check_complete(episodes: &Path, out: &Path) -> Value {
 #[test]
 fn task_and_thread_counts_give_identical_outputs() {
     let tmp = tempfile::tempdir().unwrap();
-    let episodes = ingested(tmp.path());
+    let episodes = ingested();
     let (a, b, c) = (
         tmp.path().join("a"),
         tmp.path().join("b"),
@@ -255,7 +254,7 @@ fn splitmix(x: &mut u64) -> u64 {
 #[test]
 fn sigkill_at_random_moments_then_rerun_gives_identical_outputs() {
     let tmp = tempfile::tempdir().unwrap();
-    let episodes = ingested(tmp.path());
+    let episodes = ingested();
     let (clean, killed) = (tmp.path().join("clean"), tmp.path().join("killed"));
     let t0 = Instant::now();
     curate(&episodes, &clean, "2", &[]);
@@ -299,7 +298,7 @@ fn sigkill_at_random_moments_then_rerun_gives_identical_outputs() {
 #[test]
 fn a_broken_signal_table_drops_only_its_episode() {
     let tmp = tempfile::tempdir().unwrap();
-    let episodes = ingested(tmp.path());
+    let episodes = ingested_copy(tmp.path());
     let inputs = episodes_of(&episodes);
     let victim = inputs
         .iter()

@@ -1,6 +1,7 @@
 //! Per-episode curation (`wamdata_curate::episode::curate_episode`: vision, egocentric and
 //! signal rules, the visual cross-check, deletion and segments) against the tiny sample's
-//! ground truth. The sample is ingested with the real binary; every episode's cameras are
+//! ground truth. The sample is ingested with the real binary (the episode manifest the tests
+//! share, `wamdata_tests::tiny_episodes`); every episode's cameras are
 //! measured in-process (`measure_episode`), the robots are calibrated from all their episodes,
 //! and each episode is curated. Per rule, precision and recall are printed over the planted
 //! ranges (both boundaries within one target frame) and over dropped episodes (the drop
@@ -20,7 +21,7 @@ use wamdata_manifests::curated::{CuratedRecord, FrameRange, Outcome};
 use wamdata_manifests::episode::{EpisodeRecord, SourceType, read_episodes};
 use wamdata_manifests::ground_truth::{GroundTruth, TruthEpisode, TruthOutcome};
 use wamdata_manifests::signals::{SignalTable, read_signals};
-use wamdata_tests::{tiny_sample, wamdata_ok};
+use wamdata_tests::{tiny_episodes, tiny_sample, wamdata_ok};
 
 const SEED: u64 = 0;
 
@@ -94,16 +95,8 @@ fn curate_sample() -> Curated {
         "ground_truth.json",
     )
     .unwrap();
-    let tmp = tempfile::tempdir().unwrap();
-    let dir: PathBuf = tmp.path().join("episodes");
-    wamdata_ok(&[
-        "--quiet",
-        "ingest",
-        "--config",
-        root.join("sources.toml").to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    // ingested once for every test process (`tiny_episodes`; only read here)
+    let dir: PathBuf = tiny_episodes(SEED);
     let episodes = read_episodes(
         Bytes::from(std::fs::read(dir.join("episodes.parquet")).unwrap()),
         "episodes.parquet",

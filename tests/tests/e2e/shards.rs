@@ -1,17 +1,20 @@
-//! `wamdata shard` end to end on the tiny sample: ingest → curate → mix → a plan cut down to one
-//! episode per source (so the test stays fast) → shard. Checks the summary against the plan,
-//! the lineage (no `--episodes`: plan → curated → episode manifest), byte-identical output for
-//! 1 and 2 threads, `shard verify --order`, a corrupted and a truncated shard (exit 3, naming the
-//! shard), and that pyarrow + numpy + the ffmpeg CLI read the index, the per-window metadata, the
-//! signals and the first window's frames from the documented layout alone.
+//! `wamdata shard` end to end on the tiny sample: ingest → curate → mix (the chain the tests
+//! share through the on-disk cache, `wamdata_tests::tiny_plan`; each stage is tested where it
+//! is) → a plan cut down to one episode per source (so the test stays fast) → shard. Checks the
+//! summary against the plan, the lineage (no `--episodes`: plan → curated → episode manifest),
+//! byte-identical output for 1 and 2 threads, `shard verify --order`, a corrupted and a
+//! truncated shard (exit 3, naming the shard), and that pyarrow + numpy + the ffmpeg CLI read
+//! the index, the per-window metadata, the signals and the first window's frames from the
+//! documented layout alone.
 
 use std::path::{Path, PathBuf};
 
-use bytes::Bytes;
 use serde_json::Value;
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
-use wamdata_manifests::plan::{read_plan, write_plan};
-use wamdata_tests::{run_python, tiny_sample, tree_digest, wamdata, wamdata_ok};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest};
+use wamdata_manifests::plan::write_plan;
+use wamdata_tests::{
+    run_python, tiny_plan, tree_digest, wamdata, wamdata_ok, write_plan_one_per_source,
+};
 
 struct Chain {
     _work: tempfile::TempDir,
@@ -20,59 +23,23 @@ struct Chain {
     plan_windows: u64,
 }
 
-/// ingest → curate → mix → a plan holding the first selected episode of each source.
+/// The cached ingest → curate → mix, and a plan holding the first selected episode of each
+/// source.
 fn chain() -> Chain {
-    let sample = tiny_sample(0);
+    let tp = tiny_plan(0);
     let work = tempfile::tempdir().unwrap();
-    let p = |n: &str| work.path().join(n);
     let s = |p: &Path| p.to_str().unwrap().to_string();
-    let (e, c, full, plan) = (p("episodes"), p("curated"), p("plan_full"), p("plan"));
-    let cfg = sample.join("sources.toml");
-    wamdata_ok(&["--quiet", "ingest", "--config", &s(&cfg), "--out", &s(&e)]);
-    wamdata_ok(&["--quiet", "curate", "--in", &s(&e), "--out", &s(&c)]);
-    wamdata_ok(&["--quiet", "mix", "--in", &s(&c), "--out", &s(&full)]);
     // The plan records the curated directory as given (the lineage `wamdata shard` follows).
     let m = ArtifactManifest::from_json_bytes(
-        &std::fs::read(full.join("wamdata.json")).unwrap(),
+        &std::fs::read(tp.plan.join("wamdata.json")).unwrap(),
         "wamdata.json",
     )
     .unwrap();
-    assert_eq!(m.inputs[0].uri, s(&c));
-
-    let rows = read_plan(
-        Bytes::from(std::fs::read(full.join("plan.parquet")).unwrap()),
-        "plan.parquet",
-    )
-    .unwrap();
-    let mut keep = Vec::new();
-    for r in rows {
-        if r.windows() > 0
-            && !keep
-                .iter()
-                .any(|k: &wamdata_manifests::plan::PlanRecord| k.source == r.source)
-        {
-            keep.push(r);
-        }
-    }
-    assert!(
-        keep.len() >= 4,
-        "one episode of each source: {}",
-        keep.len()
-    );
-    let plan_windows = keep.iter().map(|r| r.windows()).sum();
-    std::fs::create_dir_all(&plan).unwrap();
-    let bytes = write_plan(&keep, "plan.parquet").unwrap();
-    std::fs::write(plan.join("plan.parquet"), &bytes).unwrap();
-    std::fs::copy(full.join("plan.json"), plan.join("plan.json")).unwrap();
-    let mut m2 = ArtifactManifest::new(ArtifactKind::Plan, "mix", "test", Value::Null);
-    m2.inputs = vec![InputDigest {
-        uri: s(&c),
-        bytes: 0,
-        blake3: digest(b""),
-    }];
-    std::fs::write(plan.join("wamdata.json"), m2.to_json_bytes()).unwrap();
+    assert_eq!(m.inputs[0].uri, s(&tp.curated));
+    let plan = work.path().join("plan");
+    let plan_windows = write_plan_one_per_source(&tp, &plan);
     Chain {
-        episodes: e,
+        episodes: tp.episodes,
         plan,
         plan_windows,
         _work: work,

@@ -17,27 +17,22 @@ use wamdata_manifests::curated::{CuratedRecord, FrameRange, Outcome, Removal, wr
 use wamdata_manifests::episode::{EpisodeRecord, read_episodes};
 use wamdata_manifests::ground_truth::{GroundTruth, TruthOutcome};
 use wamdata_manifests::plan::{PlanRecord, PlanSegment, read_plan, write_plan};
-use wamdata_tests::{tiny_sample, wamdata, wamdata_ok};
+use wamdata_tests::{tiny_episodes, tiny_sample, wamdata, wamdata_ok};
 
 const SEED: u64 = 0;
 
-/// The tiny sample ingested once per test process: (sample dir, manifest dir, its tempdir).
+/// The tiny sample and its episode manifest (ingested once for every test process,
+/// `wamdata_tests::tiny_episodes`; only read here), and a work directory of this process:
+/// (sample dir, manifest dir, the work tempdir).
 fn ingested() -> &'static (PathBuf, PathBuf, tempfile::TempDir) {
     static DIRS: std::sync::OnceLock<(PathBuf, PathBuf, tempfile::TempDir)> =
         std::sync::OnceLock::new();
     DIRS.get_or_init(|| {
-        let sample = tiny_sample(SEED);
-        let tmp = tempfile::tempdir().unwrap();
-        let out = tmp.path().join("episodes");
-        wamdata_ok(&[
-            "--quiet",
-            "ingest",
-            "--config",
-            sample.join("sources.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        (sample, out, tmp)
+        (
+            tiny_sample(SEED),
+            tiny_episodes(SEED),
+            tempfile::tempdir().unwrap(),
+        )
     })
 }
 

@@ -9,25 +9,22 @@
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
-use wamdata_tests::{tiny_sample, wamdata, wamdata_ok};
+use wamdata_tests::{tiny_plan, tiny_sample, wamdata, wamdata_ok};
 
-/// The tiny sample through ingest, curate, mix and shard into `dir/shards`.
+/// The tiny sample through ingest, curate and mix (cached for every test,
+/// `wamdata_tests::tiny_plan`), sharded into `dir/shards`.
 fn shard_set(dir: &Path) -> PathBuf {
-    let sample = tiny_sample(0);
-    let p = |x: &str| dir.join(x).to_str().unwrap().to_string();
-    let cfg = sample.join("sources.toml");
+    let plan = tiny_plan(0).plan;
+    let shards = dir.join("shards");
     wamdata_ok(&[
         "--quiet",
-        "ingest",
-        "--config",
-        cfg.to_str().unwrap(),
+        "shard",
+        "--plan",
+        plan.to_str().unwrap(),
         "--out",
-        &p("e"),
+        shards.to_str().unwrap(),
     ]);
-    wamdata_ok(&["--quiet", "curate", "--in", &p("e"), "--out", &p("c")]);
-    wamdata_ok(&["--quiet", "mix", "--in", &p("c"), "--out", &p("p")]);
-    wamdata_ok(&["--quiet", "shard", "--plan", &p("p"), "--out", &p("shards")]);
-    dir.join("shards")
+    shards
 }
 
 const TINY: &str = r#"
