@@ -426,6 +426,29 @@ impl IndexMapRef {
                 .map_err(|e| SourceError::config(source, e.to_string())),
         }
     }
+
+    /// [`build`](Self::build) for a source that does not name its components (everything
+    /// but LeRobot): component `names` there could not be checked, so they are refused.
+    pub fn build_unnamed(&self, source: &str) -> Result<IndexMap, SourceError> {
+        let map = self.build(source)?;
+        let named = [map.action(), map.state()]
+            .iter()
+            .flat_map(|m| m.expected_names())
+            .next()
+            .map(|(field, c, _)| format!("{field}[{c}]"));
+        match named {
+            Some(at) => Err(SourceError::config(
+                source,
+                format!(
+                    "the index map '{}' names its components ({at}), but this source does not \
+                     name them, so they cannot be checked; remove 'names' (they are checked \
+                     against a LeRobot dataset's meta/info.json only)",
+                    map.id()
+                ),
+            )),
+            None => Ok(map),
+        }
+    }
 }
 
 /// Camera roles → the source's camera names. `head` is required.
@@ -608,7 +631,7 @@ impl SourceConfig {
                 Ok(Box::new(AgiBotSource {
                     common: c.clone(),
                     root,
-                    index_map: cfg.index_map.build(name)?,
+                    index_map: cfg.index_map.build_unnamed(name)?,
                     cameras: cfg.cameras.roles(name)?,
                     embodiment: cfg.embodiment.clone().unwrap_or_else(|| "agibot_g1".into()),
                 }))
@@ -650,7 +673,7 @@ impl SourceConfig {
                 Ok(Box::new(DroidRldsSource {
                     common: c.clone(),
                     root,
-                    index_map: cfg.index_map.build(name)?,
+                    index_map: cfg.index_map.build_unnamed(name)?,
                     cameras: cfg.cameras.roles(name)?,
                     embodiment: cfg.embodiment.clone().unwrap_or_else(|| "franka".into()),
                     native_fps,
@@ -670,7 +693,7 @@ impl SourceConfig {
                     c.clone(),
                     root,
                     cfg,
-                    cfg.index_map.build(name)?,
+                    cfg.index_map.build_unnamed(name)?,
                     cfg.cameras.roles(name)?,
                 )?))
             }

@@ -302,3 +302,96 @@ fn float32_timestamps_snap_to_the_frame_grid_and_jitter_stays() {
     }
     assert!((ts[300] - 10.004).abs() < 1e-12);
 }
+
+/// A source over the real G1 fixture whose inline map reads the right hand's first three
+/// `action` components, with `names` as given (`None`: no names declared).
+fn g1_source(names: Option<&str>) -> Box<dyn wamdata_ingest::source::Source> {
+    let names = names.map_or(String::new(), |n| format!("names = {n}\n"));
+    let text = format!(
+        r#"
+[[source]]
+name = "g1"
+kind = "lerobot"
+type = "real"
+root = "{root}"
+target_fps = 30
+frame = "g1_base"
+sub_dataset = "dataset"
+
+[[source.dataset]]
+path = "lerobot_v21_g1"
+cameras = {{ head = "observation.images.cam_high" }}
+
+[source.dataset.index_map]
+id = "test.g1.names"
+frame = "g1_base"
+
+[[source.dataset.index_map.action]]
+field = "action"
+components = [20, 21, 22]
+to = "right.hand"
+{names}"#,
+        root = fixture("").display()
+    );
+    let file = wamdata_ingest::config::SourcesFile::parse(&text, "sources.toml").unwrap();
+    file.sources[0].build(std::path::Path::new("/")).unwrap()
+}
+
+#[test]
+fn declared_component_names_are_checked_against_info_json() {
+    let first = |src: &dyn wamdata_ingest::source::Source| {
+        // episode 4: the one whose video the fixture keeps
+        let h = src
+            .episodes()
+            .unwrap()
+            .find(|h| h.native_id.ends_with("episode_000004"))
+            .expect("episode 4");
+        src.read(&h).map(|_| ())
+    };
+    // No names: read by position, as before.
+    first(&*g1_source(None)).unwrap();
+    // The right names: read.
+    first(&*g1_source(Some(
+        r#"["kRightHandPinky", "kRightHandRing", "kRightHandMiddle"]"#,
+    )))
+    .unwrap();
+    // Components in another order than the map expects: a reject naming the component.
+    let e = first(&*g1_source(Some(
+        r#"["kRightHandRing", "kRightHandPinky", "kRightHandMiddle"]"#,
+    )))
+    .unwrap_err();
+    assert_eq!(e.reason, Reason::SchemaMismatch, "{e:?}");
+    let text = format!("{e:?}");
+    assert!(
+        text.contains("action[20]")
+            && text.contains("kRightHandRing")
+            && text.contains("kRightHandPinky"),
+        "{text}"
+    );
+}
+
+#[test]
+fn names_on_a_source_that_does_not_name_components_are_refused() {
+    let text = r#"
+id = "test.agibot.names"
+frame = "base"
+[[action]]
+field = "action/joint/position"
+components = [0, 1, 2]
+to = "left.position"
+names = ["a", "b", "c"]
+"#;
+    let cfg: wamdata_manifests::index_map::IndexMapConfig = toml::from_str(text).unwrap();
+    let map = wamdata_ingest::config::IndexMapRef::Inline(Box::new(cfg));
+    assert!(map.build("s").is_ok());
+    let e = map.build_unnamed("s").unwrap_err().to_string();
+    assert!(
+        e.contains("action/joint/position[0]") && e.contains("remove 'names'"),
+        "{e}"
+    );
+    // And a names list that does not pair with the components is a map error.
+    let bad = text.replace(r#"["a", "b", "c"]"#, r#"["a", "b"]"#);
+    let cfg: wamdata_manifests::index_map::IndexMapConfig = toml::from_str(&bad).unwrap();
+    let e = cfg.build().unwrap_err().to_string();
+    assert!(e.contains("2 names for 3 components"), "{e}");
+}

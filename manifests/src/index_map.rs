@@ -228,6 +228,11 @@ pub struct SlotMappingConfig {
     /// The conversion (default: identity).
     #[serde(default)]
     pub convert: Conversion,
+    /// The names the source must give the read components, in `components` order (optional):
+    /// a LeRobot dataset's `meta/info.json` names are checked against them, so a dataset whose
+    /// components come in another order is a reject, not a silently wrong mapping.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub names: Option<Vec<String>>,
 }
 
 /// A declared index map (TOML), before validation.
@@ -367,6 +372,18 @@ pub enum IndexMapErrorKind {
         /// The field.
         field: String,
     },
+    /// `names` that do not pair one with each component.
+    #[error("{stream}: field '{field}': {names} names for {components} components")]
+    NameCount {
+        /// Action or state.
+        stream: Stream,
+        /// The field.
+        field: String,
+        /// Names given.
+        names: usize,
+        /// Components read.
+        components: usize,
+    },
     /// A component index is listed twice in one mapping.
     #[error("{stream}: field '{field}': component {component} listed twice")]
     RepeatedComponent {
@@ -437,6 +454,8 @@ pub enum ConvertErrorKind {
 struct Entry {
     field: String,
     components: Vec<usize>,
+    /// The declared name of each component, if any.
+    names: Option<Vec<String>>,
     /// First of the contiguous slots this entry writes.
     first_slot: usize,
     /// Number of slots (= local channels) it writes.
@@ -472,6 +491,19 @@ impl Mapping {
     /// The validity mask: exactly the mapped slots.
     pub fn mask(&self) -> SlotMask {
         self.mask
+    }
+
+    /// `(field, component, name)` for every component whose name the map declares.
+    pub fn expected_names(&self) -> Vec<(&str, usize, &str)> {
+        let mut out = Vec::new();
+        for e in &self.entries {
+            if let Some(names) = &e.names {
+                for (&c, n) in e.components.iter().zip(names) {
+                    out.push((e.field.as_str(), c, n.as_str()));
+                }
+            }
+        }
+        out
     }
 
     /// The native fields this mapping reads, each with the width it needs at least.
@@ -901,8 +933,19 @@ fn build_mapping(
             slots.push(s);
         }
         debug_assert!(per_component || n_slots == 6);
+        if let Some(names) = &m.names
+            && names.len() != components.len()
+        {
+            return Err(IndexMapErrorKind::NameCount {
+                stream,
+                field: m.field.clone(),
+                names: names.len(),
+                components: components.len(),
+            });
+        }
         entries.push(Entry {
             field: m.field.clone(),
+            names: m.names.clone(),
             components,
             first_slot,
             n_slots,

@@ -346,6 +346,34 @@ impl Source for LeRobotSource {
                 ));
             }
         }
+        // Declared component names (`names` in the map) against meta/info.json's: a dataset
+        // whose components come in another order must not map silently.
+        for m in [d.cfg.index_map.action(), d.cfg.index_map.state()] {
+            for (field, c, want) in m.expected_names() {
+                let given = info
+                    .features
+                    .get(field)
+                    .map(|f| f.names.as_slice())
+                    .unwrap_or(&[]);
+                let problem = match given.get(c) {
+                    Some(n) if n == want => continue,
+                    Some(n) => format!("names it '{n}'"),
+                    None if given.is_empty() => format!("gives '{field}' no names"),
+                    None => format!("names only {} components of '{field}'", given.len()),
+                };
+                return Err(h.reject(
+                    Reason::SchemaMismatch,
+                    &d.dir.join("meta/info.json").display().to_string(),
+                    &format!("{field}[{c}]"),
+                    format!(
+                        "the index map '{}' expects component {c} of '{field}' to be named \
+                         '{want}', but meta/info.json {problem}; fix the map's components or \
+                         its names",
+                        d.cfg.index_map.id()
+                    ),
+                ));
+            }
+        }
         let (data_path, language, spans) = match &d.episodes {
             EpisodeList::V2(eps) => {
                 let m = eps.iter().find(|m| m.episode_index == episode_index);
