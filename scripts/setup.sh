@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up everything wamdata needs on a fresh Debian 12 machine, idempotently:
-#   1. the system packages the crates build against (FFmpeg, HDF5, clang for bindgen, the ffmpeg CLI),
+#   1. the system packages the crates build against (FFmpeg, HDF5, SQLite, zstd, clang for bindgen,
+#      the ffmpeg CLI),
 #   2. a project-local Python virtual environment (.venv) with the third-party writers and readers
 #      the tests use (pyarrow, polars, h5py, rosbags, mcap, tfrecord, ...),
 #   3. the release binary (target/release/wamdata).
@@ -30,6 +31,7 @@ apt_packages=(
   libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev   # ffmpeg-next
   libhdf5-dev                                                          # hdf5-metno
   libsqlite3-dev                                                       # rusqlite (rosbag2 sqlite3 storage)
+  libzstd-dev                                                          # zstd-sys through pkg-config (parquet's zstd)
   ffmpeg                                                               # CLI: ffprobe and test videos
 )
 missing=()
