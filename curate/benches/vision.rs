@@ -4,7 +4,7 @@
 //! `cargo bench -p wamdata-curate --bench vision [-- SAMPLE_DIR]`: the sets are the head videos
 //! under SAMPLE_DIR (default `$WAMDATA_BENCH_SAMPLE`, else /tmp/vis-sample; written by
 //! `wamdata sample-data --scale medium`) and the real AV1 fixture
-//! `../shared/fixtures/lerobot_v21_g1/videos`. Goal: decode + metrics ≥ 0.90 × decode only.
+//! `tests/fixtures/third_party/lerobot_v21_g1/videos`. Goal: decode + metrics ≥ 0.90 × decode only.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -187,7 +187,7 @@ fn main() {
     mp4s(&sample, &mut files, &head);
     bench(&format!("sample {}", sample.display()), &files);
     let fixture =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/lerobot_v21_g1/videos");
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/third_party/lerobot_v21_g1/videos");
     let mut av1 = Vec::new();
     mp4s(&fixture, &mut av1, &|_| true);
     bench("lerobot_v21_g1 (AV1 640x480)", &av1);

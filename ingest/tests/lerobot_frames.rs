@@ -16,7 +16,7 @@ use wamdata_manifests::Reason;
 
 fn fixture(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/fixtures")
+        .join("../tests/fixtures/third_party")
         .join(rel)
 }
 

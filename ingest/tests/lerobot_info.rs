@@ -1,4 +1,4 @@
-//! `meta/info.json` of the real datasets in ../shared/fixtures, the quirks FORMATS.md §1 lists,
+//! `meta/info.json` of the real datasets in tests/fixtures/third_party (SOURCES.md there), the quirks FORMATS.md §1 lists,
 //! and the path templates.
 
 use std::path::PathBuf;
@@ -11,11 +11,11 @@ use wamdata_manifests::safe_path::DatasetRoot;
 
 fn fixture(rel: &str) -> PathBuf {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/fixtures")
+        .join("../tests/fixtures/third_party")
         .join(rel);
     assert!(
         p.exists(),
-        "{} is missing: the shared fixtures sit beside the repository",
+        "{} is missing: the third-party fixtures are part of the repository (tests/fixtures/third_party)",
         p.display()
     );
     p

@@ -8,7 +8,7 @@ use wamdata_manifests::Reason;
 fn fixture(rel: &str) -> Vec<u8> {
     std::fs::read(
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/fixtures")
+            .join("../tests/fixtures/third_party")
             .join(rel),
     )
     .unwrap()

@@ -1,4 +1,4 @@
-//! The real bags in shared/fixtures (SOURCES.md): ROS1 (one uncompressed chunk), rosbag2 MCAP
+//! The real bags in tests/fixtures/third_party (SOURCES.md there): ROS1 (one uncompressed chunk), rosbag2 MCAP
 //! (zstd chunk: talker; uncompressed chunk: cdr_test) and rosbag2 sqlite3 (cdr_test). Topics,
 //! types and counts must equal the bag's own index and its metadata.yaml; the std_msgs/String
 //! messages decode; the same bag in MCAP and sqlite3 storage gives the same bytes.
@@ -10,7 +10,7 @@ use wamdata_media::bag::msg::MsgErrorKind;
 use wamdata_media::bag::{Bag, Container, Encoding, MessageFilter, RosMessage};
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/third_party")
 }
 
 fn counts(bag: &Bag) -> BTreeMap<String, (String, u64)> {

@@ -21,7 +21,7 @@ fn cases() -> u32 {
 }
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/third_party")
 }
 
 /// (file name, bytes) of every fixture bag file.

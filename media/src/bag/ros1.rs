@@ -758,7 +758,7 @@ mod tests {
 
     fn fixture() -> Vec<u8> {
         let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/fixtures/rosbag1/fake_sensors_sample.bag");
+            .join("../tests/fixtures/third_party/rosbag1/fake_sensors_sample.bag");
         std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
     }
 

@@ -338,7 +338,7 @@ fn output_is_byte_identical_across_thread_counts() {
 
 #[test]
 fn the_real_g1_fixture_reports_its_missing_episodes_as_rejects() {
-    let fixtures = workspace_root().join("../shared/fixtures");
+    let fixtures = workspace_root().join("tests/fixtures/third_party");
     let tmp = tempfile::tempdir().unwrap();
     let config = tmp.path().join("sources.toml");
     std::fs::write(

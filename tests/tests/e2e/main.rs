@@ -1,5 +1,6 @@
 //! End-to-end tests: one binary, a module per topic. Fixtures the tests need are made by the
-//! tests (manifests API, the project's Python writers) or live under `tests/fixtures/`.
+//! tests (manifests API, the project's Python writers) or live under `tests/fixtures/` (real third-party files under
+//! `tests/fixtures/third_party/`, listed in its SOURCES.md).
 
 mod bad_inputs;
 mod card;
@@ -22,4 +23,5 @@ mod sample_data;
 mod sample_lerobot;
 mod shards;
 mod stats;
+mod third_party;
 mod train;
