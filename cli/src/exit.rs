@@ -6,6 +6,7 @@
 //! | 1 | fatal error: bad config, unreadable input root, failed write; the message on stderr names the file and field |
 //! | 2 | usage error: unknown flag or subcommand, invalid value (clap) |
 //! | 3 | a check ran and found a problem (`shard verify`: a bad checksum, an epoch order that misses a window) |
+//! | 4 | the run read its inputs but produced nothing usable: `ingest` where a source contributes no episode (it listed none, or every one was rejected) or no episode was written; the outputs are written, so the rejects can be read; `--allow-empty` accepts such a run |
 //! | 130 | interrupted by SIGINT (shell convention; outputs written so far are complete files, never partial ones) |
 
 /// Success.
@@ -18,5 +19,17 @@ pub(crate) const USAGE: u8 = 2;
 /// A verification found a problem.
 #[allow(dead_code)]
 pub(crate) const CHECK_FAILED: u8 = 3;
+/// The run produced nothing usable (see [`NothingProduced`]).
+pub(crate) const NOTHING_PRODUCED: u8 = 4;
+
+/// The error of a run that read its inputs but produced nothing usable; `main` maps it to
+/// [`NOTHING_PRODUCED`].
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub(crate) struct NothingProduced {
+    /// What was empty, why, and where the outputs are.
+    pub message: String,
+}
+
 /// Interrupted by a signal (SIGINT: the shell convention 128 + 2).
 pub(crate) const INTERRUPTED: u8 = 130;

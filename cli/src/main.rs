@@ -86,6 +86,10 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::from(exit::SUCCESS),
         Err(e) if output::is_broken_pipe(&e) => ExitCode::from(exit::SUCCESS),
+        Err(e) if e.downcast_ref::<exit::NothingProduced>().is_some() => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::NOTHING_PRODUCED)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::FAILURE)

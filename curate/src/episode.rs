@@ -33,6 +33,13 @@ use crate::vision::decode::StreamMetrics;
 use crate::vision::egocentric::HandConfidences;
 use crate::vision::rules::{Finding, VisionRule, to_target_grid};
 
+/// Evidence (value 1) of a robot episode whose signal rules ran (SPEC §4 signal level).
+pub const EVIDENCE_SIGNAL_RAN: &str = "signal.rules_ran";
+/// Evidence (value 1) of a robot episode whose signal rules could not run: its state maps no
+/// end-effector position (slots 0–2 or 34–36), which integrity, idle trimming, the jerk/spike
+/// screen and the visual cross-check all need.
+pub const EVIDENCE_SIGNAL_SKIPPED_NO_POSE: &str = "signal.rules_skipped_no_pose";
+
 /// Episode deletion and segment rules (`[episode]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -284,6 +291,18 @@ pub fn curate_episode(
     // --- signal level, robot sources ----------------------------------------------------------
     let kin = Kinematics::of_state(inp.signals);
     let robot = rec.source_type != SourceType::Human && !kin.arms.is_empty();
+    if rec.source_type != SourceType::Human {
+        // which way the signal level went, for the report (`signal_rules` per sub-dataset)
+        evidence.push(Evidence {
+            name: if robot {
+                EVIDENCE_SIGNAL_RAN
+            } else {
+                EVIDENCE_SIGNAL_SKIPPED_NO_POSE
+            }
+            .into(),
+            value: 1.0,
+        });
+    }
     if robot {
         let sc = &cfg.signal;
         if let Some(r) = sc.integrity.tracking(inp.signals, &mut evidence) {

@@ -393,14 +393,49 @@ pub struct LeRobotDatasetConfig {
     pub embodiment: Option<String>,
 }
 
+/// The id of the fully masked map a LeRobot source without an index map gets: one per source
+/// (its datasets share the source's `frame`), so two such sources never declare one id twice.
+pub fn unmapped_map_id(source: &str) -> String {
+    format!("{source}.unmapped.v1")
+}
+
 /// A built-in index map by id (`ingest/presets/`), or one declared inline.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum IndexMapRef {
     /// A preset id.
     Preset(String),
     /// An inline declaration in the index-map TOML format.
     Inline(Box<IndexMapConfig>),
+}
+
+/// A string is a preset id, a table an inline map. Not `#[serde(untagged)]`: an untagged enum
+/// reports any mistake inside an inline map as "data did not match any variant"; this names
+/// the key (`index_map.action[1].convert.kind`), the bad value and the valid choices.
+impl<'de> Deserialize<'de> for IndexMapRef {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let value = toml::Value::deserialize(d)?;
+        match value {
+            toml::Value::String(id) => Ok(IndexMapRef::Preset(id)),
+            toml::Value::Table(_) => serde_path_to_error::deserialize(value)
+                .map(|c| IndexMapRef::Inline(Box::new(c)))
+                .map_err(|e| {
+                    let path = e.path().to_string();
+                    let inner = e.into_inner();
+                    let inner = inner.message().trim_end();
+                    if path == "." {
+                        D::Error::custom(format!("index_map: {inner}"))
+                    } else {
+                        D::Error::custom(format!("index_map.{path}: {inner}"))
+                    }
+                }),
+            other => Err(D::Error::custom(format!(
+                "index_map must be a preset id (a string) or an inline table, not a {}",
+                other.type_str()
+            ))),
+        }
+    }
 }
 
 impl IndexMapRef {
@@ -599,12 +634,15 @@ impl SourceConfig {
                 let mut datasets = Vec::new();
                 for d in entries {
                     let at = format!("{name}: dataset '{}'", d.path);
-                    let map = d
-                        .index_map
-                        .as_ref()
-                        .or(cfg.index_map.as_ref())
-                        .ok_or_else(|| SourceError::config(&at, "needs an index_map".into()))?
-                        .build(&at)?;
+                    // Without a map the dataset is ingested fully masked, as egocentric video
+                    // is: the native columns are kept, no slot is valid, and the ingest summary
+                    // flags the sub-dataset (`fully_masked`).
+                    let map = match d.index_map.as_ref().or(cfg.index_map.as_ref()) {
+                        Some(m) => m.build(&at)?,
+                        None => IndexMapConfig::fully_masked(&unmapped_map_id(name), &c.frame)
+                            .build()
+                            .map_err(|e| SourceError::config(&at, e.to_string()))?,
+                    };
                     let cams = d
                         .cameras
                         .as_ref()

@@ -28,6 +28,9 @@ pub struct IngestRun {
     pub uncovered_frames: u64,
     /// The index maps the kept rows name (`index_maps.json`).
     pub index_maps: IndexMapCatalog,
+    /// Episodes each source listed, by source name (every source, including one that listed
+    /// none), so that a source which contributes nothing is seen.
+    pub listed: std::collections::BTreeMap<String, u64>,
 }
 
 /// A failure that stops the run: a source that cannot be listed, or the signal sink failing.
@@ -54,8 +57,11 @@ pub fn ingest(
     sink: &(dyn Fn(&SignalTable) -> Result<(), String> + Sync),
 ) -> Result<IngestRun, IngestError> {
     let mut handles: Vec<(usize, EpisodeHandle)> = Vec::new();
+    let mut listed = std::collections::BTreeMap::new();
     for (i, s) in sources.iter().enumerate() {
+        let before = handles.len();
         handles.extend(s.episodes()?.map(|h| (i, h)));
+        *listed.entry(s.name().to_string()).or_insert(0) += (handles.len() - before) as u64;
     }
     progress.start("ingest", handles.len() as u64);
     enum Out {
@@ -103,6 +109,7 @@ pub fn ingest(
     progress.finish();
     let mut run = IngestRun {
         index_maps: IndexMapCatalog::new(),
+        listed,
         ..IngestRun::default()
     };
     for o in outs {
@@ -184,6 +191,11 @@ pub struct SubDatasetSummary {
     pub hours: f64,
     /// Rejected episodes.
     pub rejects: u64,
+    /// Whether this robot data's index maps map nothing (action and state fully masked, the
+    /// native columns kept), as for a LeRobot dataset declared without an index map: its
+    /// episodes train the world stream only. Egocentric video is fully masked by design and is
+    /// not flagged; false when the sub-dataset has no episode.
+    pub fully_masked: bool,
 }
 
 /// A source that was not ingested (its kind has no reader yet).
@@ -195,6 +207,65 @@ pub struct SkippedSource {
     pub kind: String,
     /// Why.
     pub message: String,
+}
+
+/// One reject, as the summary quotes it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RejectExample {
+    /// The episode.
+    pub episode_id: String,
+    /// The file the problem is in.
+    pub file: String,
+    /// The field (or `<id>`, `<video>`, ...).
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// A source that contributes no episode to the manifest: it listed none, or every episode it
+/// listed was rejected. `wamdata ingest` fails on one unless told `--allow-empty`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EmptySource {
+    /// Source name.
+    pub source: String,
+    /// Episodes it listed.
+    pub listed: u64,
+    /// Of them rejected (all of them, unless a listed episode neither became a row nor a
+    /// reject, which the runner does not allow).
+    pub rejects: u64,
+    /// The commonest reject reason code among them (ties: the first code in order), absent
+    /// when the source listed nothing.
+    pub commonest_reason: Option<String>,
+    /// How many rejects have that reason.
+    pub commonest_count: u64,
+    /// The first reject (by episode id) with that reason.
+    pub example: Option<RejectExample>,
+}
+
+impl std::fmt::Display for EmptySource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (&self.commonest_reason, &self.example) {
+            (Some(code), Some(ex)) => write!(
+                f,
+                "source '{}' kept no episode: {} of {} listed were rejected, {} of them for {code} \
+                 (e.g. {}: {} field '{}': {})",
+                self.source,
+                self.rejects,
+                self.listed,
+                self.commonest_count,
+                ex.episode_id,
+                ex.file,
+                ex.field,
+                ex.message
+            ),
+            _ => write!(
+                f,
+                "source '{}' listed no episode: check its root, its dataset paths and its camera \
+                 keys",
+                self.source
+            ),
+        }
+    }
 }
 
 /// The summary `wamdata ingest` prints (`--json`: this object).
@@ -218,6 +289,8 @@ pub struct IngestSummary {
     pub rejects_by_reason: std::collections::BTreeMap<String, u64>,
     /// Sources not ingested.
     pub skipped_sources: Vec<SkippedSource>,
+    /// Sources that were read but contribute no episode (listed none, or every one rejected).
+    pub empty_sources: Vec<EmptySource>,
     /// Remote roots staged into the local cache before reading (absent when none).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub staged_roots: Vec<crate::stage::StageReport>,
@@ -240,12 +313,26 @@ impl IngestRun {
                     frames: 0,
                     hours: 0.0,
                     rejects: 0,
+                    fully_masked: false,
                 })
                 .clone()
+        };
+        let maps_nothing = |id: &str| {
+            self.index_maps
+                .maps
+                .get(id)
+                .is_some_and(|m| m.action.is_empty() && m.state.is_empty())
         };
         for r in &self.episodes {
             entry(&mut subs, &r.source, &r.sub_dataset);
             if let Some(e) = subs.get_mut(&(r.source.clone(), r.sub_dataset.clone())) {
+                let masked = r.source_type != wamdata_manifests::episode::SourceType::Human
+                    && maps_nothing(&r.index_map_id);
+                e.fully_masked = if e.episodes == 0 {
+                    masked
+                } else {
+                    e.fully_masked && masked
+                };
                 e.episodes += 1;
                 e.native_frames += r.num_frames;
                 e.frames += r.num_target_frames;
@@ -261,10 +348,16 @@ impl IngestRun {
             *by_reason.entry(r.reason.code().to_string()).or_insert(0) += 1;
         }
         let sub_datasets: Vec<SubDatasetSummary> = subs.into_values().collect();
+        let empty_sources = self.empty_sources(&sub_datasets);
         let mut sources: Vec<SubDatasetSummary> = Vec::new();
         for d in &sub_datasets {
             match sources.last_mut() {
                 Some(s) if s.source == d.source => {
+                    s.fully_masked = match (s.episodes, d.episodes) {
+                        (_, 0) => s.fully_masked,
+                        (0, _) => d.fully_masked,
+                        _ => s.fully_masked && d.fully_masked,
+                    };
                     s.episodes += d.episodes;
                     s.native_frames += d.native_frames;
                     s.frames += d.frames;
@@ -287,7 +380,63 @@ impl IngestRun {
             sub_datasets,
             rejects_by_reason: by_reason,
             skipped_sources,
+            empty_sources,
             staged_roots: Vec::new(),
         }
+    }
+
+    /// The sources that kept no episode, in name order, each with its commonest reject reason.
+    fn empty_sources(&self, sub_datasets: &[SubDatasetSummary]) -> Vec<EmptySource> {
+        let mut names: std::collections::BTreeSet<&str> =
+            self.listed.keys().map(String::as_str).collect();
+        names.extend(sub_datasets.iter().map(|d| d.source.as_str()));
+        let mut out = Vec::new();
+        for name in names {
+            let kept: u64 = sub_datasets
+                .iter()
+                .filter(|d| d.source == name)
+                .map(|d| d.episodes)
+                .sum();
+            if kept > 0 {
+                continue;
+            }
+            let rejects: Vec<&RejectRecord> =
+                self.rejects.iter().filter(|r| r.source == name).collect();
+            let mut by_code: std::collections::BTreeMap<&str, u64> = Default::default();
+            for r in &rejects {
+                *by_code.entry(r.reason.code()).or_insert(0) += 1;
+            }
+            // the highest count; among equal counts the first code in order
+            let commonest = by_code
+                .iter()
+                .fold(None::<(&str, u64)>, |best, (&c, &n)| match best {
+                    Some((_, m)) if m >= n => best,
+                    _ => Some((c, n)),
+                });
+            let example = commonest.and_then(|(code, _)| {
+                rejects
+                    .iter()
+                    .find(|r| r.reason.code() == code)
+                    .map(|r| RejectExample {
+                        episode_id: r.episode_id.to_string(),
+                        file: r.file.clone(),
+                        field: r.field.clone(),
+                        message: r.message.clone(),
+                    })
+            });
+            out.push(EmptySource {
+                source: name.to_string(),
+                listed: self
+                    .listed
+                    .get(name)
+                    .copied()
+                    .unwrap_or(rejects.len() as u64),
+                rejects: rejects.len() as u64,
+                commonest_reason: commonest.map(|(c, _)| c.to_string()),
+                commonest_count: commonest.map_or(0, |(_, n)| n),
+                example,
+            });
+        }
+        out
     }
 }

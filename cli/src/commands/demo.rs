@@ -136,11 +136,12 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 
     // ingest: the sample's sources.toml → the episode manifest
     let episodes_dir = args.out.join("episodes");
-    let (ingested, _) = ingest::write(
+    let (ingested, episodes_uri) = ingest::write(
         &sample_dir.join("sources.toml"),
         &episodes_dir.to_string_lossy(),
         global.quiet,
     )?;
+    ingest::refuse_empty(&ingested, &episodes_uri)?;
     let skipped: Vec<String> = ingested
         .skipped_sources
         .iter()

@@ -64,6 +64,10 @@ pub(crate) struct IngestArgs {
     /// ~/.cache/wamdata/stage). Staged objects whose size matches are reused.
     #[arg(long, value_name = "DIR")]
     cache: Option<PathBuf>,
+    /// Exit 0 even when a source contributes no episode (it listed none, or every one was
+    /// rejected) or the manifest has no episode at all; without it such a run exits 4.
+    #[arg(long)]
+    allow_empty: bool,
 }
 
 /// How `write_with` runs.
@@ -85,10 +89,41 @@ pub(crate) fn run(args: IngestArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     };
     let (summary, uri) = write_with(&args.config, &args.out, &options)?;
     if global.json {
-        return output::print_json(&summary);
+        output::print_json(&summary)?;
+    } else {
+        output::print(&render(&summary, &uri))?;
     }
-    output::print(&render(&summary, &uri))?;
-    Ok(())
+    if args.allow_empty {
+        for e in &summary.empty_sources {
+            tracing::warn!("{e} (accepted: --allow-empty)");
+        }
+        return Ok(());
+    }
+    refuse_empty(&summary, &uri)
+}
+
+/// The error (exit code 4) of a run in which a source contributes no episode, or that wrote no
+/// episode at all. The manifest is written all the same, so its rejects can be read.
+pub(crate) fn refuse_empty(summary: &IngestSummary, uri: &str) -> anyhow::Result<()> {
+    if summary.empty_sources.is_empty() && summary.episodes > 0 {
+        return Ok(());
+    }
+    let mut lines: Vec<String> = summary
+        .empty_sources
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    if lines.is_empty() {
+        lines.push("no source was read".into());
+    }
+    Err(crate::exit::NothingProduced {
+        message: format!(
+            "{}; the manifest with its rejects is in {uri} (rejects.parquet); fix the config \
+             or the data, or pass --allow-empty to accept it",
+            lines.join("; ")
+        ),
+    }
+    .into())
 }
 
 /// Ingests the sources of `config` into `out` (also used by `wamdata demo`); returns the summary
@@ -476,6 +511,13 @@ fn render(s: &IngestSummary, out: &str) -> String {
             thousands(r.fetched_objects),
             thousands(r.reused_objects),
             r.local_root.display()
+        ));
+    }
+    for d in s.sub_datasets.iter().filter(|d| d.fully_masked) {
+        text.push_str(&format!(
+            "note: {}/{} has no index map: its action and state are fully masked (native columns \
+             kept), so it trains the world stream only; declare an index_map to use its actions\n",
+            d.source, d.sub_dataset
         ));
     }
     for k in &s.skipped_sources {

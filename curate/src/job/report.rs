@@ -74,7 +74,19 @@ pub struct GroupReport {
     pub dropped_by_reason: BTreeMap<String, ReasonFrames>,
     /// `input = kept + trimmed + dropped` for episodes and frames.
     pub accounting_ok: bool,
+    /// Robot episodes whose signal rules ran.
+    #[serde(default)]
+    pub signal_rules_ran: u64,
+    /// Robot episodes whose signal rules were skipped, per why ([`SKIPPED_NO_POSE`]). Human
+    /// (egocentric) episodes have no signal rules and count in neither; an episode dropped
+    /// before the signal level (undecodable video, invalid language) neither.
+    #[serde(default)]
+    pub signal_rules_skipped: BTreeMap<String, u64>,
 }
+
+/// The key of [`GroupReport::signal_rules_skipped`] for robot episodes whose state maps no
+/// end-effector pose.
+pub const SKIPPED_NO_POSE: &str = "no end-effector pose in the state";
 
 /// An episode whose signals or cameras could not be read (`curate.unreadable_input`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -173,6 +185,16 @@ impl GroupReport {
                 e.hours += hours(n);
             }
         }
+        for e in &r.evidence {
+            if e.name == crate::episode::EVIDENCE_SIGNAL_RAN {
+                self.signal_rules_ran += 1;
+            } else if e.name == crate::episode::EVIDENCE_SIGNAL_SKIPPED_NO_POSE {
+                *self
+                    .signal_rules_skipped
+                    .entry(SKIPPED_NO_POSE.to_string())
+                    .or_default() += 1;
+            }
+        }
         self.accounting_ok = self.input_episodes == self.kept + self.trimmed + self.dropped
             && self.input_frames == self.kept_frames + self.trimmed_frames + self.dropped_frames;
     }
@@ -251,6 +273,7 @@ impl CurationReport {
         md.push_str(&reason_table(self.groups(), |g| &g.removed_by_reason));
         md.push_str("\n## Dropped episodes, per reason\n\n");
         md.push_str(&reason_table(self.groups(), |g| &g.dropped_by_reason));
+        md.push_str(&self.signal_rules_section());
         md.push_str("\n## Unreadable inputs\n\n");
         if self.unreadable.is_empty() {
             md.push_str("none\n");
@@ -273,6 +296,51 @@ impl CurationReport {
                 &[],
             ));
         }
+        md
+    }
+
+    /// The `## Signal rules` section: per robot sub-dataset, the episodes whose signal rules ran
+    /// and those skipped, with why (empty when the run has no robot episode).
+    fn signal_rules_section(&self) -> String {
+        let groups: Vec<&GroupReport> = self
+            .groups()
+            .into_iter()
+            .filter(|g| g.signal_rules_ran > 0 || !g.signal_rules_skipped.is_empty())
+            .collect();
+        if groups.is_empty() {
+            return String::new();
+        }
+        let mut md = String::from("\n## Signal rules\n\n");
+        md.push_str(
+            "Robot episodes whose signal rules (integrity, idle trimming, the jerk/spike screen, \
+             the visual cross-check) ran, and those where they could not run. An episode whose \
+             state maps no end-effector pose (slots 0–2 or 34–36) is cleaned at the vision level \
+             only: map its pose, or its joints through forward kinematics, to clean its signals.\n\n",
+        );
+        let rows: Vec<Vec<String>> = groups
+            .iter()
+            .map(|g| {
+                let skipped: u64 = g.signal_rules_skipped.values().sum();
+                let why = g
+                    .signal_rules_skipped
+                    .iter()
+                    .map(|(k, v)| format!("{k} ({})", thousands(*v)))
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                vec![
+                    g.source.clone(),
+                    g.sub_dataset.clone(),
+                    thousands(g.signal_rules_ran),
+                    thousands(skipped),
+                    if why.is_empty() { "-".into() } else { why },
+                ]
+            })
+            .collect();
+        md.push_str(&table(
+            &["source", "sub-dataset", "ran", "skipped", "why skipped"],
+            &rows,
+            &[2, 3],
+        ));
         md
     }
 
@@ -515,5 +583,73 @@ mod tests {
         let again = CurationReport::build(&[row("robocoin-1", "a", 300), dropped], vec![]);
         assert!(again.accounting_ok);
         assert_eq!(thousands(518_500_000), "518,500,000");
+    }
+
+    #[test]
+    fn signal_rules_that_ran_and_were_skipped_are_counted_per_sub_dataset() {
+        let with = |id: &str, sub: &str, name: &str| {
+            let mut r = row(id, sub, 300);
+            r.evidence.push(wamdata_manifests::curated::Evidence {
+                name: name.into(),
+                value: 1.0,
+            });
+            r
+        };
+        let ran = crate::episode::EVIDENCE_SIGNAL_RAN;
+        let skipped = crate::episode::EVIDENCE_SIGNAL_SKIPPED_NO_POSE;
+        let r = CurationReport::build(
+            &[
+                with("robocoin-1", "eef", ran),
+                with("robocoin-2", "eef", ran),
+                with("robocoin-3", "joints", skipped),
+                with("robocoin-4", "joints", skipped),
+                with("robocoin-5", "joints", skipped),
+                // no signal-level evidence: dropped before it, or a human episode
+                row("robocoin-6", "joints", 300),
+            ],
+            vec![],
+        );
+        let sub = |name: &str| {
+            r.sub_datasets
+                .iter()
+                .find(|g| g.sub_dataset == name)
+                .unwrap()
+        };
+        assert_eq!(sub("eef").signal_rules_ran, 2);
+        assert!(sub("eef").signal_rules_skipped.is_empty());
+        assert_eq!(sub("joints").signal_rules_ran, 0);
+        assert_eq!(sub("joints").signal_rules_skipped[SKIPPED_NO_POSE], 3);
+        assert_eq!(r.total.signal_rules_ran, 2);
+        assert_eq!(r.total.signal_rules_skipped[SKIPPED_NO_POSE], 3);
+        let md = r.to_markdown();
+        assert!(md.contains("## Signal rules"), "{md}");
+        let section = &md[md.find("## Signal rules").unwrap()..];
+        let line = section
+            .lines()
+            .find(|l| l.starts_with("| robocoin | joints"))
+            .unwrap_or_else(|| panic!("{md}"));
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        assert_eq!(
+            cells[1..6],
+            [
+                "robocoin",
+                "joints",
+                "0",
+                "3",
+                "no end-effector pose in the state (3)"
+            ],
+            "{line}"
+        );
+        // an older report.json without the fields still reads
+        let mut v = serde_json::to_value(&r).unwrap();
+        for g in v["sub_datasets"].as_array_mut().unwrap() {
+            g.as_object_mut().unwrap().remove("signal_rules_ran");
+            g.as_object_mut().unwrap().remove("signal_rules_skipped");
+        }
+        let back: CurationReport = serde_json::from_value(v).unwrap();
+        assert_eq!(back.sub_datasets[0].signal_rules_ran, 0);
+        // a run without robot episodes has no section
+        let none = CurationReport::build(&[row("robocoin-7", "x", 300)], vec![]);
+        assert!(!none.to_markdown().contains("## Signal rules"));
     }
 }

@@ -20,6 +20,14 @@
 //! segments (crate::episode), at an end it trims. A burst of many hits is not special-cased: the
 //! removed fraction goes to episode deletion like every other removal. The absolute floors keep
 //! noise-free (simulated) tracks, whose MAD is ~0, from turning rounding into outliers.
+//!
+//! **The robust scale when the MAD is 0.** On smooth motion most five-frame-median residuals
+//! (and many third differences of a slowly varying track) are exactly 0, so the MAD is 0 and
+//! every non-zero value would have an infinite z: the z-screen would mean nothing and the
+//! absolute floor would be the only test left. The scale then falls back to the mean absolute
+//! deviation (× 1.2533, its consistency factor for a normal distribution; Iglewicz and
+//! Hoaglin's modified z-score), and is never below `min_sigma_m` (the resolution of a position
+//! sensor), so z is finite and compares a value with what the episode's other frames do.
 
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::Reason;
@@ -45,6 +53,9 @@ pub struct JerkSpike {
     pub spike_guard: usize,
     /// A spike exceeds this × the single-frame motion around it.
     pub spike_motion_ratio: f64,
+    /// The smallest robust σ (m): the scale a z is measured in never falls below it, so a
+    /// noise-free track does not give infinite z.
+    pub min_sigma_m: f64,
 }
 
 impl Default for JerkSpike {
@@ -56,6 +67,7 @@ impl Default for JerkSpike {
             min_jerk_m: 0.01,
             spike_guard: 3,
             spike_motion_ratio: 3.0,
+            min_sigma_m: 1e-4,
         }
     }
 }
@@ -73,25 +85,32 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// The robust σ of values around their median `med`: 1.4826 × MAD; where the MAD is 0,
+/// 1.2533 × the mean absolute deviation; never below `min_sigma` (see the module docs).
+fn robust_sigma(values: &[(usize, f64)], med: f64, min_sigma: f64) -> f64 {
+    let mut dev: Vec<f64> = values.iter().map(|x| (x.1 - med).abs()).collect();
+    let mad = 1.4826 * median(&mut dev);
+    let sigma = if mad > 0.0 || dev.is_empty() {
+        mad
+    } else {
+        1.253_314 * dev.iter().sum::<f64>() / dev.len() as f64
+    };
+    // a configured floor of 0 still leaves z finite
+    sigma.max(min_sigma).max(1e-12)
+}
+
 /// Indices whose value is beyond `k` robust σ of the series and beyond `floor`, with the
-/// largest robust z found.
-fn screen(values: &[(usize, f64)], k: f64, floor: f64) -> (Vec<usize>, f64) {
+/// largest robust z found among the values beyond `floor`.
+fn screen(values: &[(usize, f64)], k: f64, floor: f64, min_sigma: f64) -> (Vec<usize>, f64) {
     let mut v: Vec<f64> = values.iter().map(|x| x.1).collect();
     let med = median(&mut v);
-    let mut dev: Vec<f64> = values.iter().map(|x| (x.1 - med).abs()).collect();
-    let sigma = 1.4826 * median(&mut dev);
+    let sigma = robust_sigma(values, med, min_sigma);
     let mut hits = Vec::new();
     let mut zmax = 0.0f64;
     for &(i, x) in values {
-        let z = if sigma > 0.0 {
-            (x - med).abs() / sigma
-        } else if (x - med).abs() > 0.0 {
-            f64::INFINITY
-        } else {
-            0.0
-        };
+        let z = (x - med).abs() / sigma;
         if x.abs() > floor {
-            zmax = zmax.max(z.min(1e9));
+            zmax = zmax.max(z);
             if z > k {
                 hits.push(i);
             }
@@ -117,7 +136,8 @@ impl JerkSpike {
                             (k, x[k] - median(&mut nb))
                         })
                         .collect();
-                    let (hits, z) = screen(&resid, self.spike_mads, self.min_spike_m);
+                    let (hits, z) =
+                        screen(&resid, self.spike_mads, self.min_spike_m, self.min_sigma_m);
                     zs = zs.max(z);
                     for k in hits {
                         let around = (x[k - 1] - x[k - 2]).abs().max((x[k + 2] - x[k + 1]).abs());
@@ -133,7 +153,8 @@ impl JerkSpike {
                     let third: Vec<(usize, f64)> = (1..n - 2)
                         .map(|k| (k, x[k + 2] - 3.0 * x[k + 1] + 3.0 * x[k] - x[k - 1]))
                         .collect();
-                    let (hits, z) = screen(&third, self.jerk_mads, self.min_jerk_m);
+                    let (hits, z) =
+                        screen(&third, self.jerk_mads, self.min_jerk_m, self.min_sigma_m);
                     zj = zj.max(z);
                     // each run of consecutive hits marks the two frames around its peak
                     let mut i = 0;
@@ -234,6 +255,79 @@ mod tests {
                 rot: None,
             }],
         }
+    }
+
+    /// A noise-free smooth track: the five-frame-median residual is 0 wherever the motion is
+    /// monotone, so the MAD is 0 (the case that used to give z = 1e9).
+    fn smooth(n: usize) -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|k| {
+                let t = k as f64 / 15.0;
+                [
+                    0.4 + 0.2 * (0.9 * t).sin(),
+                    0.1,
+                    0.3 + 0.1 * (0.6 * t).cos(),
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_robust_scale_falls_back_when_the_mad_is_zero() {
+        // most values 0, a few not: MAD 0, mean absolute deviation 0.004 / 100 per value
+        let mut v: Vec<(usize, f64)> = (0..100).map(|i| (i, 0.0)).collect();
+        v[10].1 = 0.002;
+        v[50].1 = -0.002;
+        let s = robust_sigma(&v, 0.0, 1e-6);
+        assert!((s - 1.253_314 * 0.004 / 100.0).abs() < 1e-12, "{s}");
+        // the floor: all values equal
+        let flat: Vec<(usize, f64)> = (0..50).map(|i| (i, 0.25)).collect();
+        assert_eq!(robust_sigma(&flat, 0.25, 1e-4), 1e-4);
+        // an ordinary series keeps its MAD scale
+        let spread: Vec<(usize, f64)> = (0..101).map(|i| (i, i as f64 * 1e-3)).collect();
+        let s = robust_sigma(&spread, 0.05, 1e-4);
+        assert!((s - 1.4826 * 0.025).abs() < 1e-9, "{s}");
+        // z is finite and relative to the series: the 2 mm values are ~40 σ, not infinite
+        let (_, z) = screen(&v, 12.0, 0.0, 1e-6);
+        assert!(
+            z.is_finite() && (z - 0.002 / (1.253_314 * 4e-5)).abs() < 1e-6,
+            "{z}"
+        );
+    }
+
+    #[test]
+    fn smooth_motion_has_finite_z_and_a_spike_on_it_is_still_found() {
+        let r = JerkSpike::default();
+        let mut ev = Vec::new();
+        assert!(r.detect(&kin(smooth(300)), &mut ev).is_empty());
+        for e in &ev {
+            assert!(e.value.is_finite() && e.value < 1e6, "{e:?}");
+        }
+        // on the still axis, where the residuals are all 0 but this one
+        let mut p = smooth(300);
+        p[120][1] += 0.02;
+        let mut ev = Vec::new();
+        let f = r.detect(&kin(p), &mut ev);
+        assert_eq!(
+            f,
+            vec![Finding {
+                range: FrameRange {
+                    start: 120,
+                    end: 121
+                },
+                reason: Reason::SpikeOutlier
+            }]
+        );
+        let z = ev
+            .iter()
+            .find(|e| e.name == "outliers.max_spike_z")
+            .unwrap();
+        assert!(z.value.is_finite() && z.value > r.spike_mads, "{z:?}");
+        // a 2 mm excursion on the same track: its residual and its largest third difference
+        // (3 × 2 mm) stay below the 1 cm floors
+        let mut p = smooth(300);
+        p[120][1] += 0.002;
+        assert!(r.detect(&kin(p), &mut Vec::new()).is_empty());
     }
 
     #[test]

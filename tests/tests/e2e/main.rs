@@ -12,6 +12,7 @@ mod faults;
 mod h5_python;
 mod ingest;
 mod ingest_droid;
+mod ingest_empty;
 mod ingest_remote;
 mod ingest_ros;
 mod lerobot_v30;
