@@ -339,18 +339,22 @@ pub enum LanguageConfig {
     },
 }
 
-/// The native frame clock of a `rosbag` source.
+/// The native frame clock of a `rosbag` source (docs/ros-bags.md, "Frame clock").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged, deny_unknown_fields)]
 pub enum ClockConfig {
-    /// The messages of a camera topic (one of `cameras`) are the native frames.
+    /// The messages of a topic are the native frames: a camera topic (one of `cameras`; every
+    /// other camera then holds one image per frame), or the topic of one `[[source.signal]]`
+    /// (its samples are the frames, each camera's images are aligned to them by nearest time
+    /// and keep their own rate).
     Topic {
         /// The topic.
         topic: String,
     },
-    /// Native frames at a fixed rate from the episode's first clock-able message.
+    /// Native frames at a fixed rate over the head camera's real time span (first to last
+    /// image, to the nearest tick); the cameras' images are aligned to them by nearest time.
     Rate {
-        /// Hz.
+        /// Hz, in (0, 1000].
         rate_hz: f64,
     },
 }

@@ -3,26 +3,30 @@
 Used by the e2e test `ingest_ros`:
 
     write_robot_bags.py OUT FORMAT SECONDS JPEG_DIR [--omit TOPIC] [--split]
+                        [--rates CAMERA,JOINTS,POSE,TF]
 
 FORMAT is `ros1` (a `.bag` file at OUT, ROS1 serialisation, `rosbags.rosbag1.Writer`), `mcap`
 or `sqlite3` (a rosbag2 directory at OUT with `metadata.yaml`, CDR, `rosbags.rosbag2.Writer`
 with that storage plugin). The log holds, over SECONDS seconds from t0 = 1 700 000 000 s:
 
-- `/camera/head/compressed` sensor_msgs/CompressedImage, 15 Hz, format `jpeg`: frame `i` is the
+- `/camera/head/compressed` sensor_msgs/CompressedImage, 15 Hz (default), format `jpeg`: frame `i` is the
   `i mod n`-th file of JPEG_DIR (sorted by name; the package has no image codec, the test
   encodes them);
-- `/joint_states` sensor_msgs/JointState, 50 Hz, joints `finger`, `j1`, `j2` (in that order in
+- `/joint_states` sensor_msgs/JointState, 50 Hz (default), joints `finger`, `j1`, `j2` (in that order in
   every message): `finger` runs 0 → 0.04 → 0 (0 = open, 0.04 = closed), `j1`, `j2` sines;
-- `/ee_pose` geometry_msgs/PoseStamped, 30 Hz: position a slow circle, orientation a rotation
+- `/ee_pose` geometry_msgs/PoseStamped, 30 Hz (default): position a slow circle, orientation a rotation
   about z by `0.5 t` after a fixed tilt about x of 0.3 rad, written as quaternion xyzw;
-- `/tf` tf2_msgs/TFMessage, 20 Hz: `base_link` → `tool0` with the same pose as `/ee_pose`, and
+- `/tf` tf2_msgs/TFMessage, 20 Hz (default): `base_link` → `tool0` with the same pose as `/ee_pose`, and
   `world` → `base_link` (identity) in the same message;
 - `/instruction` std_msgs/String: one message at t0 ("pick up the red cup");
 - with `--split`, `/episode_start` std_msgs/String at t0 and at t0 + SECONDS / 2 (each starts an
   episode, its text is `episode <k>`).
 
 Every header stamp is the log (receive) time minus 2 ms; values are functions of the log time
-`t = (log_ns - t0) / 1e9`. `--omit TOPIC` leaves that topic out.
+`t = (log_ns - t0) / 1e9`. `--omit TOPIC` leaves that topic out. `--rates` sets the four
+rates in Hz (default `15,50,30,20`); message `k` of a topic at `rate` Hz is logged at
+`t0 + round(k * 1e9 / rate)` ns, `k = 0 .. floor(SECONDS * rate) - 1`, so stamps are whole
+nanoseconds (frame 74 of a 15 Hz topic: 4 933 333 333 ns, a third of a nanosecond before 74 / 15 s).
 
 Prints JSON: the header stamps (ns) and values of every message written, by topic.
 """
@@ -68,11 +72,17 @@ def main():
     args = sys.argv[1:]
     omit = set()
     split = False
+    rates = [15.0, 50.0, 30.0, 20.0]
     rest = []
     i = 0
     while i < len(args):
         if args[i] == "--omit":
             omit.add(args[i + 1])
+            i += 2
+        elif args[i] == "--rates":
+            rates = [float(x) for x in args[i + 1].split(",")]
+            if len(rates) != 4 or not all(r > 0 for r in rates):
+                raise SystemExit(f"--rates wants four positive rates, got {args[i + 1]!r}")
             i += 2
         elif args[i] == "--split":
             split = True
@@ -191,10 +201,10 @@ def main():
         ]
         return TFMessage(transforms=transforms), {"position": list(p), "orientation": list(q)}
 
-    add("/camera/head/compressed", 15.0, image)
-    add("/joint_states", 50.0, joints)
-    add("/ee_pose", 30.0, pose)
-    add("/tf", 20.0, tf)
+    add("/camera/head/compressed", rates[0], image)
+    add("/joint_states", rates[1], joints)
+    add("/ee_pose", rates[2], pose)
+    add("/tf", rates[3], tf)
     if "/instruction" not in omit:
         events.append((T0_NS, "/instruction", String(data="pick up the red cup")))
         record["/instruction"] = [{"log_ns": T0_NS, "values": "pick up the red cup"}]

@@ -1,7 +1,8 @@
-//! The pure part of reading a bag: episode windows from split markers, nearest-timestamp
-//! alignment of a signal to the frame clock with a maximum skew, the per-frame masking of the
-//! slots a missing signal feeds, and the camera windows in log time. No I/O: the tests drive it
-//! with synthetic message streams.
+//! The pure part of reading a bag: episode windows from split markers, the ticks of a rate
+//! clock over the episode's real time, nearest-timestamp alignment of a signal (or of a
+//! camera's images) to the frame clock with a maximum skew, the snap of nanosecond stamps onto
+//! the target grid, the per-frame masking of the slots a missing signal feeds, and the camera
+//! windows in log time. No I/O: the tests drive it with synthetic message streams.
 
 use std::collections::BTreeMap;
 
@@ -121,6 +122,7 @@ pub fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
         .filter(|s| s.values.len() == width)
         .collect();
     samples.sort_by_key(|s| s.t_ns);
+    let times: Vec<i64> = samples.iter().map(|s| s.t_ns).collect();
     let n = ticks_ns.len();
     let mut values: Vec<Vec<f64>> = series
         .fields
@@ -131,15 +133,8 @@ pub fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
     let mut missing = Vec::with_capacity(n);
     let zeros = vec![0.0; width];
     for &t in ticks_ns {
-        // the first sample at or after t, and the one before it; a tie takes the earlier
-        let after = samples.partition_point(|s| s.t_ns < t);
-        let pick = match (after.checked_sub(1).map(|b| samples[b]), samples.get(after)) {
-            (Some(b), Some(a)) if a.t_ns.abs_diff(t) < b.t_ns.abs_diff(t) => Some(*a),
-            (Some(b), _) => Some(b),
-            (None, a) => a.copied(),
-        };
-        let (vals, d) = match pick {
-            Some(s) => (&s.values, s.t_ns.abs_diff(t)),
+        let (vals, d) = match nearest(&times, t) {
+            Some((i, d)) => (&samples[i].values, d),
             None => (&zeros, u64::MAX),
         };
         let mut at = 0;
@@ -172,6 +167,126 @@ pub fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
         },
     ));
     Aligned { fields, missing }
+}
+
+/// The index of the time in `sorted` (non-decreasing) nearest to `t` and its distance, ns; a
+/// tie takes the earlier. `None` when `sorted` is empty.
+pub fn nearest(sorted: &[i64], t: i64) -> Option<(usize, u64)> {
+    // the first time at or after t, and the one before it
+    let after = sorted.partition_point(|&s| s < t);
+    match (after.checked_sub(1), sorted.get(after)) {
+        (Some(b), Some(&a)) if a.abs_diff(t) < sorted[b].abs_diff(t) => {
+            Some((after, a.abs_diff(t)))
+        }
+        (Some(b), _) => Some((b, sorted[b].abs_diff(t))),
+        (None, Some(&a)) => Some((after, a.abs_diff(t))),
+        (None, None) => None,
+    }
+}
+
+/// A camera's images aligned to the clock: per clock frame, the image it shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameMap {
+    /// Per clock frame, the episode-local index of the image with the nearest time.
+    pub index: Vec<usize>,
+    /// Per clock frame, the distance to that image, ns.
+    pub skew_ns: Vec<u64>,
+    /// Per clock frame: that image is farther than the bound.
+    pub missing: Vec<bool>,
+}
+
+impl FrameMap {
+    /// Number of clock frames without an image within the bound.
+    pub fn missing_count(&self) -> usize {
+        self.missing.iter().filter(|&&m| m).count()
+    }
+}
+
+/// Aligns a camera whose image times are `images_ns` (strictly increasing: image `i` is the
+/// episode's `i`-th image in log order) to the clock frames `ticks_ns` by nearest time (ties to
+/// the earlier image). A clock frame farther than `max_skew_ns` from every image is missing.
+/// `None` when the camera has no image.
+pub fn align_frames(images_ns: &[i64], ticks_ns: &[i64], max_skew_ns: i64) -> Option<FrameMap> {
+    let mut map = FrameMap {
+        index: Vec::with_capacity(ticks_ns.len()),
+        skew_ns: Vec::with_capacity(ticks_ns.len()),
+        missing: Vec::with_capacity(ticks_ns.len()),
+    };
+    for &t in ticks_ns {
+        let (i, d) = nearest(images_ns, t)?;
+        map.index.push(i);
+        map.skew_ns.push(d);
+        map.missing.push(d > max_skew_ns.max(0) as u64);
+    }
+    Some(map)
+}
+
+/// The most ticks a rate clock makes for one episode (≈ 92 hours at 30 Hz), the bound of the
+/// target grid.
+pub const MAX_TICKS: u64 = wamdata_manifests::resample::MAX_TARGET_FRAMES;
+
+/// Why a rate clock cannot tick over an episode.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TickError {
+    /// The last time is not after the first.
+    #[error("the last clock time {last_ns} ns is not after the first {first_ns} ns")]
+    Backwards {
+        /// The first time, ns.
+        first_ns: i64,
+        /// The last time, ns.
+        last_ns: i64,
+    },
+    /// More ticks than [`MAX_TICKS`] (a corrupt stamp far away).
+    #[error("{0} clock frames is beyond the bound of {MAX_TICKS}; a stamp is likely corrupt")]
+    TooMany(u64),
+}
+
+/// The ticks of a clock at `rate_hz` over the real time from `first_ns` to `last_ns`: tick `k`
+/// at `first_ns + round(k · 1e9 / rate_hz)`, for `k = 0 ..= round((last − first) · rate_hz)`,
+/// so they span the episode to the nearest tick (the last is at most half a period from
+/// `last_ns`) whatever rate is chosen.
+pub fn rate_ticks(first_ns: i64, last_ns: i64, rate_hz: f64) -> Result<Vec<i64>, TickError> {
+    if last_ns <= first_ns {
+        return Err(TickError::Backwards { first_ns, last_ns });
+    }
+    let span_s = (last_ns - first_ns) as f64 / 1e9;
+    let last_k = (span_s * rate_hz).round();
+    if !(last_k.is_finite() && last_k + 1.0 <= MAX_TICKS as f64) {
+        return Err(TickError::TooMany(if last_k.is_finite() {
+            last_k as u64 + 1
+        } else {
+            u64::MAX
+        }));
+    }
+    Ok((0..=last_k as u64)
+        .map(|k| first_ns.saturating_add((k as f64 * 1e9 / rate_hz).round() as i64))
+        .collect())
+}
+
+/// How close, seconds, a native time must be to a target grid time to be snapped onto it: far
+/// above the nanosecond truncation of bag stamps (and the ≈ 0.4 µs of a stamp made from float
+/// seconds since the epoch), far below any real jitter.
+pub const GRID_SNAP_S: f64 = 1e-5;
+
+/// Snaps each native time (seconds from the episode's first frame, the target grid's origin)
+/// that lies within [`GRID_SNAP_S`] of a target grid time `k / fps` onto it. Bag stamps are
+/// whole nanoseconds: a 15 Hz camera's frame 74 is stamped at 4 933 333 333 ns, a third of a
+/// nanosecond before the grid time 74 / 15 s, and resampling at 15 fps would end the grid at
+/// frame 73 and drop it. Snapping never reorders: a time is left alone where its snapped value
+/// would not lie strictly between its neighbours.
+pub fn snap_to_grid(times_s: &mut [f64], fps: f64) {
+    if !(fps.is_finite() && fps > 0.0 && GRID_SNAP_S < 0.25 / fps) {
+        return;
+    }
+    for i in 0..times_s.len() {
+        let t = times_s[i];
+        let g = (t * fps).round() / fps;
+        let after_prev = i == 0 || times_s[i - 1] < g;
+        let before_next = times_s.get(i + 1).is_none_or(|&n| g < n);
+        if (t - g).abs() <= GRID_SNAP_S && after_prev && before_next {
+            times_s[i] = g;
+        }
+    }
 }
 
 /// Zeroes and unmasks, per target frame, the action and state slots fed by a field that is
@@ -345,6 +460,138 @@ mod tests {
         let a = align(&series(&[]), &[5, 6], 1_000_000);
         assert_eq!(a.missing, [true, true]);
         assert_eq!(field(&a, "/js/position").values, vec![0.0; 4]);
+    }
+
+    const BASE: i64 = 1_700_000_000_000_000_000;
+
+    /// Stamps of a `rate` Hz stream as whole nanoseconds, rounded (as the rosbags writer of the
+    /// tests makes them) or truncated (as a driver computing `sec, nsec` by integer division).
+    fn stamps(n: i64, rate: i64, truncate: bool) -> Vec<i64> {
+        (0..n)
+            .map(|k| {
+                let num = k as i128 * 1_000_000_000;
+                let q = if truncate {
+                    num / rate as i128
+                } else {
+                    (num + rate as i128 / 2) / rate as i128
+                };
+                BASE + q as i64
+            })
+            .collect()
+    }
+
+    fn seconds(t: &[i64]) -> Vec<f64> {
+        t.iter().map(|&x| (x - t[0]) as f64 / 1e9).collect()
+    }
+
+    #[test]
+    fn nanosecond_stamps_keep_the_last_frame_at_the_camera_rate() {
+        use wamdata_manifests::resample::resample;
+        for truncate in [false, true] {
+            // 5 s of a 15 Hz camera: frame 74 at 4 933 333 333 ns, just short of 74 / 15 s
+            let t = stamps(75, 15, truncate);
+            assert_eq!(t[74] - BASE, 4_933_333_333);
+            let raw = seconds(&t);
+            let r = resample(&raw, 15.0, 0.5 / 15.0).unwrap();
+            assert_eq!(
+                r.times.len(),
+                74,
+                "the grid ends a third of a ns after the stamp"
+            );
+            let mut snapped = raw.clone();
+            snap_to_grid(&mut snapped, 15.0);
+            assert!(snapped.iter().zip(&raw).all(|(a, b)| (a - b).abs() < 1e-9));
+            let r = resample(&snapped, 15.0, 0.5 / 15.0).unwrap();
+            assert_eq!(r.source_index, (0..75).collect::<Vec<_>>(), "{truncate}");
+            // 30 Hz signals on a 30 fps grid, and the 15 Hz camera on a 30 fps grid
+            let mut s30 = seconds(&stamps(150, 30, truncate));
+            snap_to_grid(&mut s30, 30.0);
+            let r = resample(&s30, 30.0, 0.5 / 30.0).unwrap();
+            assert_eq!(r.source_index, (0..150).collect::<Vec<_>>());
+            let r = resample(&snapped, 30.0, 0.5 / 15.0).unwrap();
+            assert_eq!(r.times.len(), 149);
+        }
+        // real jitter (0.1 ms) is left alone; a snap never makes two times equal
+        let mut t = vec![0.0, 1.0 / 15.0 + 1e-4, 2.0 / 15.0 - 4e-6, 2.0 / 15.0 + 4e-6];
+        snap_to_grid(&mut t, 15.0);
+        assert_eq!(t[1], 1.0 / 15.0 + 1e-4);
+        assert_eq!(t[2], 2.0 / 15.0);
+        assert_eq!(t[3], 2.0 / 15.0 + 4e-6);
+    }
+
+    #[test]
+    fn a_rate_clock_ticks_over_the_real_time() {
+        // the head camera of a 5 s log: 75 images at 15 Hz, 4.933 s from first to last
+        let cam = stamps(75, 15, false);
+        let (first, last) = (cam[0], cam[74]);
+        let t30 = rate_ticks(first, last, 30.0).unwrap();
+        assert_eq!(t30.len(), 149);
+        assert_eq!(
+            t30[148] - first,
+            4_933_333_333,
+            "the last tick is the last image"
+        );
+        assert_eq!(t30[1] - first, 33_333_333);
+        // at the camera's own rate the ticks are the images' stamps
+        assert_eq!(rate_ticks(first, last, 15.0).unwrap(), cam);
+        // a rate that does not divide the span: to the nearest tick, within half a period
+        let t7 = rate_ticks(first, last, 7.0).unwrap();
+        assert_eq!(t7.len(), 36);
+        assert!((t7[35] - last).abs() <= 500_000_000 / 7);
+        // a jittered last stamp (3 ms early) still gives the full count
+        assert_eq!(rate_ticks(first, last - 3_000_000, 15.0).unwrap().len(), 75);
+        assert_eq!(
+            rate_ticks(first, first, 30.0),
+            Err(TickError::Backwards {
+                first_ns: first,
+                last_ns: first
+            })
+        );
+        assert!(matches!(
+            rate_ticks(0, i64::MAX, 1000.0),
+            Err(TickError::TooMany(n)) if n > MAX_TICKS
+        ));
+    }
+
+    #[test]
+    fn camera_images_align_to_a_signal_clock_by_nearest_stamp() {
+        let cam = stamps(75, 15, false);
+        let ticks = stamps(150, 30, false);
+        let m = align_frames(&cam, &ticks, 50_000_000).unwrap();
+        for (k, &t) in ticks.iter().enumerate() {
+            // brute force: the nearest image, ties to the earlier
+            let best = (0..cam.len())
+                .min_by_key(|&i| (cam[i].abs_diff(t), i))
+                .unwrap();
+            assert_eq!(m.index[k], best, "tick {k}");
+            assert_eq!(m.skew_ns[k], cam[best].abs_diff(t));
+        }
+        // even ticks are images; odd ones lie between two (a tie up to the nanosecond rounding)
+        for k in 0..150 {
+            if k % 2 == 0 {
+                assert_eq!((m.index[k], m.skew_ns[k]), (k / 2, 0));
+            } else {
+                assert!(m.index[k] == k / 2 || m.index[k] == k / 2 + 1);
+            }
+        }
+        assert_eq!(
+            m.index[..4],
+            [0, 0, 1, 1],
+            "exact ties go to the earlier image"
+        );
+        assert_eq!(m.index[149], 74);
+        assert_eq!(m.skew_ns[4], 0);
+        assert!((33_333_332..=33_333_334).contains(&m.skew_ns[1]));
+        assert_eq!(m.missing_count(), 0);
+        // a 20 ms bound misses the odd ticks
+        let m = align_frames(&cam, &ticks, 20_000_000).unwrap();
+        assert_eq!(m.missing_count(), 75);
+        assert!(m.missing[1] && !m.missing[2]);
+        assert_eq!(align_frames(&[], &ticks, 1), None);
+        assert_eq!(nearest(&[10, 20], 15), Some((0, 5)));
+        assert_eq!(nearest(&[10, 20], 16), Some((1, 4)));
+        assert_eq!(nearest(&[10, 20], 99), Some((1, 79)));
+        assert_eq!(nearest(&[10, 20], -5), Some((0, 15)));
     }
 
     #[test]

@@ -8,13 +8,20 @@
 //!   bag is one episode and listing reads nothing of it; with `split = { topic }` listing reads
 //!   that topic's log times, every message starts an episode (`<path>#<k>`, k from 0) that runs
 //!   to the next one; a bag that cannot be read then is one reject (`<path>`).
-//! - **The frame clock**: the native frames are the messages of the clock camera (the head
-//!   camera unless `clock = { topic }` names another mapped camera) inside the episode, in log
-//!   order, at their header stamp (`time = "header"`, the default) or log time. With
-//!   `clock = { rate_hz }` they are the same messages taken at `t_first + k / rate_hz` (for
-//!   cameras whose stamps jitter). One native frame shows one image of every camera, so every
-//!   other camera must hold as many images in the episode as the clock, or the episode is
-//!   rejected (`ingest.schema_mismatch`).
+//! - **The frame clock**: by default the native frames are the messages of the clock camera
+//!   (the head camera unless `clock = { topic }` names another mapped camera) inside the
+//!   episode, in log order, at their header stamp (`time = "header"`, the default) or log
+//!   time; one native frame shows one image of every camera, so every other camera must hold
+//!   as many images in the episode as the clock, or the episode is rejected
+//!   (`ingest.schema_mismatch`). `clock = { topic }` naming a `[[source.signal]]` topic makes
+//!   that signal's samples in the episode the native frames; `clock = { rate_hz }` ticks at
+//!   `t_first + k / rate_hz` over the head camera's first to last image (to the nearest tick).
+//!   With either, each camera keeps its own images (`num_frames`, its own rate) and every
+//!   native frame shows the image with the nearest time (ties to the earlier), recorded per
+//!   frame in the native fields `<camera topic>/frame_index` and `<camera topic>/skew_s`; a
+//!   camera with no image within `max_skew_s` of more than `max_missing_fraction` of the
+//!   frames rejects the episode (`ingest.missing_field`). Native times within 10 µs of a
+//!   target grid time are snapped onto it, so nanosecond-truncated stamps keep their frame.
 //! - **Signals**: each `[[source.signal]]` topic is decoded by its type (JointState with the
 //!   listed joints by name, PoseStamped, the TFMessage transform parent → child) into native
 //!   fields `<name>/position`, `/orientation`, `/velocity`, `/effort` and `/skew_s`, each clock
@@ -74,6 +81,20 @@ pub const MAX_BAGS: usize = 1_000_000;
 pub const MAX_JOINTS: usize = 256;
 /// The largest width or height of a camera image.
 pub const MAX_IMAGE_SIDE: u32 = 8192;
+/// With a signal or rate clock, the native field `<camera topic>/frame_index` gives per frame
+/// the episode-local index of the camera image it shows (`<camera topic>/skew_s` its distance).
+pub const CAMERA_FRAME_FIELD: &str = "frame_index";
+
+/// What the native frames of an episode are.
+#[derive(Debug, Clone, PartialEq)]
+enum Clock {
+    /// The images of the camera `clock_topic`: every other camera holds one per frame.
+    Camera,
+    /// The samples of `signals[i]`: the cameras' images are aligned to them by nearest time.
+    Signal(usize),
+    /// Ticks at this rate over the head camera's span: the images are aligned by nearest time.
+    Rate(f64),
+}
 
 /// The ROS bag source (see the module docs).
 pub struct RosbagSource {
@@ -85,8 +106,9 @@ pub struct RosbagSource {
     embodiment: String,
     signals: Vec<SignalTopicConfig>,
     language: Option<LanguageConfig>,
+    clock: Clock,
+    /// The topic the clock reads: the camera's, the signal's, or the head camera's for a rate.
     clock_topic: String,
-    clock_rate: Option<f64>,
     time: TimeBasis,
     max_skew_ns: i64,
     max_missing_fraction: f64,
@@ -109,22 +131,37 @@ impl RosbagSource {
             .find(|c| c.0 == CameraRole::Head)
             .map(|c| c.2.clone())
             .unwrap_or_default();
-        let (clock_topic, clock_rate) = match &cfg.clock {
-            None => (head.clone(), None),
+        let (clock_topic, clock) = match &cfg.clock {
+            None => (head.clone(), Clock::Camera),
+            Some(ClockConfig::Topic { topic }) if cameras.iter().any(|c| &c.2 == topic) => {
+                (topic.clone(), Clock::Camera)
+            }
             Some(ClockConfig::Topic { topic }) => {
-                if !cameras.iter().any(|c| &c.2 == topic) {
-                    return bad(format!(
-                        "clock topic '{topic}' is not one of the cameras' topics; the native \
-                         frames are a camera's images"
-                    ));
+                let readers: Vec<usize> = (0..cfg.signal.len())
+                    .filter(|&i| &cfg.signal[i].topic == topic)
+                    .collect();
+                match readers[..] {
+                    [i] => (topic.clone(), Clock::Signal(i)),
+                    [] => {
+                        return bad(format!(
+                            "clock topic '{topic}' is neither a camera's topic nor a \
+                             [[source.signal]] topic"
+                        ));
+                    }
+                    _ => {
+                        return bad(format!(
+                            "clock topic '{topic}' is read by {} signals (transforms of one tf \
+                             topic); the clock must be one series",
+                            readers.len()
+                        ));
+                    }
                 }
-                (topic.clone(), None)
             }
             Some(ClockConfig::Rate { rate_hz }) => {
                 if !(rate_hz.is_finite() && *rate_hz > 0.0 && *rate_hz <= 1000.0) {
                     return bad(format!("clock rate_hz must be in (0, 1000], got {rate_hz}"));
                 }
-                (head.clone(), Some(*rate_hz))
+                (head.clone(), Clock::Rate(*rate_hz))
             }
         };
         let max_skew_s = cfg.max_skew_s.unwrap_or(DEFAULT_MAX_SKEW_S);
@@ -168,6 +205,16 @@ impl RosbagSource {
                 ));
             }
         }
+        // cameras aligned to a signal or rate clock give fields named after their topics
+        if clock != Clock::Camera
+            && let Some(c) = cameras.iter().find(|c| prefixes.contains(&c.2))
+        {
+            return bad(format!(
+                "a signal is named '{}', the topic of camera '{}', whose alignment to the clock \
+                 gives fields named '{}/…'; set another 'name' on the signal",
+                c.2, c.1, c.2
+            ));
+        }
         if let Some(LanguageConfig::Topic { topic }) = &cfg.language
             && topic.is_empty()
         {
@@ -181,8 +228,8 @@ impl RosbagSource {
             cameras,
             signals: cfg.signal.clone(),
             language: cfg.language.clone(),
+            clock,
             clock_topic,
-            clock_rate,
             time: cfg.time,
             max_skew_ns: (max_skew_s * 1e9).round() as i64,
             max_missing_fraction,
@@ -312,25 +359,7 @@ impl RosbagSource {
         topics.sort_unstable();
         topics.dedup();
         let contents = bag.read(&topics, margin).map_err(fault)?;
-        // the clock: the clock camera's messages in the window
-        let clock_msgs: Vec<bag::Stamped> = contents
-            .images(&self.clock_topic)
-            .iter()
-            .filter(|m| window.contains(m.log_ns))
-            .copied()
-            .collect();
         let topic_field = |t: &str, f: &str| format!("{t}/{f}");
-        if clock_msgs.len() < 2 {
-            return Err(h.reject(
-                Reason::TooShort,
-                &file_s,
-                &self.clock_topic,
-                format!(
-                    "the clock topic has {} message(s) in the episode; at least 2 are needed",
-                    clock_msgs.len()
-                ),
-            ));
-        }
         let basis = |m: &bag::Stamped, topic: &str| -> Result<i64, EpisodeReject> {
             match self.time {
                 TimeBasis::Log => Ok(m.log_ns),
@@ -347,16 +376,72 @@ impl RosbagSource {
                 }),
             }
         };
-        let ticks: Vec<i64> = match self.clock_rate {
-            None => clock_msgs
+        let images_in = |topic: &str| -> Vec<bag::Stamped> {
+            contents
+                .images(topic)
                 .iter()
-                .map(|m| basis(m, &self.clock_topic))
-                .collect::<Result<_, _>>()?,
-            Some(rate) => {
-                let t0 = basis(&clock_msgs[0], &self.clock_topic)?;
-                (0..clock_msgs.len())
-                    .map(|k| t0 + (k as f64 * 1e9 / rate).round() as i64)
-                    .collect()
+                .filter(|m| window.contains(m.log_ns))
+                .copied()
+                .collect()
+        };
+        let too_short = |count: usize| {
+            h.reject(
+                Reason::TooShort,
+                &file_s,
+                &self.clock_topic,
+                format!(
+                    "the clock topic has {count} message(s) in the episode; at least 2 are needed"
+                ),
+            )
+        };
+        // the clock: its ticks on the time basis, and the log time of its first message
+        let (ticks, first_log): (Vec<i64>, i64) = match &self.clock {
+            Clock::Camera => {
+                let msgs = images_in(&self.clock_topic);
+                if msgs.len() < 2 {
+                    return Err(too_short(msgs.len()));
+                }
+                let ticks = msgs
+                    .iter()
+                    .map(|m| basis(m, &self.clock_topic))
+                    .collect::<Result<_, _>>()?;
+                (ticks, msgs[0].log_ns)
+            }
+            Clock::Rate(rate) => {
+                let msgs = images_in(&self.clock_topic);
+                if msgs.len() < 2 {
+                    return Err(too_short(msgs.len()));
+                }
+                let first = basis(&msgs[0], &self.clock_topic)?;
+                let last = basis(&msgs[msgs.len() - 1], &self.clock_topic)?;
+                let ticks = align::rate_ticks(first, last, *rate).map_err(|e| {
+                    let reason = match e {
+                        align::TickError::Backwards { .. } => Reason::NonMonotonicTimestamps,
+                        align::TickError::TooMany(_) => Reason::AbsurdSize,
+                    };
+                    h.reject(
+                        reason,
+                        &file_s,
+                        &topic_field(&self.clock_topic, "header.stamp"),
+                        format!("clock = {{ rate_hz = {rate} }} over this camera's images: {e}"),
+                    )
+                })?;
+                (ticks, msgs[0].log_ns)
+            }
+            Clock::Signal(i) => {
+                let s = &self.signals[*i];
+                let inside: Vec<bag::Logged> = contents
+                    .messages(&s.topic)
+                    .iter()
+                    .filter(|m| window.contains(m.log_ns))
+                    .cloned()
+                    .collect();
+                let series = self.series(h, &inside, s, &file_s)?;
+                if series.samples.len() < 2 {
+                    return Err(too_short(series.samples.len()));
+                }
+                let first_log = inside.first().map_or(0, |m| m.log_ns);
+                (series.samples.iter().map(|x| x.t_ns).collect(), first_log)
             }
         };
         if let Some(k) = ticks.windows(2).position(|w| w[1] <= w[0]) {
@@ -379,9 +464,26 @@ impl RosbagSource {
         }
         let n = ticks.len();
         let t0 = ticks[0];
-        let native_fps = match self.clock_rate {
-            Some(r) => r,
-            None => (n - 1) as f64 / ((ticks[n - 1] - t0) as f64 / 1e9),
+        let native_fps = match self.clock {
+            Clock::Rate(r) => r,
+            _ => (n - 1) as f64 / ((ticks[n - 1] - t0) as f64 / 1e9),
+        };
+        let missing_reject = |topic: &str, count: usize, what: &str| {
+            let frac = count as f64 / n as f64;
+            (frac > self.max_missing_fraction).then(|| {
+                h.reject(
+                    Reason::MissingField,
+                    &file_s,
+                    topic,
+                    format!(
+                        "no {what} within max_skew_s = {} s of {count} of the {n} clock frames \
+                         ({:.1} %, the bound is {:.1} %)",
+                        self.max_skew_ns as f64 / 1e9,
+                        100.0 * frac,
+                        100.0 * self.max_missing_fraction
+                    ),
+                )
+            })
         };
 
         // signals aligned to the clock
@@ -390,43 +492,78 @@ impl RosbagSource {
         for s in &self.signals {
             let series = self.series(h, contents.messages(&s.topic), s, &file_s)?;
             let a: Aligned = align::align(&series, &ticks, self.max_skew_ns);
-            let frac = a.missing_count() as f64 / n as f64;
-            if frac > self.max_missing_fraction {
-                return Err(h.reject(
-                    Reason::MissingField,
-                    &file_s,
-                    &s.topic,
-                    format!(
-                        "no sample within max_skew_s = {} s of {} of the {n} clock frames ({:.1} %, \
-                         the bound is {:.1} %)",
-                        self.max_skew_ns as f64 / 1e9,
-                        a.missing_count(),
-                        100.0 * frac,
-                        100.0 * self.max_missing_fraction
-                    ),
-                ));
+            if let Some(r) = missing_reject(&s.topic, a.missing_count(), "sample") {
+                return Err(r);
             }
             for (name, f) in a.fields {
                 missing.insert(name.clone(), a.missing.clone());
                 fields.insert(name, f);
             }
         }
-        let native = NativeSignals {
-            timestamps: ticks.iter().map(|&t| (t - t0) as f64 / 1e9).collect(),
-            fields,
-        };
+
+        // each camera's images in the episode: one per clock frame (a camera clock), or aligned
+        // to the clock by nearest time, the image shown per frame recorded as a native field
+        let mut camera_images: Vec<Vec<bag::Stamped>> = Vec::with_capacity(self.cameras.len());
+        for (_, _, topic) in &self.cameras {
+            let all = images_in(topic);
+            if self.clock == Clock::Camera {
+                // checked below, after the fields the index map needs
+                camera_images.push(all);
+                continue;
+            }
+            let times: Vec<i64> = all
+                .iter()
+                .map(|m| basis(m, topic))
+                .collect::<Result<_, _>>()?;
+            if let Some(k) = times.windows(2).position(|w| w[1] <= w[0]) {
+                let reason = if times[k + 1] == times[k] {
+                    Reason::DuplicateTimestamps
+                } else {
+                    Reason::NonMonotonicTimestamps
+                };
+                return Err(h.reject(
+                    reason,
+                    &file_s,
+                    &topic_field(topic, "header.stamp"),
+                    format!(
+                        "image {} is at {} ns, image {k} at {} ns (in log order); images aligned \
+                         to a clock must be in time order",
+                        k + 1,
+                        times[k + 1],
+                        times[k]
+                    ),
+                ));
+            }
+            let Some(map) = align::align_frames(&times, &ticks, self.max_skew_ns) else {
+                return Err(h.reject(
+                    Reason::MissingField,
+                    &file_s,
+                    topic,
+                    "the camera has no image in the episode".into(),
+                ));
+            };
+            if let Some(r) = missing_reject(topic, map.missing_count(), "image") {
+                return Err(r);
+            }
+            let field = |values: Vec<f64>| crate::source::Field { width: 1, values };
+            fields.insert(
+                format!("{topic}/{CAMERA_FRAME_FIELD}"),
+                field(map.index.iter().map(|&i| i as f64).collect()),
+            );
+            fields.insert(
+                format!("{topic}/skew_s"),
+                field(map.skew_ns.iter().map(|&d| d as f64 / 1e9).collect()),
+            );
+            camera_images.push(all);
+        }
+        let mut timestamps: Vec<f64> = ticks.iter().map(|&t| (t - t0) as f64 / 1e9).collect();
+        align::snap_to_grid(&mut timestamps, self.common.target_fps);
+        let native = NativeSignals { timestamps, fields };
         crate::source::check_required(h, &file_s, &self.index_map, &native)?;
 
-        // cameras, each holding one image per clock frame
         let mut cameras = Vec::with_capacity(self.cameras.len());
-        for (role, _role_name, topic) in &self.cameras {
-            let all: Vec<bag::Stamped> = contents
-                .images(topic)
-                .iter()
-                .filter(|m| window.contains(m.log_ns))
-                .copied()
-                .collect();
-            if all.len() != n {
+        for ((role, _role_name, topic), all) in self.cameras.iter().zip(&camera_images) {
+            if self.clock == Clock::Camera && all.len() != n {
                 return Err(h.reject(
                     Reason::SchemaMismatch,
                     &file_s,
@@ -434,7 +571,7 @@ impl RosbagSource {
                     format!(
                         "the camera has {} images in the episode, the clock '{}' has {n}; each \
                          native frame shows one image of every camera, so map only cameras at \
-                         the clock's rate",
+                         the clock's rate, or clock on a signal topic",
                         all.len(),
                         self.clock_topic
                     ),
@@ -473,12 +610,11 @@ impl RosbagSource {
                 codec: probe.codec,
                 width: probe.width,
                 height: probe.height,
-                num_frames: n as u64,
+                num_frames: mine.len() as u64,
                 start_s,
                 end_s,
             });
         }
-
         let language = match &self.language {
             None => String::new(),
             Some(LanguageConfig::Text { text }) => text.trim().to_string(),
@@ -493,7 +629,6 @@ impl RosbagSource {
                         _ => None,
                     })
                     .collect();
-                let first_log = clock_msgs[0].log_ns;
                 let inside = texts.iter().find(|(t, _)| window.contains(*t));
                 let before = texts
                     .iter()
@@ -756,5 +891,74 @@ impl Source for RosbagSource {
             ));
         };
         self.read_episode(h, bag, *part)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::SourcesFile;
+
+    fn build(clock: &str, extra_signal: &str) -> Result<(), String> {
+        let toml = format!(
+            r#"
+[[source]]
+name = "lab"
+kind = "rosbag"
+type = "real"
+root = "bags"
+target_fps = 30
+frame = "base_link"
+sub_dataset = "dataset"
+cameras = {{ head = "/cam/compressed" }}
+{clock}
+index_map = "droid.rlds.v1"
+
+[[source.signal]]
+topic = "/joint_states"
+joints = ["a", "b"]
+
+[[source.signal]]
+topic = "/tf"
+parent = "base"
+child = "tool"
+{extra_signal}
+"#
+        );
+        let f = SourcesFile::parse(&toml, "s.toml").map_err(|e| e.to_string())?;
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("bags")).unwrap();
+        f.sources[0]
+            .build(dir.path())
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_clock_is_a_camera_a_signal_or_a_rate() {
+        for ok in [
+            "",
+            "clock = { topic = \"/cam/compressed\" }",
+            "clock = { topic = \"/joint_states\" }",
+            "clock = { topic = \"/tf\" }",
+            "clock = { rate_hz = 30 }",
+        ] {
+            build(ok, "").unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        let e = build("clock = { topic = \"/nope\" }", "").unwrap_err();
+        assert!(
+            e.contains("neither a camera's topic nor a [[source.signal]]"),
+            "{e}"
+        );
+        let two_tf = "[[source.signal]]\ntopic = \"/tf\"\nparent = \"base\"\nchild = \"cam\"";
+        let e = build("clock = { topic = \"/tf\" }", two_tf).unwrap_err();
+        assert!(e.contains("read by 2 signals"), "{e}");
+        build("clock = { topic = \"/joint_states\" }", two_tf).unwrap();
+        let e = build("clock = { rate_hz = 0 }", "").unwrap_err();
+        assert!(e.contains("(0, 1000]"), "{e}");
+        // a signal named like a camera topic clashes with the camera's alignment fields
+        let clash = "[[source.signal]]\ntopic = \"/pose\"\nname = \"/cam/compressed\"";
+        let e = build("clock = { topic = \"/joint_states\" }", clash).unwrap_err();
+        assert!(e.contains("set another 'name'"), "{e}");
+        build("", clash).unwrap();
     }
 }

@@ -89,11 +89,21 @@ fn jpegs(dir: &Path) {
 type Written = BTreeMap<String, Vec<(i64, serde_json::Value)>>;
 
 fn write_bag(out: &Path, format: &str, jpeg_dir: &Path, extra: &[&str]) -> Written {
+    write_bag_for(out, format, SECONDS, jpeg_dir, extra)
+}
+
+fn write_bag_for(
+    out: &Path,
+    format: &str,
+    seconds: &str,
+    jpeg_dir: &Path,
+    extra: &[&str],
+) -> Written {
     std::fs::create_dir_all(out.parent().unwrap()).unwrap();
     let mut args = vec![
         out.to_str().unwrap(),
         format,
-        SECONDS,
+        seconds,
         jpeg_dir.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
@@ -224,6 +234,10 @@ convert = { kind = "gripper", min = 0.0, max = 0.04, flip = true }
 "#;
 
 fn source(name: &str, root: &str, extra: &str) -> String {
+    source_at(name, root, 10, extra)
+}
+
+fn source_at(name: &str, root: &str, target_fps: u32, extra: &str) -> String {
     format!(
         r#"
 [[source]]
@@ -231,7 +245,7 @@ name = "{name}"
 kind = "rosbag"
 type = "real"
 root = "{root}"
-target_fps = 10
+target_fps = {target_fps}
 frame = "base_link"
 sub_dataset = "dataset"
 embodiment = "test_arm"
@@ -330,33 +344,66 @@ fn fixture() -> Fixture {
     }
 }
 
-/// Checks one episode's slots against the written values. `clock` is the head camera's
-/// messages in the episode (stamps, ns); `skew_ns` the bound above which tf-fed slots are masked.
+/// Checks one episode's slots against the written values at 10 fps. `clock` is the head
+/// camera's messages in the episode (stamps, ns); `skew_ns` the bound above which tf-fed slots
+/// are masked.
 fn check_episode(e: &EpisodeRecord, s: &SignalTable, w: &Written, clock: &[i64], skew_ns: u64) {
+    let n = clock.len();
+    let dur = (clock[n - 1] - clock[0]) as f64 / 1e9;
+    // the target grid from the timestamps: k / 10 up to the last native time
+    let expect_target = (dur * 10.0 + 1e-9).floor() as usize + 1;
+    let grid = Grid {
+        fps: 10.0,
+        frames: expect_target,
+        native_fps: (n - 1) as f64 / dur,
+    };
+    check_clocked(e, s, w, clock, skew_ns, &grid);
+}
+
+/// The target grid an episode must have.
+struct Grid {
+    fps: f64,
+    frames: usize,
+    native_fps: f64,
+}
+
+/// Checks one episode's slots against the written values. `clock` is its native frames'
+/// times (ns: the clock camera's or signal's stamps, or a rate clock's ticks); each target
+/// frame `k` at `clock[0] + k / fps` takes the nearest native frame, whose slots hold the
+/// messages nearest to that frame's time; `skew_ns` the bound above which tf-fed slots are
+/// masked.
+fn check_clocked(
+    e: &EpisodeRecord,
+    s: &SignalTable,
+    w: &Written,
+    clock: &[i64],
+    skew_ns: u64,
+    grid: &Grid,
+) {
     let what = &e.native_id;
     let n = clock.len();
     assert_eq!(e.num_frames, n as u64, "{what}");
-    let dur = (clock[n - 1] - clock[0]) as f64 / 1e9;
     assert!(
-        (e.native_fps - (n - 1) as f64 / dur).abs() < 1e-9,
-        "{what}: {}",
-        e.native_fps
+        (e.native_fps - grid.native_fps).abs() < 1e-9,
+        "{what}: {} vs {}",
+        e.native_fps,
+        grid.native_fps
     );
-    // the target grid from the timestamps: k / 10 up to the last native time
-    let expect_target = (dur * 10.0 + 1e-9).floor() as usize + 1;
-    assert_eq!(s.len(), expect_target, "{what}");
-    assert_eq!(e.num_target_frames, expect_target as u64);
+    assert_eq!(s.len(), grid.frames, "{what}");
+    assert_eq!(e.num_target_frames, grid.frames as u64);
+    assert!((e.duration_s - grid.frames as f64 / grid.fps).abs() < 1e-9);
     assert_eq!(e.language, "pick up the red cup");
     assert_eq!(e.embodiment, "test_arm");
     let mut state_mask: Vec<usize> = (34..44).collect();
     state_mask.extend([68, 69]);
     for k in 0..s.len() {
-        let t = clock[0] + (k as f64 * 1e8).round() as i64;
+        let t = clock[0] + (k as f64 * 1e9 / grid.fps).round() as i64;
         // nearest native frame, ties (within 1 ns of rounding) to the earlier
         let best = clock.iter().map(|c| c.abs_diff(t)).min().unwrap();
         let i = (0..n).find(|&i| clock[i].abs_diff(t) <= best + 1).unwrap();
         assert_eq!(s.native_index[k] as usize, i, "{what} frame {k}");
-        assert!((s.native_time_s[k] - (clock[i] - clock[0]) as f64 / 1e9).abs() < 1e-9);
+        // a native time within 1 ns of a grid time is snapped onto it
+        assert!((s.native_time_s[k] - (clock[i] - clock[0]) as f64 / 1e9).abs() < 2e-9);
         let tick = clock[i];
         // state: the pose at the tick, the gripper closure, the reserved joints
         let (pose, _) = nearest(w, "/ee_pose", tick);
@@ -520,5 +567,153 @@ fn robot_bags_ingest_with_their_slots_rejects_masks_splits_and_curate_reads_the_
             e.native_id
         );
         assert_eq!(m.stream_size, (32, 24));
+    }
+}
+
+/// A native column of the signal table, one value per target frame.
+fn native_column<'a>(s: &'a SignalTable, name: &str) -> &'a [f32] {
+    let c = s
+        .native
+        .iter()
+        .find(|c| c.name == name)
+        .unwrap_or_else(|| panic!("no native column {name}"));
+    assert_eq!(c.width, 1, "{name}");
+    &c.values
+}
+
+/// The index of the stamp in `times` nearest to `t`, ties to the earlier.
+fn nearest_index(times: &[i64], t: i64) -> usize {
+    (0..times.len())
+        .min_by_key(|&i| (times[i].abs_diff(t), i))
+        .unwrap()
+}
+
+/// The three frame clocks on a 5 s log with 30 Hz joint states, poses and transforms and a
+/// 15 Hz camera, as a ROS1 bag and a ROS2 MCAP bag written by `rosbags`:
+/// - clocked on `/joint_states` at 30 fps: 150 native and target frames over 5 s, each frame's
+///   slots from the messages with the nearest stamps, and per frame the camera image with the
+///   nearest stamp (75 images, their own count kept) in `<camera>/frame_index`;
+/// - `clock = { rate_hz = 30 }`: 149 ticks over the camera's 4.933 s, not 75 ticks squeezed
+///   into 2.47 s;
+/// - the camera clock at 15 fps (the camera's rate): all 75 images on the grid (the last
+///   one's stamp, 4 933 333 333 ns, is a third of a nanosecond short of 74 / 15 s).
+#[test]
+fn a_signal_topic_or_a_rate_clocks_a_bag_with_a_slower_camera() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    let jd = root.join("jpegs");
+    jpegs(&jd);
+    let rates = ["--rates", "15,30,30,30"];
+    let written: BTreeMap<&str, Written> = [
+        (
+            "ros1/run.bag",
+            write_bag_for(&root.join("bags/ros1/run.bag"), "ros1", "5", &jd, &rates),
+        ),
+        (
+            "ros2/run",
+            write_bag_for(&root.join("bags/ros2/run"), "mcap", "5", &jd, &rates),
+        ),
+    ]
+    .into();
+    let config = [
+        source_at(
+            "js_clock",
+            "bags",
+            30,
+            "clock = { topic = \"/joint_states\" }",
+        ),
+        source_at("rate_clock", "bags", 30, "clock = { rate_hz = 30 }"),
+        source_at("camera_clock", "bags", 15, ""),
+    ]
+    .concat();
+    std::fs::write(root.join("sources.toml"), config).unwrap();
+    let out = ingest(&root.join("sources.toml"), &root.join("out"));
+    assert!(out.rejects.is_empty(), "{:?}", out.rejects);
+    assert_eq!(out.episodes.len(), 6);
+    let frame_field = format!("{HEAD}/frame_index");
+    let skew_field = format!("{HEAD}/skew_s");
+    for (id, w) in &written {
+        let cam = head_stamps(w);
+        assert_eq!(cam.len(), 75, "5 s at 15 Hz");
+        let js: Vec<i64> = w["/joint_states"].iter().map(|(t, _)| *t).collect();
+        assert_eq!(js.len(), 150, "5 s at 30 Hz");
+        assert_eq!(cam[74] - cam[0], 4_933_333_333);
+
+        // clocked on the joint states: 150 frames at 30 fps, every message its own frame
+        let e = out.episode("js_clock", id);
+        let s = out.signals(e);
+        let span = (js[149] - js[0]) as f64 / 1e9;
+        let grid = Grid {
+            fps: 30.0,
+            frames: 150,
+            native_fps: 149.0 / span,
+        };
+        check_clocked(e, &s, w, &js, u64::MAX, &grid);
+        assert_eq!(s.native_index, (0..150).collect::<Vec<u64>>(), "{id}");
+        assert!((e.duration_s - 5.0).abs() < 1e-9);
+        // the camera keeps its own 75 images; each frame shows the one nearest in stamp
+        let c = &e.cameras[0];
+        assert_eq!(c.num_frames, 75, "{id}");
+        let shown = native_column(&s, &frame_field);
+        let skew = native_column(&s, &skew_field);
+        let mut counts = [0usize; 75];
+        for k in 0..150 {
+            let j = nearest_index(&cam, js[k]);
+            assert_eq!(shown[k], j as f32, "{id} frame {k}");
+            let d = cam[j].abs_diff(js[k]) as f64 / 1e9;
+            assert!((f64::from(skew[k]) - d).abs() < 1e-7, "{id} frame {k}");
+            assert!(d < 0.034);
+            counts[j] += 1;
+        }
+        assert!(
+            counts.iter().all(|&c| c >= 1),
+            "every image is shown: {counts:?}"
+        );
+        assert_eq!(counts.iter().sum::<usize>(), 150);
+        assert!(e.native_fields.contains(&frame_field));
+
+        // a 30 Hz rate clock over the camera's span: 149 ticks over 4.933 s
+        let e = out.episode("rate_clock", id);
+        let s = out.signals(e);
+        let ticks: Vec<i64> = (0..149)
+            .map(|k| cam[0] + (k as f64 * 1e9 / 30.0).round() as i64)
+            .collect();
+        assert_eq!(ticks[148], cam[74]);
+        let grid = Grid {
+            fps: 30.0,
+            frames: 149,
+            native_fps: 30.0,
+        };
+        check_clocked(e, &s, w, &ticks, u64::MAX, &grid);
+        assert!(
+            (s.timestamps_s[148] - 4.933_333_333).abs() < 1e-6,
+            "real time kept"
+        );
+        assert!((e.duration_s - 149.0 / 30.0).abs() < 1e-9);
+        assert_eq!(e.cameras[0].num_frames, 75);
+        let shown = native_column(&s, &frame_field);
+        for k in 0..149 {
+            assert_eq!(
+                shown[k],
+                nearest_index(&cam, ticks[k]) as f32,
+                "{id} tick {k}"
+            );
+        }
+
+        // the camera clock at the camera's rate: every image on the grid, none repeated
+        let e = out.episode("camera_clock", id);
+        let s = out.signals(e);
+        let grid = Grid {
+            fps: 15.0,
+            frames: 75,
+            native_fps: 74.0 / 4.933_333_333,
+        };
+        check_clocked(e, &s, w, &cam, u64::MAX, &grid);
+        assert_eq!(s.native_index, (0..75).collect::<Vec<u64>>(), "{id}");
+        assert_eq!(e.cameras[0].num_frames, 75);
+        assert!(
+            !e.native_fields.contains(&frame_field),
+            "a camera clock adds no field"
+        );
     }
 }
