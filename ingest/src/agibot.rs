@@ -9,17 +9,27 @@
 //! Native id `<task_id>/<episode_id>`, sub-dataset `task_<task_id>`. Language = `task_name` then
 //! `init_scene_text`. From `proprio_stats.h5` every non-empty numeric dataset under `state/` and
 //! `action/` becomes a native field (trailing dimensions flattened: `state/end/orientation`
-//! (N,2,4) is width 8, left quaternion xyzw then right); empty `(0,)` datasets are skipped; a
-//! split `state/{left,right}_effector/position` (N,1) pair is joined into
-//! `state/effector/position` (N,2). An action dataset with fewer rows than the state is scattered
-//! by `action/<group>/index` (falling back to `action/joint/index`) into a copy of the
-//! same-named state dataset; the state gripper runs 0..120 while the action runs 0..1, so the
-//! copy of `state/effector/position` is divided by 120 when that brings it closer to the
-//! recorded commands on their frames (not when it merely exceeds 1: an idle gripper's 0..120
-//! state stays below 1, and dexterous-hand values are not on that scale). More action rows than
-//! state rows ("dirty tasks") is a reject. Timestamps are int64 nanoseconds, jittery: native
-//! fps is the mean rate over the episode, and resampling to the target fps is on the
-//! timestamps.
+//! (N,2,4) is width 8, left quaternion xyzw then right); empty `(0,)` datasets are skipped. An
+//! action dataset with fewer rows than the state is scattered by `action/<group>/index` (for a
+//! side of a split effector `action/effector/index` next; then `action/joint/index`: the first
+//! with one entry per row) into a copy of the same-named state dataset; the state gripper runs
+//! 0..120 while the action runs 0..1, so the copy of the state effector is divided by 120 when
+//! that brings it closer to the recorded commands on their frames (not when it merely exceeds 1:
+//! an idle gripper's 0..120 state stays below 1, and dexterous-hand values are not on that
+//! scale), decided once for both sides of a split effector.
+//!
+//! Split effectors: real files may store the grippers per side, `state/left_effector/position`
+//! and `state/right_effector/position` (N,1), and likewise under `action/`. Each split pair is
+//! joined into `<state|action>/effector/position` (N,2w), left then right, so an index map
+//! reads one layout; the action sides are joined after each is scattered by its own index, so
+//! left and right may be recorded on different frames (each side keeps its own frames, none is
+//! dropped or shifted). A file that already has the joined dataset keeps it. One side without
+//! the other (absent or empty) rejects the episode (`ingest.missing_field`, the missing side);
+//! sides of different widths too (`ingest.schema_mismatch`).
+//!
+//! More action rows than state rows ("dirty tasks") is a reject. Timestamps are int64
+//! nanoseconds, jittery: native fps is the mean rate over the episode, and resampling to the
+//! target fps is on the timestamps.
 //!
 //! Sub-task segments: each entry's `label_info.action_config` list (`start_frame`, `end_frame`,
 //! `action_text`, `skill`) becomes the episode's [`SubTask`]s ([`episode_sub_tasks`]), the native
@@ -376,19 +386,29 @@ fn mean_rate(ts: &[f64]) -> Option<f64> {
     })
 }
 
-/// The divisor that brings `state/effector/position` onto the scale of the recorded
-/// `action/effector/position` rows (`at[k]` is the frame of action row `k`):
+/// The joined effector group, under `state/` and `action/`.
+const JOINED_EFFECTOR: &str = "effector/position";
+/// The two sides of a split effector group, left then right, under `state/` and `action/`.
+const SPLIT_EFFECTOR: [&str; 2] = ["left_effector/position", "right_effector/position"];
+
+/// The divisor that brings a state effector copy onto the scale of the recorded effector
+/// commands, decided over `pairs` of (state, command rows, the frame of each command row: `at[k]`
+/// for row `k`) together — the joined `state/effector/position`, or both sides of a split one:
 /// [`STATE_GRIPPER_MAX`] when the state divided by it is closer to the commands on those frames
 /// than the raw state is (the 0..120 state gripper of the examined file), else 1 (a state
 /// already on the commands' scale, dexterous-hand DoF in the commands' units). Decided from how
 /// state and commands relate, not from the state's magnitude alone, so an episode whose gripper
 /// stays open (a 0..120 state below 1 throughout) is still rescaled, and values above 1 that
 /// are not on the gripper's scale are not.
-fn effector_state_scale(state: &Field, action: &Field, at: &[usize]) -> f64 {
+fn effector_state_scale(pairs: &[(&Field, &Field, &[usize])]) -> f64 {
     let misfit = |k: f64| -> f64 {
-        at.iter()
-            .enumerate()
-            .flat_map(|(r, &i)| state.frame(i).iter().zip(action.frame(r)))
+        pairs
+            .iter()
+            .flat_map(|(state, action, at)| {
+                at.iter()
+                    .enumerate()
+                    .flat_map(|(r, &i)| state.frame(i).iter().zip(action.frame(r)))
+            })
             .map(|(s, a)| (s / k - a).abs())
             .sum()
     };
@@ -397,6 +417,124 @@ fn effector_state_scale(state: &Field, action: &Field, at: &[usize]) -> f64 {
     } else {
         1.0
     }
+}
+
+/// The frames the `rows` rows of the short action dataset `name` were recorded on, from the
+/// first index dataset with one entry per row among `action/<group>/index`, for a side of a
+/// split effector `action/effector/index`, then `action/joint/index`. Its entries must be
+/// increasing frames in `0..n`; a reject names the index read, or the group's own index when
+/// none fits.
+fn action_frames(
+    h: &EpisodeHandle,
+    file: &str,
+    name: &str,
+    rows: usize,
+    n: usize,
+    indices: &BTreeMap<String, Vec<i64>>,
+) -> Result<Vec<usize>, EpisodeReject> {
+    let group = name["action/".len()..].split('/').next().unwrap_or("");
+    let own = format!("action/{group}/index");
+    let mut candidates = vec![own.clone()];
+    if matches!(group, "left_effector" | "right_effector") {
+        candidates.push("action/effector/index".into());
+    }
+    candidates.push("action/joint/index".into());
+    candidates.dedup();
+    let Some((index_name, index)) = candidates
+        .iter()
+        .find_map(|c| indices.get(c).filter(|v| v.len() == rows).map(|v| (c, v)))
+    else {
+        return Err(h.reject(
+            Reason::MissingField,
+            file,
+            &own,
+            format!(
+                "'{name}' has {rows} of {n} rows but no index of that length ({}) says which \
+                 frames",
+                candidates.join(", ")
+            ),
+        ));
+    };
+    let mut at: Vec<usize> = Vec::with_capacity(index.len());
+    for (k, &i) in index.iter().enumerate() {
+        let iu = usize::try_from(i).ok().filter(|&iu| iu < n);
+        let Some(iu) = iu.filter(|&iu| at.last().is_none_or(|&p| iu > p)) else {
+            return Err(h.reject(
+                Reason::SchemaMismatch,
+                file,
+                index_name,
+                format!("entry {k} = {i} is out of 0..{n} or not increasing"),
+            ));
+        };
+        at.push(iu);
+    }
+    Ok(at)
+}
+
+/// Joins a split effector, `<stream>/left_effector/position` and
+/// `<stream>/right_effector/position` (each (N,w), on every frame), into
+/// `<stream>/effector/position` (N,2w), left then right, when the file has no joined dataset
+/// (the sides stay as native fields too). One side without the other (absent or empty) is an
+/// `ingest.missing_field` reject naming the missing side; sides of different widths an
+/// `ingest.schema_mismatch` naming the right side.
+fn join_split_effector(
+    h: &EpisodeHandle,
+    file: &str,
+    fields: &mut BTreeMap<String, Field>,
+    stream: &str,
+) -> Result<(), EpisodeReject> {
+    let joined = format!("{stream}/{JOINED_EFFECTOR}");
+    if fields.contains_key(&joined) {
+        return Ok(());
+    }
+    let [left, right] = SPLIT_EFFECTOR.map(|s| format!("{stream}/{s}"));
+    let (l, r) = match (fields.get(&left), fields.get(&right)) {
+        (None, None) => return Ok(()),
+        (Some(l), Some(r)) => (l, r),
+        (l, _) => {
+            let (have, missing) = if l.is_some() {
+                (&left, &right)
+            } else {
+                (&right, &left)
+            };
+            return Err(h.reject(
+                Reason::MissingField,
+                file,
+                missing,
+                format!(
+                    "the effector is split and '{have}' is there but '{missing}' is missing or \
+                     empty, so '{joined}' (left then right) cannot be made"
+                ),
+            ));
+        }
+    };
+    if l.width != r.width {
+        return Err(h.reject(
+            Reason::SchemaMismatch,
+            file,
+            &right,
+            format!(
+                "width {} where '{left}' has width {}: the sides of a split effector are joined \
+                 left then right into '{joined}' and need one width",
+                r.width, l.width
+            ),
+        ));
+    }
+    let w = l.width;
+    let rows = l.values.len() / w.max(1);
+    let mut values = Vec::with_capacity(2 * w * rows);
+    for i in 0..rows {
+        values.extend_from_slice(l.frame(i));
+        values.extend_from_slice(r.frame(i));
+    }
+    fields.insert(
+        joined,
+        Field {
+            width: 2 * w,
+            values,
+        },
+    );
+    Ok(())
 }
 
 /// Reads the proprio file (under the hdf5 lock) into checked native signals.
@@ -482,94 +620,64 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
             ));
         }
     }
-    // split effector groups → state/effector/position (N,2)
-    if !fields.contains_key("state/effector/position")
-        && let (Some(l), Some(r)) = (
-            fields.get("state/left_effector/position"),
-            fields.get("state/right_effector/position"),
-        )
-        && l.width == r.width
-    {
-        let w = l.width;
-        let mut values = Vec::with_capacity(2 * w * n);
-        for i in 0..n {
-            values.extend_from_slice(l.frame(i));
-            values.extend_from_slice(r.frame(i));
-        }
-        fields.insert(
-            "state/effector/position".into(),
-            Field {
-                width: 2 * w,
-                values,
-            },
-        );
-    }
+    // a split state effector → state/effector/position (N,2w), before its copies fill actions
+    join_split_effector(h, &file_s, &mut fields, "state")?;
+    // the frames of every short action, resolved before any is filled: the state gripper's
+    // scale is decided from all the commands of one effector layout together
+    let mut short = Vec::with_capacity(short_actions.len());
     for (name, action, rows) in short_actions {
-        let rest = &name["action/".len()..];
-        let group = rest.split('/').next().unwrap_or("");
-        let own = indices
-            .get(&format!("action/{group}/index"))
-            .filter(|v| v.len() == rows);
-        let index = own
-            .or_else(|| indices.get("action/joint/index").filter(|v| v.len() == rows))
-            .ok_or_else(|| {
-                h.reject(
-                    Reason::MissingField,
-                    &file_s,
-                    &format!("action/{group}/index"),
-                    format!("'{name}' has {rows} of {n} rows but no index of that length says which frames"),
-                )
-            })?;
-        let mut at = Vec::with_capacity(index.len());
-        for (k, &i) in index.iter().enumerate() {
-            let iu = usize::try_from(i).ok().filter(|&iu| iu < n);
-            let Some(iu) = iu.filter(|&iu| at.last().is_none_or(|&p| iu > p)) else {
-                return Err(h.reject(
-                    Reason::SchemaMismatch,
-                    &file_s,
-                    &format!("action/{group}/index"),
-                    format!("entry {k} = {i} is out of 0..{n} or not increasing"),
-                ));
-            };
-            at.push(iu);
-        }
-        let state_name = format!("state/{rest}");
-        let mut values = match fields.get(&state_name).filter(|s| s.width == action.width) {
-            Some(s) => {
-                let mut v = s.values.clone();
-                if state_name == "state/effector/position" {
-                    let k = effector_state_scale(s, &action, &at);
-                    if k != 1.0 {
-                        v.iter_mut().for_each(|x| *x /= k);
-                    }
-                }
-                v
-            }
-            None => vec![f64::NAN; action.width * n],
-        };
-        for (k, &iu) in at.iter().enumerate() {
-            values[iu * action.width..(iu + 1) * action.width].copy_from_slice(action.frame(k));
-        }
-        if values.iter().any(|v| v.is_nan()) {
-            // no same-shaped state to fill from: hold the last command (the first before it)
-            let w = action.width;
-            let first = index.first().map_or(0, |&i| i as usize);
-            for i in 0..n {
-                if values[i * w].is_nan() {
-                    let src = if i < first { first } else { i - 1 };
-                    let row: Vec<f64> = values[src * w..(src + 1) * w].to_vec();
-                    values[i * w..(i + 1) * w].copy_from_slice(&row);
-                }
-            }
-        }
-        fields.insert(
-            name,
-            Field {
-                width: action.width,
-                values,
-            },
-        );
+        let at = action_frames(h, &file_s, &name, rows, n, &indices)?;
+        short.push((name, action, at));
     }
+    let scale_for = |rests: &[&str]| -> f64 {
+        let pairs: Vec<(&Field, &Field, &[usize])> = short
+            .iter()
+            .filter_map(|(name, action, at)| {
+                let rest = &name["action/".len()..];
+                let state = fields
+                    .get(&format!("state/{rest}"))
+                    .filter(|s| rests.contains(&rest) && s.width == action.width)?;
+                Some((state, action, at.as_slice()))
+            })
+            .collect();
+        effector_state_scale(&pairs)
+    };
+    let joined_scale = scale_for(&[JOINED_EFFECTOR]);
+    let split_scale = scale_for(&SPLIT_EFFECTOR);
+    for (name, action, at) in short {
+        let rest = &name["action/".len()..];
+        let scale = if rest == JOINED_EFFECTOR {
+            joined_scale
+        } else if SPLIT_EFFECTOR.contains(&rest) {
+            split_scale
+        } else {
+            1.0
+        };
+        let w = action.width;
+        let state = fields
+            .get(&format!("state/{rest}"))
+            .filter(|s| s.width == w);
+        let mut values = match state {
+            Some(s) if scale != 1.0 => s.values.iter().map(|x| x / scale).collect(),
+            Some(s) => s.values.clone(),
+            None => vec![0.0; w * n],
+        };
+        let mut recorded = vec![false; n];
+        for (k, &iu) in at.iter().enumerate() {
+            values[iu * w..(iu + 1) * w].copy_from_slice(action.frame(k));
+            recorded[iu] = true;
+        }
+        if let (None, Some(&first)) = (state, at.first()) {
+            // no same-shaped state to fill from: hold the last command (the first before it)
+            for i in (0..n).filter(|&i| !recorded[i]) {
+                let src = if i < first { first } else { i - 1 };
+                values.copy_within(src * w..(src + 1) * w, i * w);
+            }
+        }
+        fields.insert(name, Field { width: w, values });
+    }
+    // a split action effector, every side now on every frame → action/effector/position
+    join_split_effector(h, &file_s, &mut fields, "action")?;
     Ok(NativeSignals { timestamps, fields })
 }
 
@@ -708,6 +816,397 @@ mod tests {
                     f(i, c)
                 );
             }
+        }
+    }
+
+    /// A proprio file of `N` frames holding `timestamp` and every `(name, shape, values)`
+    /// float dataset and `(name, frames)` index dataset given.
+    fn proprio_file(
+        path: &Path,
+        floats: &[(&str, Vec<usize>, Vec<f64>)],
+        index: &[(&str, &[i64])],
+    ) {
+        let f = hdf5::File::create(path).unwrap();
+        let ts: Vec<i64> = (0..N as i64).map(|i| i * 33_333_333).collect();
+        f.new_dataset_builder()
+            .with_data(&ndarray::Array1::from(ts))
+            .create("timestamp")
+            .unwrap();
+        for (name, shape, v) in floats {
+            f.new_dataset_builder()
+                .with_data(&ndarray::ArrayD::from_shape_vec(shape.clone(), v.clone()).unwrap())
+                .create(*name)
+                .unwrap();
+        }
+        for (name, v) in index {
+            f.new_dataset_builder()
+                .with_data(&ndarray::Array1::from(v.to_vec()))
+                .create(*name)
+                .unwrap();
+        }
+    }
+
+    /// A `(frames,1)` dataset, the row of frame `i` holding `v(i)`.
+    fn side<'a>(
+        name: &'a str,
+        frames: &[i64],
+        v: impl Fn(usize) -> f64,
+    ) -> (&'a str, Vec<usize>, Vec<f64>) {
+        (
+            name,
+            vec![frames.len(), 1],
+            frames.iter().map(|&i| v(i as usize)).collect(),
+        )
+    }
+
+    fn all_frames() -> Vec<i64> {
+        (0..N as i64).collect()
+    }
+
+    fn frames_but(skip: &[i64]) -> Vec<i64> {
+        (0..N as i64).filter(|i| !skip.contains(i)).collect()
+    }
+
+    fn read_file(
+        floats: &[(&str, Vec<usize>, Vec<f64>)],
+        index: &[(&str, &[i64])],
+    ) -> (Result<NativeSignals, EpisodeReject>, String) {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("proprio_stats.h5");
+        proprio_file(&p, floats, index);
+        (read_proprio(&handle(), &p), p.display().to_string())
+    }
+
+    fn close(got: &[f64], want: &[f64], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{what}: {got:?}, want {want:?}");
+        }
+    }
+
+    // commands on 0..1 and a state on 0..120 that follows them, distinct per side
+    fn left_cmd(i: usize) -> f64 {
+        0.05 * i as f64
+    }
+    fn right_cmd(i: usize) -> f64 {
+        0.9 - 0.03 * i as f64
+    }
+
+    #[test]
+    fn split_action_effectors_on_every_frame_are_joined_left_then_right() {
+        let all = all_frames();
+        let (native, _) = read_file(
+            &[
+                side("state/left_effector/position", &all, |i| {
+                    120.0 * left_cmd(i)
+                }),
+                side("state/right_effector/position", &all, |i| {
+                    120.0 * right_cmd(i)
+                }),
+                side("action/left_effector/position", &all, left_cmd),
+                side("action/right_effector/position", &all, right_cmd),
+            ],
+            &[],
+        );
+        let native = native.unwrap_or_else(|e| panic!("{e}"));
+        let a = &native.fields["action/effector/position"];
+        assert_eq!(a.width, 2);
+        for i in 0..N {
+            close(
+                a.frame(i),
+                &[left_cmd(i), right_cmd(i)],
+                &format!("action frame {i}"),
+            );
+        }
+        let s = &native.fields["state/effector/position"];
+        close(
+            s.frame(4),
+            &[120.0 * left_cmd(4), 120.0 * right_cmd(4)],
+            "state frame 4",
+        );
+        // the sides stay as native fields
+        assert!(native.fields.contains_key("action/left_effector/position"));
+    }
+
+    #[test]
+    fn short_split_action_sides_are_scattered_by_their_own_index_then_joined() {
+        // left recorded on every frame but 3 and 8, right on every frame but 5: each side's
+        // missing frames get that side's state on the commands' 0..1 scale
+        let all = all_frames();
+        let (l, r) = (frames_but(&[3, 8]), frames_but(&[5]));
+        let (native, _) = read_file(
+            &[
+                side("state/left_effector/position", &all, |i| {
+                    120.0 * left_cmd(i) + 1.2
+                }),
+                side("state/right_effector/position", &all, |i| {
+                    120.0 * right_cmd(i) - 2.4
+                }),
+                side("action/left_effector/position", &l, left_cmd),
+                side("action/right_effector/position", &r, right_cmd),
+            ],
+            &[
+                ("action/left_effector/index", &l),
+                ("action/right_effector/index", &r),
+            ],
+        );
+        let native = native.unwrap_or_else(|e| panic!("{e}"));
+        let a = &native.fields["action/effector/position"];
+        for i in 0..N {
+            let want_l = if l.contains(&(i as i64)) {
+                left_cmd(i)
+            } else {
+                left_cmd(i) + 0.01
+            };
+            let want_r = if r.contains(&(i as i64)) {
+                right_cmd(i)
+            } else {
+                right_cmd(i) - 0.02
+            };
+            close(a.frame(i), &[want_l, want_r], &format!("frame {i}"));
+        }
+    }
+
+    #[test]
+    fn split_sides_without_their_own_index_use_the_effector_index() {
+        let all = all_frames();
+        let idx = frames_but(&[0, 6]);
+        let (native, _) = read_file(
+            &[
+                side("state/left_effector/position", &all, left_cmd),
+                side("state/right_effector/position", &all, right_cmd),
+                side("action/left_effector/position", &idx, left_cmd),
+                side("action/right_effector/position", &idx, right_cmd),
+            ],
+            &[
+                ("action/effector/index", &idx),
+                ("action/joint/index", &all),
+            ],
+        );
+        let native = native.unwrap_or_else(|e| panic!("{e}"));
+        let a = &native.fields["action/effector/position"];
+        // a state already on the commands' scale is copied as is
+        for i in 0..N {
+            close(
+                a.frame(i),
+                &[left_cmd(i), right_cmd(i)],
+                &format!("frame {i}"),
+            );
+        }
+    }
+
+    #[test]
+    fn an_idle_split_gripper_on_the_0_120_scale_is_divided_by_120_on_both_sides() {
+        // both grippers stay open: commands 0, the 0..120 states jitter below 1; the scale is
+        // decided over both sides together, and each side's gap is filled on 0..1
+        let all = all_frames();
+        let idx = frames_but(&[3, 8]);
+        let ls = |i: usize| 0.3 + 0.05 * i as f64;
+        let rs = |i: usize| 0.6 - 0.02 * i as f64;
+        let (native, _) = read_file(
+            &[
+                side("state/left_effector/position", &all, ls),
+                side("state/right_effector/position", &all, rs),
+                side("action/left_effector/position", &idx, |_| 0.0),
+                side("action/right_effector/position", &idx, |_| 0.0),
+            ],
+            &[
+                ("action/left_effector/index", &idx),
+                ("action/right_effector/index", &idx),
+            ],
+        );
+        let a = native.unwrap_or_else(|e| panic!("{e}")).fields["action/effector/position"].clone();
+        for i in [3, 8] {
+            close(
+                a.frame(i),
+                &[ls(i) / STATE_GRIPPER_MAX, rs(i) / STATE_GRIPPER_MAX],
+                &format!("frame {i}"),
+            );
+        }
+        close(a.frame(2), &[0.0, 0.0], "frame 2");
+    }
+
+    #[test]
+    fn a_split_effector_with_one_side_missing_is_a_reject_naming_the_file_and_side() {
+        let all = all_frames();
+        let idx = frames_but(&[3]);
+        // the right action side absent; then present but empty (0,)
+        for right in [
+            None,
+            Some(("action/right_effector/position", vec![0], vec![])),
+        ] {
+            let mut floats = vec![
+                side("state/left_effector/position", &all, left_cmd),
+                side("state/right_effector/position", &all, right_cmd),
+                side("action/left_effector/position", &idx, left_cmd),
+            ];
+            floats.extend(right);
+            let (got, file) = read_file(&floats, &[("action/left_effector/index", &idx)]);
+            let e = got.unwrap_err();
+            assert_eq!(e.reason, Reason::MissingField, "{e}");
+            assert_eq!(e.field, "action/right_effector/position", "{e}");
+            assert_eq!(e.file, file);
+            assert!(
+                e.message.contains("action/left_effector/position")
+                    && e.message.contains("action/effector/position"),
+                "{e}"
+            );
+        }
+        // the state's left side absent
+        let (got, file) = read_file(
+            &[side("state/right_effector/position", &all, right_cmd)],
+            &[],
+        );
+        let e = got.unwrap_err();
+        assert_eq!(
+            (e.reason, e.field.as_str()),
+            (Reason::MissingField, "state/left_effector/position")
+        );
+        assert_eq!(e.file, file);
+    }
+
+    #[test]
+    fn split_sides_of_different_widths_are_a_reject() {
+        let all = all_frames();
+        let (got, _) = read_file(
+            &[
+                side("action/left_effector/position", &all, left_cmd),
+                (
+                    "action/right_effector/position",
+                    vec![N, 2],
+                    (0..2 * N).map(|k| k as f64 / 100.0).collect(),
+                ),
+            ],
+            &[],
+        );
+        let e = got.unwrap_err();
+        assert_eq!(e.reason, Reason::SchemaMismatch, "{e}");
+        assert_eq!(e.field, "action/right_effector/position");
+    }
+
+    #[test]
+    fn a_short_action_without_a_fitting_index_names_the_indices_tried() {
+        let idx = frames_but(&[3]);
+        let all = all_frames();
+        let (got, _) = read_file(
+            &[side("action/left_effector/position", &idx, left_cmd)],
+            &[("action/joint/index", &all)],
+        );
+        let e = got.unwrap_err();
+        assert_eq!(
+            (e.reason, e.field.as_str()),
+            (Reason::MissingField, "action/left_effector/index")
+        );
+        assert!(e.message.contains("action/effector/index"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_agibot_map_reads_a_file_with_split_action_effectors() {
+        // the sample's AgiBot source (sample/assets/sources.toml, index map
+        // agibot.end_effector.sample) over a real-layout file whose effectors are split on
+        // both sides, the action recorded on every frame but 3 and 8
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = crate::config::SourcesFile::parse(wamdata_sample::SOURCES_TOML, "sources.toml")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let agibot = cfg
+            .sources
+            .iter()
+            .find(|s| s.common().name == "agibot")
+            .unwrap();
+        let root = dir.path().join("agibot");
+        std::fs::create_dir_all(root.join("task_info")).unwrap();
+        std::fs::write(
+            root.join("task_info/task_7.json"),
+            r#"[{"episode_id": 1, "task_name": "Pick", "init_scene_text": "A cup."}]"#,
+        )
+        .unwrap();
+        let h5 = root.join("proprio_stats/7/1/proprio_stats.h5");
+        std::fs::create_dir_all(h5.parent().unwrap()).unwrap();
+        let all = all_frames();
+        let idx = frames_but(&[3, 8]);
+        let rows = |frames: &[i64], row: &[f64]| -> Vec<f64> {
+            frames.iter().flat_map(|_| row.iter().copied()).collect()
+        };
+        let pose = |name: &'static str, frames: &[i64]| {
+            (
+                name,
+                vec![frames.len(), 2, 3],
+                rows(frames, &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]),
+            )
+        };
+        let quat = |name: &'static str, frames: &[i64]| {
+            (
+                name,
+                vec![frames.len(), 2, 4],
+                rows(frames, &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+            )
+        };
+        let pair = |name: &'static str| (name, vec![N, 2], rows(&all, &[0.1, 0.2]));
+        proprio_file(
+            &h5,
+            &[
+                pose("state/end/position", &all),
+                quat("state/end/orientation", &all),
+                side("state/left_effector/position", &all, |i| {
+                    120.0 * left_cmd(i)
+                }),
+                side("state/right_effector/position", &all, |i| {
+                    120.0 * right_cmd(i)
+                }),
+                pair("state/head/position"),
+                pair("state/waist/position"),
+                pose("action/end/position", &idx),
+                quat("action/end/orientation", &idx),
+                side("action/left_effector/position", &idx, left_cmd),
+                side("action/right_effector/position", &idx, right_cmd),
+                pair("action/head/position"),
+                pair("action/waist/position"),
+                pair("action/robot/velocity"),
+            ],
+            &[
+                ("action/end/index", &idx),
+                ("action/left_effector/index", &idx),
+                ("action/right_effector/index", &idx),
+            ],
+        );
+        for cam in ["head", "hand_left", "hand_right"] {
+            let video = root.join(format!("observations/7/1/videos/{cam}_color.mp4"));
+            std::fs::create_dir_all(video.parent().unwrap()).unwrap();
+            let c = wamdata_media::video::EncodeConfig::new(
+                wamdata_media::video::VideoCodec::H264,
+                64,
+                48,
+                30,
+            );
+            let mut w = wamdata_media::video::VideoWriter::create(&video, &c).unwrap();
+            for i in 0..N {
+                w.push_rgb(&vec![(i * 10) as u8; 64 * 48 * 3]).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        let src = agibot.build(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        let handles: Vec<_> = src.episodes().unwrap().collect();
+        assert_eq!(handles.len(), 1);
+        let ep = src.read(&handles[0]).unwrap_or_else(|e| panic!("{e}"));
+        let t = &ep.signals;
+        assert!(!t.action.is_empty());
+        for (k, &i) in t.native_index.iter().enumerate() {
+            let i = i as usize;
+            // slots 9 / 43: left / right gripper; a frame without a command gets the state /120
+            let (l, r) = (t.action[k][9], t.action[k][43]);
+            assert!(
+                (f64::from(l) - left_cmd(i)).abs() < 1e-6,
+                "frame {i}: left {l}"
+            );
+            assert!(
+                (f64::from(r) - right_cmd(i)).abs() < 1e-6,
+                "frame {i}: right {r}"
+            );
+            assert!(
+                (f64::from(t.state[k][9]) - left_cmd(i)).abs() < 1e-6,
+                "state frame {i}"
+            );
+            assert!(t.action_mask[k].get(9) && t.action_mask[k].get(43));
         }
     }
 
