@@ -186,8 +186,8 @@ fn main() {
     let mut files = Vec::new();
     mp4s(&sample, &mut files, &head);
     bench(&format!("sample {}", sample.display()), &files);
-    let fixture =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/third_party/lerobot_v21_g1/videos");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/third_party/lerobot_v21_g1/videos");
     let mut av1 = Vec::new();
     mp4s(&fixture, &mut av1, &|_| true);
     bench("lerobot_v21_g1 (AV1 640x480)", &av1);

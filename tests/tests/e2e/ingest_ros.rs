@@ -56,6 +56,8 @@ impl Out {
     }
 }
 
+/// `wamdata ingest`, accepting sources that keep nothing (`lab_strict` rejects every bag on
+/// purpose; the tests check every source's episodes and rejects themselves).
 fn ingest(config: &Path, out: &Path) -> Out {
     wamdata_ok(&[
         "--quiet",
@@ -64,6 +66,7 @@ fn ingest(config: &Path, out: &Path) -> Out {
         config.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        "--allow-empty",
     ]);
     let read = |f: &str| Bytes::from(std::fs::read(out.join(f)).unwrap());
     Out {

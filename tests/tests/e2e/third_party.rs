@@ -40,7 +40,13 @@ fn walk(dir: &Path, skip: &[&str], out: &mut Vec<PathBuf>) {
 /// output does not count), else every file outside the build and environment folders.
 fn project_files(root: &Path) -> Vec<PathBuf> {
     let listed = std::process::Command::new("git")
-        .args(["ls-files", "-z", "--cached", "--others", "--exclude-standard"])
+        .args([
+            "ls-files",
+            "-z",
+            "--cached",
+            "--others",
+            "--exclude-standard",
+        ])
         .current_dir(root)
         .output();
     if let Ok(out) = listed
@@ -131,7 +137,11 @@ fn every_fixture_is_listed_with_its_size_and_digest() {
     let md = std::fs::read_to_string(dir.join("SOURCES.md"))
         .unwrap_or_else(|e| panic!("{}: {e}", dir.join("SOURCES.md").display()));
     let listed = inventory(&md);
-    assert!(listed.len() >= 20, "the inventory has {} rows", listed.len());
+    assert!(
+        listed.len() >= 20,
+        "the inventory has {} rows",
+        listed.len()
+    );
     let mut files = Vec::new();
     walk(&dir, &[], &mut files);
     let mut on_disk = BTreeMap::new();
@@ -151,8 +161,14 @@ fn every_fixture_is_listed_with_its_size_and_digest() {
             .collect();
         on_disk.insert(rel, (bytes.len() as u64, digest));
     }
-    let unlisted: Vec<_> = on_disk.keys().filter(|k| !listed.contains_key(*k)).collect();
-    let missing: Vec<_> = listed.keys().filter(|k| !on_disk.contains_key(*k)).collect();
+    let unlisted: Vec<_> = on_disk
+        .keys()
+        .filter(|k| !listed.contains_key(*k))
+        .collect();
+    let missing: Vec<_> = listed
+        .keys()
+        .filter(|k| !on_disk.contains_key(*k))
+        .collect();
     assert!(
         unlisted.is_empty() && missing.is_empty(),
         "SOURCES.md and tests/fixtures/third_party disagree: on disk but not listed {unlisted:?}; \
@@ -170,7 +186,10 @@ fn every_fixture_is_listed_with_its_size_and_digest() {
     for line in md.lines() {
         for part in line.split('`').skip(1).step_by(2) {
             if part.starts_with("LICENSES/") && part.len() > "LICENSES/".len() {
-                assert!(dir.join(part).is_file(), "SOURCES.md cites {part}, not present");
+                assert!(
+                    dir.join(part).is_file(),
+                    "SOURCES.md cites {part}, not present"
+                );
             }
         }
     }
