@@ -6,9 +6,11 @@
 //! but codes no skip). Over each frozen run (static runs for jitter) the state says one of
 //! three things:
 //!
-//! - **the arm moves** — the run's mean end-effector rates (between its noise-averaged ends) are
-//!   at or above the idle confirmation rates (2 cm/s, 5°/s): a moving arm seen by a frozen
-//!   camera. Short ones stay `vision.frozen_frames` removals; when one camera's frozen-while-
+//! - **the arm moves** — the run's end-effector path rates are at or above the idle
+//!   confirmation rates (2 cm/s, 5°/s): a moving arm seen by a frozen camera. The path runs
+//!   through the means of consecutive `path_block_s` (0.5 s) blocks, so an arm that travels
+//!   and comes back moves by this measure (the distance between the run's ends would call it
+//!   still) while sensor noise, averaged over each block, does not. Short ones stay `vision.frozen_frames` removals; when one camera's frozen-while-
 //!   moving frames reach `max_frozen_moving_fraction` of the episode, the recording is a
 //!   capture defect and the episode is dropped (`signal.frozen_camera`).
 //! - **the state trembles** while every camera is static: sensor jitter, trimmed as
@@ -22,7 +24,8 @@
 //!   `max_gap` bridged, at least `min_run` long) is shrunk by one frame at each end, or
 //!   extended to the episode's edge where it reaches the last frame with a second difference.
 //!   It is jitter when every camera is static on at least `min_static_fraction` of it and the
-//!   arm makes no net motion over it.
+//!   arm makes no net motion over it (between the run's noise-averaged ends: a tremble has no
+//!   path of its own to speak of, and its back-and-forth must not count as motion).
 //! - **everything is still** — a still robot in a still scene decodes as a frozen picture: not
 //!   a defect. The frozen-picture finding is withdrawn there (the idle rule trims the episode's
 //!   ends; a mid-episode pause is kept).
@@ -50,6 +53,8 @@ pub struct VisualCrossCheck {
     pub min_static_fraction: f64,
     /// Capture defect: one camera frozen while the arm moves on this fraction of the episode.
     pub max_frozen_moving_fraction: f64,
+    /// The blocks (s) whose mean positions the path of a frozen run is measured through.
+    pub path_block_s: f64,
 }
 
 impl Default for VisualCrossCheck {
@@ -60,6 +65,7 @@ impl Default for VisualCrossCheck {
             min_run: 8,
             min_static_fraction: 0.5,
             max_frozen_moving_fraction: 0.2,
+            path_block_s: 0.5,
         }
     }
 }
@@ -139,7 +145,20 @@ impl VisualCrossCheck {
             return out;
         }
         let max_rot = idle.max_rotation_deg_s.to_radians();
+        // frozen runs: motion along the path (out and back is motion)
+        let span_s = kin.t.last().copied().unwrap_or(0.0) - kin.t.first().copied().unwrap_or(0.0);
+        let fps = if span_s > 0.0 {
+            (n - 1) as f64 / span_s
+        } else {
+            1.0
+        };
+        let block = ((self.path_block_s * fps).round() as usize).max(1);
         let arm_moves = |r: FrameRange| {
+            let (vp, vr) = kin.path_rates(r.start as usize, r.end as usize, block);
+            vp >= idle.max_translation_m_s || vr >= max_rot
+        };
+        // jitter: no net motion between the run's noise-averaged ends
+        let arm_travels = |r: FrameRange| {
             let (vp, vr) = kin.mean_rates(r.start as usize, r.end as usize, idle.end_frames);
             vp >= idle.max_translation_m_s || vr >= max_rot
         };
@@ -158,7 +177,7 @@ impl VisualCrossCheck {
         }
         for r in self.tremble_runs(kin, th) {
             let st = (r.start..r.end).filter(|&f| all_static[f as usize]).count() as f64;
-            if st / r.len() as f64 >= self.min_static_fraction && !arm_moves(r) {
+            if st / r.len() as f64 >= self.min_static_fraction && !arm_travels(r) {
                 out.jitter.push(r);
             }
         }
@@ -277,5 +296,69 @@ mod tests {
         ];
         let out = c.check(&kin(), &th(), &idle, &frozen, &frozen, &mut Vec::new());
         assert!(out.jitter.is_empty());
+    }
+
+    /// 300 frames at 15 fps: the arm goes out 0.5 m and comes back over 60..180 (a metre of
+    /// path, its ends 0.4 mm apart); still with 1 mm of sensor noise per axis elsewhere.
+    fn out_and_back() -> Kinematics {
+        let fps = 15.0;
+        let mut s = 7u64;
+        let mut noise = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            // uniform in ±1.73 mm: σ = 1 mm
+            ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.003_464
+        };
+        let pos = (0..300)
+            .map(|k| {
+                let x = if (60..180).contains(&k) {
+                    let u = (k - 60) as f64 / 120.0;
+                    0.5 * (std::f64::consts::PI * u).sin()
+                } else {
+                    0.0
+                };
+                [0.3 + x + noise(), 0.1 + noise(), 0.4 + noise()]
+            })
+            .collect();
+        Kinematics {
+            t: (0..300).map(|k| k as f64 / fps).collect(),
+            arms: vec![ArmTrack {
+                block: 34,
+                pos,
+                rot: None,
+            }],
+        }
+    }
+
+    #[test]
+    fn an_arm_that_goes_out_and_back_under_a_frozen_camera_moves() {
+        let c = VisualCrossCheck::default();
+        let idle = IdleTrim::default();
+        let kin = out_and_back();
+        // the threshold calibration gives 1 mm noise (its p99.5 single-frame delta, ~5 mm)
+        let th = RobotThresholds {
+            translation_m: 0.005,
+            ..th()
+        };
+        // the net motion between the run's ends says still; the path says ~12 cm/s
+        let (net, _) = kin.mean_rates(60, 181, idle.end_frames);
+        assert!(net < 0.005, "{net}");
+        let (path, _) = kin.path_rates(60, 181, 8);
+        assert!((0.09..0.14).contains(&path), "{path}");
+        // a camera frozen over the whole excursion (121 of 300 frames): a capture defect
+        let frozen = vec![("head".to_string(), vec![r(60, 181)])];
+        let mut ev = Vec::new();
+        let out = c.check(&kin, &th, &idle, &frozen, &frozen, &mut ev);
+        assert_eq!(out.frozen_camera.as_deref(), Some("head"), "{ev:?}");
+        assert!(out.still.is_empty());
+        // frozen over the noisy still stretch: the robot is still, the finding withdrawn
+        let (noise_rate, _) = kin.path_rates(190, 300, 8);
+        assert!(noise_rate < 0.005, "1 mm noise reads as {noise_rate} m/s");
+        let frozen = vec![("head".to_string(), vec![r(190, 300)])];
+        let out = c.check(&kin, &th, &idle, &frozen, &frozen, &mut Vec::new());
+        assert_eq!(out.frozen_camera, None);
+        assert!(out.jitter.is_empty(), "{:?}", out.jitter);
+        assert_eq!(out.still, vec![r(190, 300)]);
     }
 }

@@ -122,6 +122,66 @@ impl Kinematics {
         (dp, dr)
     }
 
+    /// The path rates over frames `[a, b)`: the length of the path (m, and rad of geodesic
+    /// rotation) through the means of consecutive blocks of `block` frames, divided by the time
+    /// between the first and the last block's mean times; the largest over the arms. Unlike
+    /// [`mean_rates`](Self::mean_rates), an arm that travels and comes back reads as moving.
+    /// Averaging each block keeps sensor noise from reading as motion: per-axis noise σ adds
+    /// about 2.3 σ / √`block` of path per block. A last block shorter than half a block joins
+    /// the one before it; a run of fewer than two blocks falls back to the net motion between
+    /// its ends (`mean_rates` with `block` end frames).
+    pub fn path_rates(&self, a: usize, b: usize, block: usize) -> (f64, f64) {
+        let b = b.min(self.len());
+        let block = block.max(1);
+        if b <= a + 1 {
+            return (0.0, 0.0);
+        }
+        let mut blocks: Vec<std::ops::Range<usize>> = (a..b)
+            .step_by(block)
+            .map(|s| s..(s + block).min(b))
+            .collect();
+        if blocks.len() >= 2 && blocks[blocks.len() - 1].len() * 2 < block {
+            let last = blocks.pop().unwrap_or(0..0);
+            if let Some(prev) = blocks.last_mut() {
+                prev.end = last.end;
+            }
+        }
+        if blocks.len() < 2 {
+            return self.mean_rates(a, b, block);
+        }
+        let mean_t =
+            |r: &std::ops::Range<usize>| r.clone().map(|k| self.t[k]).sum::<f64>() / r.len() as f64;
+        let dt = (mean_t(&blocks[blocks.len() - 1]) - mean_t(&blocks[0])).max(1e-9);
+        let (mut vp, mut vr) = (0.0f64, 0.0f64);
+        for arm in &self.arms {
+            let means: Vec<[f64; 3]> = blocks
+                .iter()
+                .map(|r| {
+                    let mut s = [0.0; 3];
+                    for k in r.clone() {
+                        for x in 0..3 {
+                            s[x] += arm.pos[k][x];
+                        }
+                    }
+                    s.map(|v| v / r.len() as f64)
+                })
+                .collect();
+            let path: f64 = means.windows(2).map(|w| dist(w[0], w[1])).sum();
+            vp = vp.max(path / dt);
+            if let Some(rot) = &arm.rot {
+                let rots: Option<Vec<Mat3>> = blocks
+                    .iter()
+                    .map(|r| mean_rotation(&rot[r.clone()]))
+                    .collect();
+                if let Some(rots) = rots {
+                    let turn: f64 = rots.windows(2).map(|w| geodesic(&w[0], &w[1])).sum();
+                    vr = vr.max(turn / dt);
+                }
+            }
+        }
+        (vp, vr)
+    }
+
     /// The mean translation rate (m/s) and rotation rate (rad/s) over frames `[a, b)`: the
     /// largest over the arms of the net motion between the run's two ends divided by the time
     /// between them. Each end is the mean of up to `ends` frames (positions averaged, rotations
