@@ -70,7 +70,8 @@ pub(crate) enum Locator {
         episode_id: String,
         task_entry: Option<serde_json::Value>,
     },
-    /// The relative stem `part1/<task>/<k>` (mp4 and hdf5 beside each other).
+    /// The stem relative to the root (mp4 and hdf5 beside each other): `<part>/<task>/<k>`
+    /// under a dataset root, `<task>/<k>` under a part folder, `<k>` under a task folder.
     EgoDex { stem: String },
     /// A DROID RLDS record: the shard file (a name under the root), the record's index in it and
     /// where its payload lies (found by walking the framing, the payload not read).
@@ -456,8 +457,9 @@ pub(crate) fn check_required(
     Ok(())
 }
 
-/// Probes one camera file: a missing file is `ingest.missing_file`, anything FFmpeg cannot
-/// describe is `ingest.unprobeable_video`.
+/// Probes one camera file: a missing file is `ingest.missing_file`, one that ends before its own
+/// structure does (an MP4 cut short) `ingest.truncated_file`, anything else FFmpeg cannot
+/// describe `ingest.unprobeable_video`.
 pub(crate) fn probe(
     h: &EpisodeHandle,
     path: &Path,
@@ -472,8 +474,13 @@ pub(crate) fn probe(
             "the camera's video file does not exist".into(),
         ));
     }
-    wamdata_media::video::probe(path)
-        .map_err(|e| h.reject(Reason::UnprobeableVideo, &file, field, e.to_string()))
+    wamdata_media::video::probe(path).map_err(|e| {
+        let reason = match e.kind {
+            wamdata_media::MediaErrorKind::Truncated(_) => Reason::TruncatedFile,
+            _ => Reason::UnprobeableVideo,
+        };
+        h.reject(reason, &file, field, e.to_string())
+    })
 }
 
 /// `rel` (built from names in the dataset: directory entries, JSON ids) resolved under `root`

@@ -54,9 +54,14 @@ pub enum MediaErrorKind {
         /// FFmpeg's message.
         message: String,
     },
-    /// The container's index and its data disagree (e.g. a truncated file whose index survived).
+    /// The container's index and its data disagree (e.g. a header declaring more frames or time
+    /// than the packets hold).
     #[error("corrupt container: {0}")]
     Corrupt(String),
+    /// The file ends before the data its own structure declares (an MP4 whose top-level box
+    /// runs past the end of the file: a copy or download cut short).
+    #[error("truncated file: {0}")]
+    Truncated(String),
     /// The requested encoder is not in this FFmpeg build.
     #[error("encoder {0} is not available in the system ffmpeg")]
     EncoderUnavailable(&'static str),

@@ -707,18 +707,101 @@ fn open_input(path: &Path) -> Result<Opened, MediaError> {
 /// the container does not record it.
 ///
 /// A missing file, a file that is not a media container, one with no video stream or no frames,
-/// a truncated MP4 (without its `moov` atom, or with packets cut off: the demuxer flags them
-/// corrupt) or one whose index declares another frame count than it holds is an error naming
-/// the path.
+/// or one whose index declares another frame count than it holds is an error naming the path.
+/// Where such a failure comes from an MP4 that ends before its own top-level boxes do (its
+/// `moov` or `mdat` cut off: a copy or download cut short), the error is
+/// [`MediaErrorKind::Truncated`], whatever FFmpeg made of it; a complete file whose header
+/// lies (absurd frame counts or durations) stays [`MediaErrorKind::Corrupt`].
 pub fn probe(path: &Path) -> Result<VideoInfo, MediaError> {
+    probe_inner(path).map_err(|e| match iso_bmff_truncation(path) {
+        Some(what) if !matches!(e.kind, MediaErrorKind::Truncated(_)) => MediaError::at(
+            path,
+            MediaErrorKind::Truncated(format!("{what} ({})", e.kind)),
+        ),
+        _ => e,
+    })
+}
+
+/// Where an ISO base media file (MP4, MOV: its first box is `ftyp`) ends before its top-level
+/// boxes do, which box and how many bytes are missing; `None` for a complete file, another
+/// format, or a file that cannot be read.
+pub fn iso_bmff_truncation(path: &Path) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).ok()?;
+    let len = f.metadata().ok()?.len();
+    let mut offset: u64 = 0;
+    let mut first = true;
+    while offset < len {
+        let mut head = [0u8; 16];
+        f.seek(SeekFrom::Start(offset)).ok()?;
+        let n = f.read(&mut head).ok()?;
+        if first && (n < 8 || &head[4..8] != b"ftyp") {
+            return None;
+        }
+        first = false;
+        if n < 8 {
+            return Some(format!(
+                "the file ends {} bytes into a box header at byte {offset}",
+                len - offset
+            ));
+        }
+        let kind = String::from_utf8_lossy(&head[4..8]).into_owned();
+        if !head[4..8]
+            .iter()
+            .all(|b| b.is_ascii_graphic() || *b == b' ')
+        {
+            // not a box boundary: the structure is broken, not cut short
+            return None;
+        }
+        let size32 = u64::from(u32::from_be_bytes([head[0], head[1], head[2], head[3]]));
+        let size = match size32 {
+            0 => return None, // the last box runs to the end of the file
+            1 if n >= 16 => u64::from_be_bytes([
+                head[8], head[9], head[10], head[11], head[12], head[13], head[14], head[15],
+            ]),
+            1 => {
+                return Some(format!(
+                    "the file ends inside the 64-bit size of the '{kind}' box at byte {offset}"
+                ));
+            }
+            s => s,
+        };
+        if size < 8 {
+            return None;
+        }
+        let end = offset.checked_add(size)?;
+        if end > len {
+            return Some(format!(
+                "the '{kind}' box at byte {offset} declares {size} bytes but the file ends {}                  bytes short of it ({len} bytes)",
+                end - len
+            ));
+        }
+        offset = end;
+    }
+    None
+}
+
+fn probe_inner(path: &Path) -> Result<VideoInfo, MediaError> {
     let mut opened = open_input(path)?;
     let mut count: u64 = 0;
     let mut first_pts: Option<i64> = None;
     let mut end_pts: Option<i64> = None;
+    // the span of every stream's packets (s), against the container's own declared duration
+    let time_bases: Vec<f64> = opened
+        .input
+        .streams()
+        .map(|s| rational_f64(s.time_base()))
+        .collect();
+    let container_s = opened.input.duration() as f64 / 1e6; // AV_TIME_BASE units
+    let (mut all_first_s, mut all_end_s) = (f64::INFINITY, f64::NEG_INFINITY);
     loop {
         let mut packet = Packet::empty();
         match packet.read(&mut opened.input) {
             Ok(()) => {
+                if let (Some(pts), Some(tb)) = (packet.pts(), time_bases.get(packet.stream())) {
+                    all_first_s = all_first_s.min(pts as f64 * tb);
+                    all_end_s = all_end_s.max((pts + packet.duration().max(0)) as f64 * tb);
+                }
                 if packet.stream() != opened.stream_index {
                     continue;
                 }
@@ -792,6 +875,21 @@ pub fn probe(path: &Path) -> Result<VideoInfo, MediaError> {
                 )),
             ));
         }
+    }
+    // The container's duration (MP4 `mvhd`, which FFmpeg does not recompute) against what
+    // every stream's packets span, so a long audio track never trips it.
+    let all_span_s = (all_end_s - all_first_s).max(0.0);
+    if container_s.is_finite()
+        && all_span_s.is_finite()
+        && container_s > 2.0 * all_span_s + MAX_DURATION_SLACK_S
+    {
+        return Err(MediaError::at(
+            path,
+            MediaErrorKind::Corrupt(format!(
+                "the container declares a duration of {container_s:.6e} s but the packets of \
+                 all its streams span {all_span_s:.3} s: the header is corrupt"
+            )),
+        ));
     }
     if opened.stream_duration <= 0
         && let (Some(first), Some(end)) = (first_pts, end_pts)
@@ -1338,10 +1436,16 @@ mod tests {
         let path = dir.path().join("clip.mp4");
         encode(&path, &EncodeConfig::new(VideoCodec::H264, 64, 48, FPS));
         let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(
+            iso_bmff_truncation(&path),
+            None,
+            "the whole file is complete"
+        );
         let cut = dir.path().join("cut.mp4");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let e = probe(&cut).unwrap_err();
         assert!(e.to_string().contains(&*cut.to_string_lossy()), "{e}");
+        assert!(matches!(e.kind, MediaErrorKind::Truncated(_)), "{e}");
         // Decoding the whole file must fail as well (at open or on the way), never panic.
         let decoded = VideoReader::open(&cut, &DecodeOptions::default()).and_then(|mut r| {
             while r.next_frame()?.is_some() {}
@@ -1349,6 +1453,66 @@ mod tests {
         });
         let e = decoded.expect_err("a half file cannot decode completely");
         assert!(e.to_string().contains(&*cut.to_string_lossy()), "{e}");
+    }
+
+    /// A faststart MP4 written by the ffmpeg CLI (`moov` before `mdat`, as many dataset tools
+    /// write them): cut inside its frame data, its header is intact and FFmpeg reads fewer
+    /// packets than the index declares; that is a truncation, not a corrupt header. A complete
+    /// file whose header declares an absurd duration stays corrupt.
+    #[test]
+    fn a_faststart_mp4_cut_in_its_frame_data_is_truncated_and_a_lying_header_is_corrupt() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("fast.mp4");
+        let out = std::process::Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-f", "lavfi", "-i"])
+            .arg("testsrc=size=64x48:rate=30")
+            .args([
+                "-frames:v",
+                "60",
+                "-c:v",
+                "mpeg4",
+                "-movflags",
+                "+faststart",
+            ])
+            .arg(&path)
+            .output()
+            .expect("the ffmpeg CLI (scripts/setup.sh installs it) must run");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        let moov = bytes.windows(4).position(|w| w == b"moov").unwrap();
+        let mdat = bytes.windows(4).position(|w| w == b"mdat").unwrap();
+        assert!(moov < mdat, "not faststart");
+        assert_eq!(probe(&path).unwrap().frames, 60);
+        let cut = dir.path().join("cut.mp4");
+        std::fs::write(&cut, &bytes[..mdat + (bytes.len() - mdat) * 2 / 3]).unwrap();
+        let e = probe(&cut).unwrap_err();
+        let MediaErrorKind::Truncated(what) = &e.kind else {
+            panic!("not a truncation: {e}");
+        };
+        assert!(what.contains("'mdat' box"), "{e}");
+        // the same complete file with its movie header's duration patched to 2^31 − 1 ticks
+        let mut lying = bytes.clone();
+        let mvhd = lying.windows(4).position(|w| w == b"mvhd").unwrap();
+        // version 0: size(4) type(4) version+flags(4) creation(4) modification(4) timescale(4)
+        let at = mvhd + 4 + 4 + 4 + 4 + 4;
+        lying[at..at + 4].copy_from_slice(&0x7fff_ffffu32.to_be_bytes());
+        let mdhd = lying.windows(4).position(|w| w == b"mdhd").unwrap();
+        let at = mdhd + 4 + 4 + 4 + 4 + 4;
+        lying[at..at + 4].copy_from_slice(&0x7fff_ffffu32.to_be_bytes());
+        let liar = dir.path().join("liar.mp4");
+        std::fs::write(&liar, &lying).unwrap();
+        assert_eq!(iso_bmff_truncation(&liar), None);
+        let e = probe(&liar).unwrap_err();
+        assert!(matches!(e.kind, MediaErrorKind::Corrupt(_)), "{e}");
+        assert!(
+            e.to_string()
+                .contains("the container declares a duration of 2.147484e6 s"),
+            "{e}"
+        );
     }
 
     /// Every truncation point: an error or fewer frames, never a panic.

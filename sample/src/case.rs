@@ -110,7 +110,8 @@ pub enum Effect {
     EmptyLanguage,
     /// `llm_description` is empty but `which_llm_description` = 2 points at a valid second one.
     SecondDescription,
-    /// The head video is cut at this fraction of its bytes (moov lost: unprobeable).
+    /// The head video is cut at this fraction of its bytes (its `mdat` cut short and its `moov`
+    /// lost: `ingest.truncated_file`).
     Truncate(f64),
     /// A run of the head video's sample data is zeroed (container intact: undecodable).
     Corrupt(f64),
@@ -304,7 +305,7 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                     None,
                     0.5,
                     "fraction of bytes kept",
-                    Some(R::UnprobeableVideo),
+                    Some(R::TruncatedFile),
                     Effect::Truncate(0.5),
                 )],
             ),

@@ -173,7 +173,7 @@ fn every_ground_truth_episode_is_ingested_or_rejected_as_the_truth_says() {
     ]);
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["episodes"], got.episodes.len());
-    assert_eq!(v["rejects_by_reason"]["ingest.unprobeable_video"], 1);
+    assert_eq!(v["rejects_by_reason"]["ingest.truncated_file"], 1);
     // DROID RLDS is read now: no source is skipped
     assert_eq!(v["skipped_sources"], serde_json::json!([]));
 }

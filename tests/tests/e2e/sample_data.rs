@@ -192,7 +192,7 @@ fn ground_truth_is_complete_and_consistent() {
         Reason::HandsOutOfView,
         Reason::InvalidLanguage,
         Reason::Undecodable,
-        Reason::UnprobeableVideo,
+        Reason::TruncatedFile,
         Reason::UntrackedState,
         Reason::Misaligned,
         Reason::IdleHead,
@@ -247,7 +247,8 @@ fn ground_truth_is_complete_and_consistent() {
 
 #[test]
 fn same_seed_gives_identical_bytes_whatever_the_thread_count() {
-    let shared = tiny_sample(SEED); // written with the default (all cores)
+    // The one-thread sample first: it runs while another test may still be writing the shared
+    // sample (waiting for that first would leave a core idle).
     let tmp = tempfile::tempdir().unwrap();
     let again = tmp.path().join("again");
     let out = wamdata(&[
@@ -267,6 +268,7 @@ fn same_seed_gives_identical_bytes_whatever_the_thread_count() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let shared = tiny_sample(SEED); // written with the default (all cores)
     let a = tree_digest(&shared);
     let b = tree_digest(&again);
     assert_eq!(a.len(), b.len());
