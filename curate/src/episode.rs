@@ -19,15 +19,25 @@
 //! (default 129, the span of the recipe's 33-frame clip at stride 4: a shorter segment holds no
 //! clip window) is removed too, as `curate.segment_too_short`; an episode left without any
 //! segment is dropped with that reason.
+//!
+//! **Cameras with their own images.** Every rule runs on a camera's own frames (a frozen run is
+//! found on the images themselves, never on a sequence where each image is repeated). A
+//! camera's findings are then carried to the target frames through its [`CameraFrames`], made
+//! once per camera from the signal table ([`camera_frames`]): the identity through
+//! `native_index` (image *i* = native frame *i*), or, where the table has the native field
+//! `<camera>/frame_index` (a ROS bag clocked on a signal topic or a rate), target frame *k*
+//! takes image `frame_index[k]`. A table whose field is malformed makes the episode
+//! `curate.unreadable_input` with a message naming the camera, the field and the frame.
 
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::Reason;
 use wamdata_manifests::curated::{CuratedRecord, Evidence, FrameRange, Outcome, Removal};
 use wamdata_manifests::episode::{CameraRole, EpisodeRecord, SourceType};
-use wamdata_manifests::signals::SignalTable;
+use wamdata_manifests::signals::{CameraFrames, SignalTable};
 
 use crate::config::CurateConfig;
 use crate::signal::calibrate::Calibration;
+use crate::signal::integrity::AlignedCamera;
 use crate::signal::kinematics::Kinematics;
 use crate::vision::decode::StreamMetrics;
 use crate::vision::egocentric::HandConfidences;
@@ -85,9 +95,10 @@ pub struct CameraMeasure {
     pub role: CameraRole,
     /// The source's camera name.
     pub name: String,
-    /// Episode-local metric rows: row `i` is the episode's native frame `i`, `pts_s` seconds
-    /// from the episode's start (`start_s` of the camera record subtracted); a decode failure's
-    /// frame is episode-local too.
+    /// Episode-local metric rows: row `i` is the camera's image `i` of the episode (native
+    /// frame `i`, unless the signal table maps the camera's own images: [`CameraFrames`]),
+    /// `pts_s` seconds from the episode's start (`start_s` of the camera record subtracted); a
+    /// decode failure's frame is episode-local too.
     pub metrics: StreamMetrics,
     /// Frames of the episode in the stream (the camera record's `num_frames`).
     pub expected: u64,
@@ -180,15 +191,66 @@ fn base_row(r: &EpisodeRecord) -> CuratedRecord {
     )
 }
 
-/// Curates one episode (see the module docs).
+/// How each camera of `inp` (in its order) maps onto the target frames
+/// ([`SignalTable::camera_frames`] on the camera's name and image count); the error names the
+/// camera, the field and the frame.
+pub fn camera_frames(inp: &EpisodeInputs<'_>) -> Result<Vec<CameraFrames>, String> {
+    inp.cameras
+        .iter()
+        .map(|c| {
+            inp.signals
+                .camera_frames(&c.name, c.expected)
+                .map_err(|e| format!("camera {}: {e}", c.name))
+        })
+        .collect()
+}
+
+/// The camera's own image interval (seconds) the alignment check allows half of for a camera
+/// with its own images: `duration_s / (num_frames − 1)`, at least the mean interval of images
+/// spread over the episode.
+fn own_period_s(rec: &EpisodeRecord, cam: &CameraMeasure) -> f64 {
+    rec.duration_s / cam.expected.saturating_sub(1).max(1) as f64
+}
+
+/// Curates one episode (see the module docs); an episode whose camera mapping cannot be made
+/// ([`camera_frames`]) is dropped as `curate.unreadable_input`, its message logged. The batch
+/// job uses [`try_curate_episode`] to keep that message.
 pub fn curate_episode(
     inp: &EpisodeInputs<'_>,
+    calibration: &Calibration,
+    cfg: &CurateConfig,
+) -> CuratedRecord {
+    try_curate_episode(inp, calibration, cfg).unwrap_or_else(|message| {
+        tracing::warn!(
+            "episode {}: unreadable input, the episode is dropped: {message}",
+            inp.record.episode_id
+        );
+        unreadable(inp.record)
+    })
+}
+
+/// Curates one episode (see the module docs); `Err` (naming the camera, the field and the
+/// frame) when a camera's mapping onto the target frames cannot be made from the signal table.
+pub fn try_curate_episode(
+    inp: &EpisodeInputs<'_>,
+    calibration: &Calibration,
+    cfg: &CurateConfig,
+) -> Result<CuratedRecord, String> {
+    let frames = camera_frames(inp)?;
+    Ok(curate_mapped(inp, &frames, calibration, cfg))
+}
+
+/// [`try_curate_episode`] with the cameras' mappings made.
+fn curate_mapped(
+    inp: &EpisodeInputs<'_>,
+    frames: &[CameraFrames],
     calibration: &Calibration,
     cfg: &CurateConfig,
 ) -> CuratedRecord {
     let rec = inp.record;
     let n = rec.num_target_frames;
     let row = base_row(rec);
+    // native frame per target frame (the hand confidences are per native frame)
     let grid: Vec<usize> = inp
         .signals
         .native_index
@@ -204,10 +266,15 @@ pub fn curate_episode(
     let mut frozen_by_camera: Vec<(String, Vec<FrameRange>)> = Vec::new();
     let mut static_by_camera: Vec<(String, Vec<FrameRange>)> = Vec::new();
     let mut vision_removals: Vec<Removal> = Vec::new();
-    for cam in inp.cameras {
+    for (cam, map) in inp.cameras.iter().zip(frames) {
         let m = &cam.metrics;
+        // the camera's image per target frame
+        let cam_grid: Vec<usize> = match map {
+            CameraFrames::Native => grid.clone(),
+            CameraFrames::Own { image, .. } => image.iter().map(|&i| i as usize).collect(),
+        };
         let native = rules.detect(&m.frames, m.failure.as_ref(), 0, cam.expected);
-        let target = to_target_grid(&native, &grid);
+        let target = to_target_grid(&native, &cam_grid);
         if target.iter().any(|f| f.reason == Reason::Undecodable) {
             let at = m.failure.as_ref().map_or(0, |f| f.frame);
             evidence.push(Evidence {
@@ -236,7 +303,7 @@ pub fn curate_episode(
                     reason: Reason::FrozenFrames,
                 })
                 .collect();
-            to_target_grid(&native, &grid)
+            to_target_grid(&native, &cam_grid)
                 .into_iter()
                 .map(|f| f.range)
                 .collect()
@@ -315,11 +382,21 @@ pub fn curate_episode(
                 (!c.image_sequence).then(|| c.metrics.frames.iter().map(|f| f.pts_s).collect())
             })
             .collect();
-        let pts_refs: Vec<Option<&[f64]>> = pts.iter().map(|p| p.as_deref()).collect();
-        let expected: Vec<u64> = inp.cameras.iter().map(|c| c.expected).collect();
+        let aligned: Vec<AlignedCamera<'_>> = inp
+            .cameras
+            .iter()
+            .zip(frames)
+            .zip(&pts)
+            .map(|((c, map), pts)| AlignedCamera {
+                frames: map,
+                video_pts: pts.as_deref(),
+                expected: c.expected,
+                own_period_s: own_period_s(rec, c),
+            })
+            .collect();
         let mis = sc
             .integrity
-            .misaligned_frames(inp.signals, &pts_refs, &expected, rec.native_fps);
+            .misaligned_frames(inp.signals, &aligned, rec.native_fps);
         if let Some(r) = sc.integrity.alignment(&mis, &mut evidence) {
             return dropped(row, r, Vec::new(), evidence);
         }
@@ -479,6 +556,234 @@ fn subtract(removals: Vec<Removal>, reason: Reason, explained: &[bool]) -> Vec<R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::vision::decode::StreamMetrics;
+    use crate::vision::metrics::FrameMetrics;
+    use wamdata_manifests::EpisodeId;
+    use wamdata_manifests::episode::{CameraRef, StreamRef};
+    use wamdata_manifests::signals::NativeColumn;
+    use wamdata_manifests::{ACTION_DIM, SlotMask};
+
+    const CAM: &str = "/camera/head/compressed";
+
+    fn calibration() -> Calibration {
+        crate::signal::calibrate::CalibrationPartial::default()
+            .finish(&CurateConfig::default().signal.idle)
+    }
+
+    /// A changing picture (`diff_mad` well above the noise floor).
+    fn moving(i: u64) -> FrameMetrics {
+        FrameMetrics {
+            frame: i,
+            pts_s: i as f64 / 15.0,
+            mean: 120.0,
+            std: 20.0,
+            dark_frac: 0.0,
+            sat_frac: 0.0,
+            colour_spread: 40.0,
+            channel_std: 20.0,
+            sharpness: 200.0,
+            diff_mad: 0.8,
+            exact_repeat: false,
+            hist_dist: 0.01,
+            struct_change: 0.02,
+        }
+    }
+
+    /// A robot episode of `n` frames at 30 fps (native = target) without an end-effector pose
+    /// (the signal rules skip it), a head camera of `images` images whose pictures `frozen`
+    /// repeat the first of them, and, when `shown` is given, the signal table's
+    /// `<camera>/frame_index` (with its skews).
+    fn episode(
+        n: usize,
+        images: u64,
+        frozen: std::ops::Range<u64>,
+        shown: Option<&[u64]>,
+    ) -> (EpisodeRecord, SignalTable, Vec<CameraMeasure>) {
+        let native = |name: &str, values: Vec<f32>| NativeColumn {
+            name: name.into(),
+            width: 1,
+            values,
+        };
+        let mut columns = vec![native("/joint_states/skew_s", vec![0.0; n])];
+        if let Some(shown) = shown {
+            columns.push(native(
+                &format!("{CAM}/frame_index"),
+                shown.iter().map(|&i| i as f32).collect(),
+            ));
+            columns.push(native(
+                &format!("{CAM}/skew_s"),
+                (0..n).map(|k| (k % 2) as f32 / 30.0).collect(),
+            ));
+        }
+        let signals = SignalTable {
+            episode_id: EpisodeId::derive("bags", "run.bag").unwrap(),
+            timestamps_s: (0..n).map(|k| k as f64 / 30.0).collect(),
+            native_index: (0..n as u64).collect(),
+            native_time_s: (0..n).map(|k| k as f64 / 30.0).collect(),
+            action: vec![[0.0; ACTION_DIM]; n],
+            action_mask: vec![SlotMask::EMPTY; n],
+            state: vec![[0.0; ACTION_DIM]; n],
+            state_mask: vec![SlotMask::EMPTY; n],
+            native: columns,
+        };
+        let record = EpisodeRecord {
+            episode_id: signals.episode_id.clone(),
+            native_id: "run.bag".into(),
+            source: "bags".into(),
+            sub_dataset: "dataset".into(),
+            embodiment: "test_arm".into(),
+            source_type: SourceType::Real,
+            native_fps: 30.0,
+            target_fps: 30.0,
+            num_frames: n as u64,
+            num_target_frames: n as u64,
+            duration_s: n as f64 / 30.0,
+            language: "pick up the red cup".into(),
+            cameras: vec![CameraRef {
+                role: CameraRole::Head,
+                name: CAM.into(),
+                uri: "/bags/run.bag".into(),
+                stream: StreamRef::ImageSequence {
+                    container: "rosbag1".into(),
+                    record_index: 0,
+                    byte_offset: 0,
+                    byte_len: 0,
+                    feature: CAM.into(),
+                },
+                codec: "jpeg".into(),
+                width: 32,
+                height: 24,
+                num_frames: images,
+                start_s: 0.0,
+                end_s: 0.0,
+            }],
+            signals_uri: "signals/run.parquet".into(),
+            native_signal_uri: "/bags/run.bag".into(),
+            native_fields: Vec::new(),
+            index_map_id: "test".into(),
+            frame: "base_link".into(),
+        };
+        let frames = (0..images)
+            .map(|i| {
+                let mut f = moving(i);
+                // the held picture: every image after the run's first repeats it exactly
+                if frozen.start < i && i < frozen.end {
+                    f.diff_mad = 0.0;
+                    f.exact_repeat = true;
+                }
+                f
+            })
+            .collect();
+        let cameras = vec![CameraMeasure {
+            role: CameraRole::Head,
+            name: CAM.into(),
+            metrics: StreamMetrics {
+                path: "/bags/run.bag".into(),
+                width: 32,
+                height: 24,
+                plane: (32, 24),
+                frames,
+                failure: None,
+            },
+            expected: images,
+            image_sequence: true,
+        }];
+        (record, signals, cameras)
+    }
+
+    fn frozen_frames(rec: &EpisodeRecord, s: &SignalTable, cams: &[CameraMeasure]) -> Vec<u64> {
+        let mut cfg = CurateConfig::default();
+        cfg.episode.min_segment_frames = 1;
+        let inp = EpisodeInputs {
+            record: rec,
+            signals: s,
+            cameras: cams,
+            hands: None,
+        };
+        let row = try_curate_episode(&inp, &calibration(), &cfg).unwrap();
+        row.validate().unwrap();
+        assert_eq!(row.outcome, Outcome::Trimmed, "{row:?}");
+        assert!(
+            row.removed
+                .iter()
+                .all(|r| r.reason == Reason::FrozenFrames && r.camera.as_deref() == Some(CAM)),
+            "{row:?}"
+        );
+        row.removed
+            .iter()
+            .flat_map(|r| r.range.start..r.range.end)
+            .collect()
+    }
+
+    /// A camera at half the clock's rate keeps its own 50 images (vision runs on them: the
+    /// held picture is a run of exact repeats there, not of images each shown 2–3 times); its
+    /// frozen images 10..20 land on exactly the target frames whose `frame_index` is in
+    /// 10..20. Without the column the camera's image `k` is target frame `k`.
+    #[test]
+    fn findings_on_a_slower_camera_land_on_the_frames_that_show_the_images() {
+        // even images shown three times, odd ones once, as a nearest-stamp alignment can give
+        let shown: Vec<u64> = (0..100u64)
+            .map(|k| if k % 4 < 2 { k / 2 } else { k.div_ceil(2) })
+            .map(|i| i.min(49))
+            .collect();
+        assert!(shown.windows(2).all(|w| w[0] <= w[1]));
+        let (rec, s, cams) = episode(100, 50, 10..20, Some(&shown));
+        let expect: Vec<u64> = (0..100)
+            .filter(|&k| (10..20).contains(&shown[k as usize]))
+            .collect();
+        assert_eq!(expect.first(), Some(&19));
+        assert_eq!(expect.len(), 20);
+        assert_eq!(frozen_frames(&rec, &s, &cams), expect);
+        // the mapping: own images, made once per camera
+        let inp = EpisodeInputs {
+            record: &rec,
+            signals: &s,
+            cameras: &cams,
+            hands: None,
+        };
+        assert_eq!(
+            camera_frames(&inp).unwrap()[0].images(&s),
+            shown,
+            "target frame k shows image frame_index[k]"
+        );
+
+        // no `<camera>/frame_index`: the identity (image k = native frame k = target frame k)
+        let (rec, s, cams) = episode(100, 100, 10..20, None);
+        assert_eq!(
+            camera_frames(&EpisodeInputs {
+                record: &rec,
+                signals: &s,
+                cameras: &cams,
+                hands: None,
+            })
+            .unwrap(),
+            vec![CameraFrames::Native]
+        );
+        assert_eq!(frozen_frames(&rec, &s, &cams), (10..20).collect::<Vec<_>>());
+    }
+
+    /// A `frame_index` past the camera's images is an unreadable input naming the camera, the
+    /// field and the frame, never findings on the wrong frames.
+    #[test]
+    fn a_bad_frame_index_is_an_error_naming_the_field() {
+        let shown: Vec<u64> = (0..100u64).map(|k| k / 2).collect();
+        let (rec, s, cams) = episode(100, 40, 10..20, Some(&shown));
+        let inp = EpisodeInputs {
+            record: &rec,
+            signals: &s,
+            cameras: &cams,
+            hands: None,
+        };
+        let cfg = CurateConfig::default();
+        let err = try_curate_episode(&inp, &calibration(), &cfg).unwrap_err();
+        assert!(
+            err.contains("camera /camera/head/compressed")
+                && err.contains("'/camera/head/compressed/frame_index' at target frame 80 is 40"),
+            "{err}"
+        );
+        let row = curate_episode(&inp, &calibration(), &cfg);
+        assert_eq!(row.drop_reason, Some(Reason::UnreadableInput));
+    }
 
     #[test]
     fn deletion_at_the_edges() {

@@ -11,6 +11,12 @@
 //! - Image topics of ROS bags (`StreamRef::ImageSequence` with container `rosbag1`, `mcap` or
 //!   `sqlite3`, `feature` the topic): the messages whose log time lies in the camera's
 //!   `[start_s, end_s)`, decoded to RGB8 by `wamdata_media::bag::image_frames` in log order.
+//!   A camera with one image per native frame (the default camera clock) has its frame `i` at
+//!   `i / native_fps`; a camera that keeps its own images on a signal or rate clock (fewer or
+//!   more than the native frames) at `i / r`, its own rate `r = num_frames / duration_s`.
+//!   Rows are the camera's own images either way: which one a target frame shows is the signal
+//!   table's `<camera>/frame_index` (`wamdata_manifests::signals::CameraFrames`), applied by the
+//!   rules, never by repeating rows here.
 //! - A stream that yields fewer frames than the record's `num_frames` without a decode error
 //!   (cut short) gets a [`DecodeFailure`] at its first missing frame, so `vision.undecodable`
 //!   accounts for the lost frames.
@@ -113,7 +119,8 @@ pub fn measure_camera(
         StreamRef::ImageSequence {
             container, feature, ..
         } if wamdata_media::bag::Container::from_code(container).is_some() => {
-            let m = bag_metrics(path, feature, camera, record.native_fps).map_err(err)?;
+            let m =
+                bag_metrics(path, feature, camera, bag_camera_fps(record, camera)).map_err(err)?;
             (m, true)
         }
         StreamRef::ImageSequence { container, .. } => {
@@ -200,6 +207,19 @@ fn bag_metrics(
             .push(computer.push_rgb(i as u64, i as f64 / fps, &plane));
     }
     Ok(out)
+}
+
+/// The rate of a bag camera's images: the recording's when the camera has one image per native
+/// frame, else its own, `num_frames / duration_s`.
+fn bag_camera_fps(record: &EpisodeRecord, camera: &CameraRef) -> f64 {
+    if camera.num_frames == record.num_frames
+        || record.duration_s.is_nan()
+        || record.duration_s <= 0.0
+    {
+        record.native_fps
+    } else {
+        camera.num_frames as f64 / record.duration_s
+    }
 }
 
 /// A bag camera's `start_s` / `end_s` (log time, seconds) as nanoseconds.

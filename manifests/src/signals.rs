@@ -152,6 +152,117 @@ impl SignalTable {
     }
 }
 
+/// Suffix of the native field `<camera name>/frame_index`: for a camera that keeps its own
+/// images (a ROS bag clocked on a signal topic or a rate), the episode-local index of the image
+/// each target frame shows.
+pub const CAMERA_FRAME_INDEX: &str = "frame_index";
+/// Suffix of the native field `<camera name>/skew_s` beside [`CAMERA_FRAME_INDEX`]: per target
+/// frame, the distance in seconds from its native frame's time to the image shown.
+pub const CAMERA_SKEW: &str = "skew_s";
+
+/// Which of a camera's images each target frame of an episode shows
+/// ([`SignalTable::camera_frames`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraFrames {
+    /// Camera image *i* is native frame *i*: target frame *k* shows image `native_index[k]`
+    /// (every source but a ROS bag on a signal or rate clock).
+    Native,
+    /// The camera keeps its own images at its own rate: target frame *k* shows image
+    /// `image[k]`, recorded `skew_s[k]` seconds from the frame's native time.
+    Own {
+        /// Per target frame, the episode-local image index (0 … `num_frames` − 1,
+        /// non-decreasing).
+        image: Vec<u64>,
+        /// Per target frame, the recorded distance to the image, seconds (finite, ≥ 0).
+        skew_s: Vec<f64>,
+    },
+}
+
+impl CameraFrames {
+    /// The image target frame `k` of `table` shows.
+    pub fn image(&self, table: &SignalTable, k: usize) -> u64 {
+        match self {
+            CameraFrames::Native => table.native_index[k],
+            CameraFrames::Own { image, .. } => image[k],
+        }
+    }
+
+    /// The image every target frame of `table` shows.
+    pub fn images(&self, table: &SignalTable) -> Vec<u64> {
+        match self {
+            CameraFrames::Native => table.native_index.clone(),
+            CameraFrames::Own { image, .. } => image.clone(),
+        }
+    }
+}
+
+impl SignalTable {
+    /// How the camera named `camera` (its `CameraRef::name`), holding `num_frames` images in
+    /// the episode, maps onto the target frames: [`CameraFrames::Own`] when the table has the
+    /// native field `<camera>/frame_index`, which then needs `<camera>/skew_s` beside it (both
+    /// one value wide), whole image indices below `num_frames` that never decrease and finite
+    /// skews ≥ 0; [`CameraFrames::Native`] (the identity: image = native frame) without it.
+    /// The error names the field and the target frame.
+    pub fn camera_frames(&self, camera: &str, num_frames: u64) -> Result<CameraFrames, String> {
+        let field = |suffix: &str| format!("{camera}/{suffix}");
+        let column = |name: &str| self.native.iter().find(|c| c.name == name);
+        let index_name = field(CAMERA_FRAME_INDEX);
+        let Some(index) = column(&index_name) else {
+            return Ok(CameraFrames::Native);
+        };
+        let skew_name = field(CAMERA_SKEW);
+        let skew = column(&skew_name).ok_or_else(|| {
+            format!(
+                "native field '{index_name}' has no '{skew_name}' beside it (the camera's \
+                 distance to the image shown)"
+            )
+        })?;
+        for c in [index, skew] {
+            if c.width != 1 || c.values.len() != self.len() {
+                return Err(format!(
+                    "native field '{}' must hold one value per target frame ({} frames), has \
+                     width {} and {} values",
+                    c.name,
+                    self.len(),
+                    c.width,
+                    c.values.len()
+                ));
+            }
+        }
+        let mut image = Vec::with_capacity(self.len());
+        for (k, &v) in index.values.iter().enumerate() {
+            let whole = v.is_finite() && v >= 0.0 && v.fract() == 0.0;
+            if !whole || f64::from(v) >= num_frames as f64 {
+                return Err(format!(
+                    "native field '{index_name}' at target frame {k} is {v}, not an image \
+                     index of the camera's {num_frames} images (0 … {})",
+                    num_frames.saturating_sub(1)
+                ));
+            }
+            let i = v as u64;
+            if let Some(&prev) = image.last()
+                && i < prev
+            {
+                return Err(format!(
+                    "native field '{index_name}' decreases at target frame {k} ({prev} then {i})"
+                ));
+            }
+            image.push(i);
+        }
+        let mut skew_s = Vec::with_capacity(self.len());
+        for (k, &v) in skew.values.iter().enumerate() {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "native field '{skew_name}' at target frame {k} is {v}, not a distance in \
+                     seconds (finite, ≥ 0)"
+                ));
+            }
+            skew_s.push(f64::from(v));
+        }
+        Ok(CameraFrames::Own { image, skew_s })
+    }
+}
+
 fn item(dt: DataType) -> FieldRef {
     Arc::new(Field::new("item", dt, false))
 }
@@ -431,5 +542,75 @@ mod tests {
         let mut bad = sample(5);
         bad.native[0].values.pop();
         assert!(write_signals(&bad, "s").is_err());
+    }
+
+    #[test]
+    fn camera_frames_read_the_frame_index_or_are_the_identity() {
+        let mut t = sample(6);
+        // no `<camera>/frame_index`: image i is native frame i
+        let cam = "/camera/head/compressed";
+        let native = t.camera_frames(cam, 3).unwrap();
+        assert_eq!(native, CameraFrames::Native);
+        assert_eq!(native.images(&t), t.native_index);
+        assert_eq!(native.image(&t, 5), 7);
+        // a camera at half the clock rate
+        let col = |name: &str, values: Vec<f32>| NativeColumn {
+            name: name.into(),
+            width: 1,
+            values,
+        };
+        t.native.push(col(
+            &format!("{cam}/frame_index"),
+            vec![0.0, 0.0, 1.0, 1.0, 2.0, 2.0],
+        ));
+        let err = t.camera_frames(cam, 3).unwrap_err();
+        assert!(err.contains("/camera/head/compressed/skew_s"), "{err}");
+        t.native.push(col(
+            &format!("{cam}/skew_s"),
+            vec![0.0, 0.033, 0.0, 0.033, 0.0, 0.033],
+        ));
+        let own = t.camera_frames(cam, 3).unwrap();
+        assert_eq!(own.images(&t), vec![0, 0, 1, 1, 2, 2]);
+        assert_eq!(own.image(&t, 3), 1);
+        let CameraFrames::Own { skew_s, .. } = &own else {
+            panic!("{own:?}")
+        };
+        assert!((skew_s[1] - 0.033).abs() < 1e-7);
+        // another camera of the same episode has no column: the identity
+        assert_eq!(
+            t.camera_frames("/camera/wrist", 9).unwrap(),
+            CameraFrames::Native
+        );
+        // an index past the camera's images, a fraction, a decrease, a negative skew
+        let err = t.camera_frames(cam, 2).unwrap_err();
+        assert!(
+            err.contains("frame_index' at target frame 4 is 2") && err.contains("2 images"),
+            "{err}"
+        );
+        let mut bad = t.clone();
+        bad.native[1].values[2] = 0.5;
+        assert!(
+            bad.camera_frames(cam, 3)
+                .unwrap_err()
+                .contains("target frame 2")
+        );
+        let mut bad = t.clone();
+        bad.native[1].values[4] = 0.0;
+        let err = bad.camera_frames(cam, 3).unwrap_err();
+        assert!(
+            err.contains("decreases at target frame 4 (1 then 0)"),
+            "{err}"
+        );
+        let mut bad = t.clone();
+        bad.native[2].values[0] = -1.0;
+        assert!(
+            bad.camera_frames(cam, 3)
+                .unwrap_err()
+                .contains("skew_s' at target frame 0")
+        );
+        let mut bad = t;
+        bad.native[2].width = 2;
+        bad.native[2].values.extend([0.0; 6]);
+        assert!(bad.camera_frames(cam, 3).unwrap_err().contains("width 2"));
     }
 }

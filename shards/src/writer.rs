@@ -3,8 +3,11 @@
 //! For every selected episode, each camera the canvas uses is decoded once, front to back
 //! (`wamdata_media::video::VideoReader` resizing to the view's cover size on the way, or the
 //! JPEGs of a DROID-style TFRecord image sequence), and for every target frame `k` of every
-//! kept segment the native frame `native_index[k]` of each camera is composed into the canvas
+//! kept segment the image of each camera that frame shows is composed into the canvas
 //! ([`crate::canvas`]) and stored as one JPEG, next to the frame's 80-D action, state and masks.
+//! The image is the native frame `native_index[k]`, or, for a camera that keeps its own images
+//! (a ROS bag on a signal or rate clock: the signal table's `<camera>/frame_index`), image
+//! `frame_index[k]` — one [`CameraFrames`] per camera, made once per episode.
 //! Segments too short for one clip window are not stored (they yield no sample).
 //!
 //! Episodes are encoded in parallel (rayon, in batches) and written in plan order, so the
@@ -28,7 +31,7 @@ use wamdata_manifests::episode::{CameraRef, CameraRole, EpisodeRecord, StreamRef
 use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
 use wamdata_manifests::plan::{PlanRecord, PlanSegment};
 use wamdata_manifests::progress::Progress;
-use wamdata_manifests::signals::read_signals;
+use wamdata_manifests::signals::{CameraFrames, read_signals};
 use wamdata_manifests::stats::{StatsAccumulator, StatsConfig};
 use wamdata_manifests::store::Location;
 use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
@@ -258,6 +261,8 @@ enum ViewFrames {
 
 struct View<'a> {
     camera: &'a CameraRef,
+    /// Which image each target frame shows.
+    map: CameraFrames,
     frames: ViewFrames,
     rect: crate::canvas::Rect,
     fit: crate::canvas::Fit,
@@ -270,7 +275,8 @@ struct View<'a> {
 const EPS: f64 = 5e-7;
 
 impl View<'_> {
-    /// Makes `buf` hold native frame `n` (placed-size RGB). Frames only move forward.
+    /// Makes `buf` hold frame `n` of the camera's episode (placed-size RGB). Frames only move
+    /// forward.
     fn seek(&mut self, n: u64) -> Result<(), String> {
         if self.cur == Some(n) {
             return Ok(());
@@ -278,8 +284,12 @@ impl View<'_> {
         if let Some(c) = self.cur
             && c > n
         {
+            let (frame, map) = match self.map {
+                CameraFrames::Native => ("native frame", "native_index"),
+                CameraFrames::Own { .. } => ("image", "the camera's frame_index"),
+            };
             return Err(format!(
-                "native frame {n} asked after frame {c} (native_index decreases)"
+                "{frame} {n} asked after frame {c} ({map} decreases)"
             ));
         }
         match &mut self.frames {
@@ -362,8 +372,11 @@ impl View<'_> {
     }
 }
 
+/// Opens the frames of `camera` for the rectangle `rect`; `map` says which image each target
+/// frame shows.
 fn open_view<'a>(
     camera: &'a CameraRef,
+    map: CameraFrames,
     rect: crate::canvas::Rect,
     cfg: &ShardConfig,
 ) -> Result<(View<'a>, f64), String> {
@@ -392,6 +405,7 @@ fn open_view<'a>(
             Ok((
                 View {
                     camera,
+                    map,
                     frames: ViewFrames::Video {
                         reader: Box::new(reader),
                         start_s: camera.start_s,
@@ -438,6 +452,7 @@ fn open_view<'a>(
             Ok((
                 View {
                     camera,
+                    map,
                     frames: ViewFrames::Images { jpegs },
                     rect,
                     fit: cfg.canvas.fit,
@@ -465,6 +480,7 @@ fn open_view<'a>(
             Ok((
                 View {
                     camera,
+                    map,
                     frames: ViewFrames::Bag {
                         frames: Box::new(frames),
                         next: 0,
@@ -537,7 +553,10 @@ fn encode_episode(
             CameraRole::Other => None,
         };
         if let Some(cam) = cam {
-            let (v, b) = open_view(cam, slot.rect, cfg).map_err(|m| {
+            let map = sig
+                .camera_frames(&cam.name, cam.num_frames)
+                .map_err(|m| sig_err(format!("camera {}: {m}", cam.name)))?;
+            let (v, b) = open_view(cam, map, slot.rect, cfg).map_err(|m| {
                 ShardError::episode(&cam.uri, id, format!("camera {}: {m}", cam.name))
             })?;
             source_bytes += b;
@@ -560,10 +579,10 @@ fn encode_episode(
         let mut signals = SegmentSignals::default();
         for k in seg.start..seg.end {
             let k = k as usize;
-            let native = sig.native_index[k];
             canvas.fill(0);
             for v in &mut views {
-                v.seek(native).map_err(|m| {
+                let image = v.map.image(&sig, k);
+                v.seek(image).map_err(|m| {
                     ShardError::episode(
                         &v.camera.uri,
                         id,

@@ -3,7 +3,7 @@
 Used by the e2e test `ingest_ros`:
 
     write_robot_bags.py OUT FORMAT SECONDS JPEG_DIR [--omit TOPIC] [--split]
-                        [--rates CAMERA,JOINTS,POSE,TF]
+                        [--rates CAMERA,JOINTS,POSE,TF] [--hold FIRST,END]
 
 FORMAT is `ros1` (a `.bag` file at OUT, ROS1 serialisation, `rosbags.rosbag1.Writer`), `mcap`
 or `sqlite3` (a rosbag2 directory at OUT with `metadata.yaml`, CDR, `rosbags.rosbag2.Writer`
@@ -27,6 +27,9 @@ Every header stamp is the log (receive) time minus 2 ms; values are functions of
 rates in Hz (default `15,50,30,20`); message `k` of a topic at `rate` Hz is logged at
 `t0 + round(k * 1e9 / rate)` ns, `k = 0 .. floor(SECONDS * rate) - 1`, so stamps are whole
 nanoseconds (frame 74 of a 15 Hz topic: 4 933 333 333 ns, a third of a nanosecond before 74 / 15 s).
+`--hold FIRST,END` freezes the camera: its messages `FIRST + 1 .. END - 1` carry the same JPEG
+bytes as message `FIRST` (a held picture over the stamps of images FIRST .. END - 1; the
+messages keep their own stamps), the others their usual `k mod n`-th file.
 
 Prints JSON: the header stamps (ns) and values of every message written, by topic.
 """
@@ -73,6 +76,7 @@ def main():
     omit = set()
     split = False
     rates = [15.0, 50.0, 30.0, 20.0]
+    hold = None
     rest = []
     i = 0
     while i < len(args):
@@ -83,6 +87,11 @@ def main():
             rates = [float(x) for x in args[i + 1].split(",")]
             if len(rates) != 4 or not all(r > 0 for r in rates):
                 raise SystemExit(f"--rates wants four positive rates, got {args[i + 1]!r}")
+            i += 2
+        elif args[i] == "--hold":
+            hold = [int(x) for x in args[i + 1].split(",")]
+            if len(hold) != 2 or not 0 <= hold[0] < hold[1]:
+                raise SystemExit(f"--hold wants FIRST,END with 0 <= FIRST < END, got {args[i + 1]!r}")
             i += 2
         elif args[i] == "--split":
             split = True
@@ -146,13 +155,16 @@ def main():
             )
 
     def image(k, t, stamp_ns):
-        data = jpegs[k % len(jpegs)]
+        shown = k
+        if hold is not None and hold[0] < k < hold[1]:
+            shown = hold[0]
+        data = jpegs[shown % len(jpegs)]
         msg = CompressedImage(
             header=header(stamp_ns, "head_camera"),
             format="jpeg",
             data=np.frombuffer(data, dtype=np.uint8),
         )
-        return msg, {"jpeg": k % len(jpegs)}
+        return msg, {"jpeg": shown % len(jpegs)}
 
     def joints(k, t, stamp_ns):
         pos = [finger(t, seconds), 0.5 * math.sin(t), -0.25 * math.cos(2 * t)]

@@ -21,7 +21,8 @@
 //!    (integer histogram counts: order-independent and exact) and `calibration.json` (the
 //!    per-robot `IdleTrim` thresholds) is written.
 //! 3. **Clean** (once `calibration.json` exists): each of the task's episodes without a result
-//!    is curated from its stored metrics, signals and hand confidences ([`curate_episode`]); the
+//!    is curated from its stored metrics, signals and hand confidences
+//!    ([`episode::try_curate_episode`]; a malformed camera mapping is unreadable input); the
 //!    result is `_job/results/<episode_id>.parquet` (a one-row curated table), preceded by
 //!    `_job/results/<episode_id>.unreadable.txt` for an episode whose inputs could not be read
 //!    ([`episode::unreadable`], `curate.unreadable_input`).
@@ -87,7 +88,7 @@ use wamdata_manifests::signals::{SignalTable, read_signals};
 use wamdata_manifests::store::{Location, StoreError, StoreErrorKind};
 
 use crate::config::CurateConfig;
-use crate::episode::{self, EpisodeInputs, curate_episode};
+use crate::episode::{self, EpisodeInputs, try_curate_episode};
 use crate::measure::{MeasureConfig, measure_camera, measures_from_tables, read_hands};
 use crate::signal::calibrate::{Calibration, CalibrationPartial};
 use report::{CurationReport, REPORT_JSON_FILE, REPORT_MD_FILE, UnreadableEpisode};
@@ -680,7 +681,8 @@ fn clean_episode(
             cameras: &cameras,
             hands: hands.as_ref(),
         };
-        Ok(curate_episode(&inputs, calibration, cfg))
+        try_curate_episode(&inputs, calibration, cfg)
+            .map_err(|e| format!("signals {}: {e}", rec.signals_uri))
     };
     let row = match curated() {
         Ok(row) => row,

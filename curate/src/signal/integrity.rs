@@ -23,11 +23,19 @@
 //! `max_misaligned_fraction` of the frames misaligned → `signal.misaligned`. Image-sequence
 //! cameras (DROID's JPEG steps) store picture and signal in one record and are aligned by
 //! construction.
+//!
+//! A camera with its own images ([`CameraFrames::Own`]: a ROS bag clocked on a signal topic or
+//! a rate, the image shown per frame in `<camera>/frame_index`) is judged on the image each
+//! target frame actually shows: the frame is misaligned when that image's recorded distance
+//! `<camera>/skew_s` exceeds `max_skew_periods` of the camera's own image interval (the
+//! caller's `own_period_s`; never less than `max_skew_periods` native periods): a regular camera
+//! slower than the clock shows its nearest image at most half its own interval away, and only
+//! a gap in its images (or a camera that starts late or stops early) lies farther.
 
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::Reason;
 use wamdata_manifests::curated::Evidence;
-use wamdata_manifests::signals::SignalTable;
+use wamdata_manifests::signals::{CameraFrames, SignalTable};
 
 /// The rule's configuration (`[signal.integrity]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,6 +69,21 @@ impl Default for IntegrityCheck {
             max_misaligned_fraction: 0.02,
         }
     }
+}
+
+/// One camera as the alignment check sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct AlignedCamera<'a> {
+    /// Which image each target frame shows.
+    pub frames: &'a CameraFrames,
+    /// A video camera's episode-local presentation times, one per decoded frame (`None`: an
+    /// image sequence, aligned by construction). Used with [`CameraFrames::Native`]; a camera
+    /// with its own images is judged on its recorded skew.
+    pub video_pts: Option<&'a [f64]>,
+    /// The camera's frame count (the record's `num_frames`).
+    pub expected: u64,
+    /// The camera's own image interval, seconds (used with [`CameraFrames::Own`]).
+    pub own_period_s: f64,
 }
 
 /// The comparison of one axis.
@@ -219,14 +242,12 @@ impl IntegrityCheck {
         failed.then_some(Reason::UntrackedState)
     }
 
-    /// The target frames that are misaligned: `video_pts[c]` holds the episode-local
-    /// presentation times of each video camera's frames (`None`: an image-sequence camera),
-    /// `expected[c]` the camera's frame count, `native_fps` the recording's rate.
+    /// The target frames that are misaligned (see the module docs): `cameras` the episode's
+    /// cameras, `native_fps` the recording's rate.
     pub fn misaligned_frames(
         &self,
         s: &SignalTable,
-        video_pts: &[Option<&[f64]>],
-        expected: &[u64],
+        cameras: &[AlignedCamera<'_>],
         native_fps: f64,
     ) -> Vec<bool> {
         let tol = self.max_skew_periods / native_fps.max(1e-9);
@@ -236,17 +257,20 @@ impl IntegrityCheck {
                 if (s.timestamps_s[k] - t).abs() > tol + 1e-9 {
                     return true;
                 }
-                video_pts
-                    .iter()
-                    .zip(expected)
-                    .any(|(pts, &want)| match pts {
+                cameras.iter().any(|c| match c.frames {
+                    CameraFrames::Native => match c.video_pts {
                         None => false,
                         Some(pts) => match pts.get(i as usize) {
                             Some(&p) => (p - t).abs() > tol + 1e-9,
                             // beyond the stream's frames: missing if the stream should have had it
-                            None => i >= want,
+                            None => i >= c.expected,
                         },
-                    })
+                    },
+                    CameraFrames::Own { image, skew_s } => {
+                        let own = tol.max(self.max_skew_periods * c.own_period_s);
+                        image[k] >= c.expected || skew_s[k] > own + 1e-9
+                    }
+                })
             })
             .collect()
     }
@@ -353,22 +377,81 @@ mod tests {
         }
         s.native_time_s[40] += 0.4 / fps;
         let pts: Vec<f64> = (0..100).map(|k| k as f64 / fps).collect();
-        let m = r.misaligned_frames(&s, &[Some(&pts), None], &[100, 100], fps);
+        fn cam(pts: Option<&[f64]>, expected: u64) -> AlignedCamera<'_> {
+            AlignedCamera {
+                frames: &CameraFrames::Native,
+                video_pts: pts,
+                expected,
+                own_period_s: 1.0 / 30.0,
+            }
+        }
+        let m = r.misaligned_frames(&s, &[cam(Some(&pts), 100), cam(None, 100)], fps);
         let bad: Vec<usize> = (0..100).filter(|&k| m[k]).collect();
         assert_eq!(bad, (10..15).collect::<Vec<_>>());
         // a stream of 98 frames for 100 signal rows: the last two rows have no picture
         let short = &pts[..98];
-        let m = r.misaligned_frames(&table(100, fps), &[Some(short)], &[98], fps);
+        let m = r.misaligned_frames(&table(100, fps), &[cam(Some(short), 98)], fps);
         assert_eq!((0..100).filter(|&k| m[k]).collect::<Vec<_>>(), vec![98, 99]);
         // frames lost to a decode failure (the stream declares 100) are not misalignment
-        let m = r.misaligned_frames(&table(100, fps), &[Some(short)], &[100], fps);
+        let m = r.misaligned_frames(&table(100, fps), &[cam(Some(short), 100)], fps);
         assert!(m.iter().all(|&x| !x));
         // a gap in the signal: the grid frame takes a sample 2 periods away
         let mut g = table(100, fps);
         g.native_index[50] = 48;
         g.native_time_s[50] = 48.0 / fps;
-        let m = r.misaligned_frames(&g, &[], &[], fps);
+        let m = r.misaligned_frames(&g, &[], fps);
         assert_eq!((0..100).filter(|&k| m[k]).collect::<Vec<_>>(), vec![50]);
+    }
+
+    /// A 15 Hz camera on a 30 Hz clock: the image each frame shows and its recorded skew are
+    /// judged, against half the camera's own interval, not image `k` against frame `k`.
+    #[test]
+    fn a_camera_with_its_own_images_is_judged_on_the_image_shown() {
+        let r = IntegrityCheck::default();
+        let fps = 30.0;
+        let s = table(150, fps);
+        // frame k shows image k / 2: even frames exactly, odd frames half a camera period off
+        let image: Vec<u64> = (0..150).map(|k| k / 2).collect();
+        let mut skew_s: Vec<f64> = (0..150)
+            .map(|k| if k % 2 == 0 { 0.0 } else { 1.0 / 30.0 })
+            .collect();
+        let own = |image: &[u64], skew_s: &[f64]| CameraFrames::Own {
+            image: image.to_vec(),
+            skew_s: skew_s.to_vec(),
+        };
+        let frames = own(&image, &skew_s);
+        // image pts of the sequence are not the measure (a bag camera is an image sequence)
+        let cam = |frames| AlignedCamera {
+            frames,
+            video_pts: None,
+            expected: 75,
+            own_period_s: 5.0 / 74.0,
+        };
+        let m = r.misaligned_frames(&s, &[cam(&frames)], fps);
+        assert!(m.iter().all(|&x| !x), "half a camera interval is aligned");
+        // the same skews judged against the native period would flag every odd frame
+        let native_period = AlignedCamera {
+            own_period_s: 1.0 / fps,
+            ..cam(&frames)
+        };
+        let m = r.misaligned_frames(&s, &[native_period], fps);
+        assert_eq!(m.iter().filter(|&&x| x).count(), 75);
+        // a gap of images: frames 60..70 show images 40 ms or more away
+        for x in &mut skew_s[60..70] {
+            *x = 0.04;
+        }
+        let frames = own(&image, &skew_s);
+        let m = r.misaligned_frames(&s, &[cam(&frames)], fps);
+        assert_eq!(
+            (0..150).filter(|&k| m[k]).collect::<Vec<_>>(),
+            (60..70).collect::<Vec<_>>()
+        );
+        // an image index past the camera's count is misaligned
+        let mut past = image.clone();
+        past[149] = 75;
+        let frames = own(&past, &vec![0.0; 150]);
+        let m = r.misaligned_frames(&s, &[cam(&frames)], fps);
+        assert_eq!((0..150).filter(|&k| m[k]).collect::<Vec<_>>(), vec![149]);
     }
 
     #[test]

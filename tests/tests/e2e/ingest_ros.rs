@@ -720,3 +720,174 @@ fn a_signal_topic_or_a_rate_clocks_a_bag_with_a_slower_camera() {
         );
     }
 }
+
+/// Downstream of a signal clock: two 6 s logs with 30 Hz joint states, poses and transforms and
+/// a 15 Hz camera (90 images), clocked on `/joint_states` at 30 fps (180 frames). In the MCAP
+/// bag the camera holds one picture over images 20 .. 48 (`write_robot_bags.py --hold 20,49`:
+/// messages 21 .. 48 repeat the bytes of message 20, each at its own stamp).
+/// - `wamdata curate` measures each camera's own 90 images (one metric row per image; the
+///   held run is a run of exact repeats there) and puts the frozen run on exactly the target
+///   frames whose `<camera>/frame_index` is in 20 .. 49 — not on target frames 20 .. 49; the
+///   alignment check judges the image each frame shows by its recorded skew (half the camera's
+///   own interval on every other frame is aligned), so the clean bag is not `signal.misaligned`.
+/// - `wamdata mix` and `wamdata shard` of the clean bag: the shard writer reads image
+///   `frame_index[k]` for target frame `k` (before, it stopped at "the image topic ends after
+///   90 frames"), and `wamdata shard verify` passes.
+#[test]
+fn a_bag_clocked_on_its_joint_states_is_curated_and_sharded_on_the_images_it_shows() {
+    use wamdata_manifests::curated::{CURATED_FILE, Outcome, read_curated};
+    use wamdata_tests::wamdata;
+
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    let jd = root.join("jpegs");
+    jpegs(&jd);
+    let rates = ["--rates", "15,30,30,30"];
+    let clean = write_bag_for(&root.join("bags/clean.bag"), "ros1", "6", &jd, &rates);
+    let mut held_args = rates.to_vec();
+    held_args.extend(["--hold", "20,49"]);
+    let held = write_bag_for(&root.join("bags/held"), "mcap", "6", &jd, &held_args);
+    // the writer holds the picture: images 20 .. 48 carry one JPEG, their neighbours others
+    let jpeg = |w: &Written, i: usize| w[HEAD][i].1["jpeg"].as_u64().unwrap();
+    assert!((20..49).all(|i| jpeg(&held, i) == jpeg(&held, 20)));
+    assert!(jpeg(&held, 19) != jpeg(&held, 20) && jpeg(&held, 49) != jpeg(&held, 20));
+    assert!((0..90).all(|i| jpeg(&clean, i) == i as u64 % 3));
+    std::fs::write(
+        root.join("sources.toml"),
+        source_at(
+            "js_clock",
+            "bags",
+            30,
+            "clock = { topic = \"/joint_states\" }",
+        ),
+    )
+    .unwrap();
+    let out = ingest(&root.join("sources.toml"), &root.join("out"));
+    assert!(out.rejects.is_empty(), "{:?}", out.rejects);
+    let frame_field = format!("{HEAD}/frame_index");
+    for (id, w) in [("clean.bag", &clean), ("held", &held)] {
+        let e = out.episode("js_clock", id);
+        assert_eq!(e.num_target_frames, 180, "{id}");
+        assert_eq!(e.cameras[0].num_frames, 90, "{id}");
+        // the table the test expects below: the image nearest each joint-state stamp
+        let cam = head_stamps(w);
+        let js: Vec<i64> = w["/joint_states"].iter().map(|(t, _)| *t).collect();
+        let s = out.signals(e);
+        let shown = native_column(&s, &frame_field);
+        for k in 0..180 {
+            assert_eq!(
+                shown[k],
+                nearest_index(&cam, js[k]) as f32,
+                "{id} frame {k}"
+            );
+        }
+    }
+
+    // curate
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let cur = root.join("curated");
+    wamdata_ok(&["--quiet", "curate", "--in", &s(&out.dir), "--out", &s(&cur)]);
+    let rows = read_curated(
+        Bytes::from(std::fs::read(cur.join(CURATED_FILE)).unwrap()),
+        CURATED_FILE,
+    )
+    .unwrap();
+    assert_eq!(rows.len(), 2);
+    let row = |id: &str| {
+        let e = out.episode("js_clock", id);
+        rows.iter()
+            .find(|r| r.episode_id == e.episode_id)
+            .unwrap()
+            .clone()
+    };
+    let evidence = |r: &wamdata_manifests::curated::CuratedRecord, name: &str| {
+        r.evidence.iter().find(|x| x.name == name).map(|x| x.value)
+    };
+    // vision metrics: one row per image of the camera, 90, not one per target frame
+    for id in ["clean.bag", "held"] {
+        let e = out.episode("js_clock", id);
+        let dir = cur.join("metrics").join(e.episode_id.as_str());
+        let files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|x| x.unwrap().path())
+            .collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let m = read_metrics(
+            Bytes::from(std::fs::read(&files[0]).unwrap()),
+            &files[0].display().to_string(),
+        )
+        .unwrap();
+        assert_eq!(m.frames.len(), 90, "{id}");
+        assert_eq!(m.failure, None, "{id}");
+    }
+    // the held run: on the target frames that show images 20 .. 48
+    let h = row("held");
+    let e = out.episode("js_clock", "held");
+    let shown = native_column(&out.signals(e), &frame_field).to_vec();
+    let expect: Vec<u64> = (0..180u64)
+        .filter(|&k| (20.0..49.0).contains(&shown[k as usize]))
+        .collect();
+    // 29 images at half the clock's rate: about 58 frames, from frame 39 or 40 on (image 20
+    // lies at 1.333 s), one run
+    assert!((48..=68).contains(&expect.len()), "{expect:?}");
+    assert!(expect[0] == 39 || expect[0] == 40, "{expect:?}");
+    assert!(expect.windows(2).all(|w| w[1] == w[0] + 1), "{expect:?}");
+    let frozen: Vec<u64> = h
+        .removed
+        .iter()
+        .filter(|r| matches!(r.reason, Reason::FrozenFrames | Reason::FrozenCamera))
+        .inspect(|r| assert_eq!(r.camera.as_deref(), Some(HEAD), "{r:?}"))
+        .flat_map(|r| r.range.start..r.range.end)
+        .collect();
+    assert_eq!(frozen, expect, "{h:?}");
+    // a moving arm in front of a frozen camera: a capture defect, the episode is dropped
+    assert_eq!(h.drop_reason, Some(Reason::FrozenCamera), "{h:?}");
+    // the clean bag: aligned (every other frame half the camera's interval away), kept
+    let c = row("clean.bag");
+    assert_eq!(
+        evidence(&c, "integrity.misaligned_fraction"),
+        Some(0.0),
+        "{c:?}"
+    );
+    assert!(
+        matches!(c.outcome, Outcome::Kept | Outcome::Trimmed),
+        "{c:?}"
+    );
+    assert!(c.segments.iter().any(|g| g.len() >= 129), "{c:?}");
+
+    // mix (real robots only) and shard
+    let recipe = root.join("recipe.toml");
+    std::fs::write(
+        &recipe,
+        "name = \"bags\"\nseed = 0\n[shares]\nhuman = 0.0\nsim = 0.0\nreal = 1.0\n\
+         [budget]\nkind = \"max\"\non_infeasible = \"error\"\n",
+    )
+    .unwrap();
+    let plan = root.join("plan");
+    wamdata_ok(&[
+        "--quiet",
+        "mix",
+        "--in",
+        &s(&cur),
+        "--recipe",
+        &s(&recipe),
+        "--out",
+        &s(&plan),
+    ]);
+    let shards = root.join("shards");
+    let summary: serde_json::Value = serde_json::from_str(&wamdata_ok(&[
+        "--quiet",
+        "--json",
+        "shard",
+        "--plan",
+        &s(&plan),
+        "--out",
+        &s(&shards),
+    ]))
+    .unwrap();
+    // every start position of a 129-frame span in a kept segment is a window
+    let kept: u64 = c.segments.iter().map(|g| g.len().saturating_sub(128)).sum();
+    assert_eq!(summary["n_windows"].as_u64().unwrap(), kept, "{summary}");
+    let r = wamdata(&["shard", "verify", &s(&shards)]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
