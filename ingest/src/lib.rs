@@ -13,7 +13,8 @@
 //!
 //! Built: LeRobot v2.0/v2.1/v3.0 ([`lerobot`]), AgiBot World native ([`agibot`]), EgoDex
 //! ([`egodex`]), DROID RLDS TFRecords without TensorFlow ([`droid`]), the parallel runner
-//! ([`run`]), the built-in index maps ([`presets`]).
+//! ([`run`]), the built-in index maps ([`presets`]), forward kinematics of URDF chains for
+//! joint-space arms ([`kinematics`]).
 //! ROS1 and ROS2 bags with a topic mapping ([`rosbag`], containers in `wamdata_media::bag`).
 
 pub mod agibot;
@@ -21,6 +22,7 @@ pub mod config;
 pub mod droid;
 pub mod egodex;
 pub mod h5;
+pub mod kinematics;
 pub mod lerobot;
 pub mod presets;
 pub mod rosbag;

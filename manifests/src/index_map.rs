@@ -29,6 +29,13 @@
 //! to = "right.gripper"
 //! convert = { kind = "gripper", flip = false }
 //! ```
+//!
+//! A joint-space arm fills its end-effector slots (position and 6D rotation of one arm block)
+//! through forward kinematics of a URDF chain: a `[[kinematics]]` entry ([`KinematicsConfig`])
+//! per arm and stream. This crate validates the declaration and reserves the slots; the chain
+//! itself is parsed and evaluated by `wamdata_ingest::kinematics`, which hands the poses to
+//! [`Mapping::convert_with`]. C⁻¹ cannot recover joints from a pose (that would be inverse
+//! kinematics), so [`Mapping::invert`] leaves the joint components of such an entry `None`.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -235,6 +242,117 @@ pub struct SlotMappingConfig {
     pub names: Option<Vec<String>>,
 }
 
+/// The unit of a joint vector's revolute (and continuous) joints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AngleUnit {
+    /// Radians.
+    Rad,
+    /// Degrees.
+    Deg,
+}
+
+impl AngleUnit {
+    /// The factor that turns a value in this unit into radians.
+    pub fn to_rad(self) -> f64 {
+        match self {
+            AngleUnit::Rad => 1.0,
+            AngleUnit::Deg => std::f64::consts::PI / 180.0,
+        }
+    }
+}
+
+/// The arm block a [`KinematicsConfig`] fills.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmSide {
+    /// Slots 0–8 (left position and rotation).
+    Left,
+    /// Slots 34–42 (right position and rotation).
+    Right,
+}
+
+impl ArmSide {
+    /// The block.
+    pub fn block(self) -> Block {
+        match self {
+            ArmSide::Left => Block::LeftArm,
+            ArmSide::Right => Block::RightArm,
+        }
+    }
+}
+
+/// Forward kinematics of one arm for one stream: the joint components of `field`, in chain
+/// order, go through the URDF chain `base_link` → `tip_link` into the arm block's position (m)
+/// and 6D rotation slots, in the URDF base frame (SPEC §3). The joints stay native columns.
+///
+/// Per joint `k`: `q_urdf = sign[k] · q_native · unit + offset[k]` (unit = 1 for `rad`, π/180
+/// for `deg`; `offset` in radians, metres for a prismatic joint, whose values take no unit).
+///
+/// ```toml
+/// [[kinematics]]
+/// stream = "state"
+/// field = "observation.state"
+/// components = [0, 1, 2, 3, 4]
+/// joints = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll"]
+/// names = ["shoulder_pan.pos", "shoulder_lift.pos", "elbow_flex.pos", "wrist_flex.pos", "wrist_roll.pos"]
+/// urdf = "urdf/so101_new_calib.urdf"
+/// base_link = "base_link"
+/// tip_link = "gripper_frame_link"
+/// units = "deg"
+/// to = "right"
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KinematicsConfig {
+    /// The vector it fills: `action` or `state`.
+    pub stream: Stream,
+    /// The native field holding the joint values.
+    pub field: String,
+    /// The joint components of `field`, one per entry of `joints`, in chain order.
+    pub components: Vec<usize>,
+    /// The URDF's names of the chain's movable joints, base to tip (checked against the chain).
+    pub joints: Vec<String>,
+    /// The names the source must give the components, in `components` order (optional; checked
+    /// against a LeRobot dataset's `meta/info.json` like [`SlotMappingConfig::names`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub names: Option<Vec<String>>,
+    /// The URDF file: relative to the config file that declares it (ingest resolves it to an
+    /// absolute path before the map is recorded), or absolute.
+    pub urdf: String,
+    /// The link the poses are expressed in.
+    pub base_link: String,
+    /// The tool link whose pose fills the slots (must lie below `base_link`).
+    pub tip_link: String,
+    /// Unit of the revolute joint values.
+    pub units: AngleUnit,
+    /// Added after unit and sign, per joint (radians or metres); default all 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<Vec<f64>>,
+    /// +1 or −1 per joint, applied to the native value; default all +1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sign: Option<Vec<f64>>,
+    /// The arm block it fills: `left` or `right` (position and rotation).
+    pub to: ArmSide,
+}
+
+impl KinematicsConfig {
+    /// `(sign, offset)` of joint `k`, with the defaults.
+    pub fn joint_affine(&self, k: usize) -> (f64, f64) {
+        let sign = self
+            .sign
+            .as_ref()
+            .and_then(|s| s.get(k).copied())
+            .unwrap_or(1.0);
+        let offset = self
+            .offset
+            .as_ref()
+            .and_then(|o| o.get(k).copied())
+            .unwrap_or(0.0);
+        (sign, offset)
+    }
+}
+
 /// A declared index map (TOML), before validation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -255,10 +373,14 @@ pub struct IndexMapConfig {
     /// Mappings of the proprioceptive state (same slot semantics).
     #[serde(default)]
     pub state: Vec<SlotMappingConfig>,
+    /// Forward-kinematics entries of joint-space arms (each names its stream).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kinematics: Vec<KinematicsConfig>,
 }
 
-/// Which vector a mapping error is about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which vector a mapping error is about (and which one a kinematics entry fills).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Stream {
     /// The commanded action.
     Action,
@@ -394,6 +516,16 @@ pub enum IndexMapErrorKind {
         /// The component.
         component: usize,
     },
+    /// A `[[kinematics]]` entry whose lists do not pair up, or with a bad sign or offset.
+    #[error("{stream}: kinematics of field '{field}': {problem}")]
+    Kinematics {
+        /// Action or state.
+        stream: Stream,
+        /// The field.
+        field: String,
+        /// What is wrong.
+        problem: String,
+    },
     /// A reserved slot is written without a `[[reserved]]` declaration, or declared badly.
     #[error("reserved slot {slot}: {problem}")]
     Reserved {
@@ -439,6 +571,9 @@ pub enum ConvertErrorKind {
     /// The rotation is invalid (zero quaternion, degenerate 6D).
     #[error("{0}")]
     Rotation(#[from] RotationError),
+    /// Forward kinematics failed (a joint outside its URDF limits, no chain to evaluate).
+    #[error("forward kinematics: {0}")]
+    Kinematics(String),
     /// A slot-representation vector of the wrong length was passed.
     #[error("expected a local vector of {expected} channels, got {got}")]
     LocalWidth {
@@ -462,7 +597,10 @@ struct Entry {
     n_slots: usize,
     /// First local channel.
     local_start: usize,
-    conversion: Conversion,
+    /// `None` for a forward-kinematics entry.
+    conversion: Option<Conversion>,
+    /// The entry's index in [`IndexMapConfig::kinematics`] (forward kinematics only).
+    kinematics: Option<usize>,
 }
 
 /// The validated mapping of one vector (action or state).
@@ -518,10 +656,40 @@ impl Mapping {
     }
 
     /// C: native values → the slot representation. `get(field)` returns the field's values for
-    /// one frame; `out` must have [`Mapping::local_dim`] channels.
+    /// one frame; `out` must have [`Mapping::local_dim`] channels. A map with forward-kinematics
+    /// entries needs [`Mapping::convert_with`]; here they fail with
+    /// [`ConvertErrorKind::Kinematics`].
     pub fn convert<'a>(
         &self,
         get: impl Fn(&str) -> Option<&'a [f64]>,
+        out: &mut [f64],
+    ) -> Result<(), ConvertError> {
+        self.convert_with(
+            get,
+            |_, _, _| {
+                Err(
+                    "the index map declares forward kinematics, which needs a URDF chain \
+                     (wamdata_ingest::kinematics)"
+                        .into(),
+                )
+            },
+            out,
+        )
+    }
+
+    /// Whether this mapping has forward-kinematics entries.
+    pub fn has_kinematics(&self) -> bool {
+        self.entries.iter().any(|e| e.kinematics.is_some())
+    }
+
+    /// [`convert`](Self::convert) with forward kinematics: for each kinematics entry,
+    /// `fk(k, joints, pose)` gets the entry's index `k` in [`IndexMapConfig::kinematics`], the
+    /// native joint values (its `components`, finite) and 9 channels to fill: position (m), then
+    /// the 6D rotation.
+    pub fn convert_with<'a>(
+        &self,
+        get: impl Fn(&str) -> Option<&'a [f64]>,
+        mut fk: impl FnMut(usize, &[f64], &mut [f64]) -> Result<(), String>,
         out: &mut [f64],
     ) -> Result<(), ConvertError> {
         check_width(out.len(), self.local_dim())?;
@@ -549,7 +717,13 @@ impl Mapping {
             }
             let input = &input[..e.components.len()];
             let dst = &mut out[e.local_start..e.local_start + e.n_slots];
-            forward(&e.conversion, input, dst).map_err(|r| err(r.into()))?;
+            match (&e.conversion, e.kinematics) {
+                (Some(c), _) => forward(c, input, dst).map_err(|r| err(r.into()))?,
+                (None, Some(k)) => {
+                    fk(k, input, dst).map_err(|m| err(ConvertErrorKind::Kinematics(m)))?
+                }
+                (None, None) => unreachable!("validated: an entry converts or has a chain"),
+            }
         }
         Ok(())
     }
@@ -578,12 +752,16 @@ impl Mapping {
             if field.len() < width {
                 field.resize(width, None);
             }
+            // A pose cannot be turned back into joints without inverse kinematics.
+            let Some(conversion) = &e.conversion else {
+                continue;
+            };
             if !valid[span.clone()].iter().all(|&v| v) {
                 continue;
             }
             let mut native = [0.0f64; 24];
             let n = e.components.len();
-            inverse(&e.conversion, &local[span], &mut native[..n]).map_err(|r| ConvertError {
+            inverse(conversion, &local[span], &mut native[..n]).map_err(|r| ConvertError {
                 field: e.field.clone(),
                 kind: r.into(),
             })?;
@@ -760,6 +938,7 @@ impl IndexMapConfig {
             reserved: vec![],
             action: vec![],
             state: vec![],
+            kinematics: vec![],
         }
     }
 
@@ -794,8 +973,10 @@ impl IndexMapConfig {
             }
             declared[r.slot] = true;
         }
-        let action = build_mapping(Stream::Action, &self.action, &declared).map_err(err)?;
-        let state = build_mapping(Stream::State, &self.state, &declared).map_err(err)?;
+        let action = build_mapping(Stream::Action, &self.action, &self.kinematics, &declared)
+            .map_err(err)?;
+        let state =
+            build_mapping(Stream::State, &self.state, &self.kinematics, &declared).map_err(err)?;
         Ok(IndexMap {
             config: self.clone(),
             action,
@@ -807,6 +988,7 @@ impl IndexMapConfig {
 fn build_mapping(
     stream: Stream,
     configs: &[SlotMappingConfig],
+    kinematics: &[KinematicsConfig],
     reserved_declared: &[bool; RESERVED_LEN],
 ) -> Result<Mapping, IndexMapErrorKind> {
     let mut owner: [Option<&str>; ACTION_DIM] = [None; ACTION_DIM];
@@ -950,7 +1132,106 @@ fn build_mapping(
             first_slot,
             n_slots,
             local_start: slots.len() - n_slots,
-            conversion: m.convert.clone(),
+            conversion: Some(m.convert.clone()),
+            kinematics: None,
+        });
+    }
+    for (k, kc) in kinematics.iter().enumerate() {
+        if kc.stream != stream {
+            continue;
+        }
+        let bad = |problem: String| IndexMapErrorKind::Kinematics {
+            stream,
+            field: kc.field.clone(),
+            problem,
+        };
+        let n = kc.joints.len();
+        if n == 0 || n > 24 {
+            return Err(bad(format!("needs 1 to 24 joints, got {n}")));
+        }
+        if kc.components.len() != n {
+            return Err(bad(format!(
+                "{} components for {n} joints",
+                kc.components.len()
+            )));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for &c in &kc.components {
+            if !seen.insert(c) {
+                return Err(IndexMapErrorKind::RepeatedComponent {
+                    stream,
+                    field: kc.field.clone(),
+                    component: c,
+                });
+            }
+        }
+        let mut names_seen = std::collections::BTreeSet::new();
+        for j in &kc.joints {
+            if !names_seen.insert(j.as_str()) {
+                return Err(bad(format!("joint '{j}' listed twice")));
+            }
+        }
+        if let Some(names) = &kc.names
+            && names.len() != n
+        {
+            return Err(IndexMapErrorKind::NameCount {
+                stream,
+                field: kc.field.clone(),
+                names: names.len(),
+                components: n,
+            });
+        }
+        if let Some(o) = &kc.offset {
+            if o.len() != n {
+                return Err(bad(format!("{} offsets for {n} joints", o.len())));
+            }
+            if let Some(v) = o.iter().find(|v| !v.is_finite()) {
+                return Err(bad(format!("offset {v} is not finite")));
+            }
+        }
+        if let Some(sg) = &kc.sign {
+            if sg.len() != n {
+                return Err(bad(format!("{} signs for {n} joints", sg.len())));
+            }
+            if let Some(v) = sg.iter().find(|v| **v != 1.0 && **v != -1.0) {
+                return Err(bad(format!("sign {v} is neither 1 nor -1")));
+            }
+        }
+        for (what, v) in [
+            ("urdf", &kc.urdf),
+            ("base_link", &kc.base_link),
+            ("tip_link", &kc.tip_link),
+        ] {
+            if v.trim().is_empty() {
+                return Err(bad(format!("'{what}' must be non-empty")));
+            }
+        }
+        // Position and rotation of the block are contiguous: 3 + 6 slots.
+        let first_slot = part_start(kc.to.block(), Part::Position);
+        debug_assert_eq!(part_start(kc.to.block(), Part::Rotation), first_slot + 3);
+        let n_slots = Part::Position.slot_count() + Part::Rotation.slot_count();
+        for s in first_slot..first_slot + n_slots {
+            if let Some(first) = owner[s] {
+                return Err(IndexMapErrorKind::SlotConflict {
+                    stream,
+                    slot: s,
+                    first: first.to_string(),
+                    second: kc.field.clone(),
+                });
+            }
+            owner[s] = Some(&kc.field);
+            mask.set(s);
+            slots.push(s);
+        }
+        entries.push(Entry {
+            field: kc.field.clone(),
+            names: kc.names.clone(),
+            components: kc.components.clone(),
+            first_slot,
+            n_slots,
+            local_start: slots.len() - n_slots,
+            conversion: None,
+            kinematics: Some(k),
         });
     }
     Ok(Mapping {
