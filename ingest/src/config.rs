@@ -466,10 +466,40 @@ impl IndexMapRef {
         }
     }
 
-    /// [`build`](Self::build) for a source that does not name its components (everything
-    /// but LeRobot): component `names` there could not be checked, so they are refused.
+    /// [`build`](Self::build) with the map's `[[kinematics]]` entries resolved and checked:
+    /// relative `urdf` paths are made absolute against `config_dir` (the directory of the
+    /// `sources.toml`), and every chain is built now, so a URDF that does not parse, a missing
+    /// link or joint, or a tip not below its base fails the source before any episode is read.
+    pub fn build_in(&self, source: &str, config_dir: &Path) -> Result<IndexMap, SourceError> {
+        let map = match self {
+            IndexMapRef::Inline(c) if !c.kinematics.is_empty() => {
+                let mut c = (**c).clone();
+                crate::kinematics::resolve_urdf_paths(&mut c, config_dir);
+                c.build()
+                    .map_err(|e| SourceError::config(source, e.to_string()))?
+            }
+            _ => self.build(source)?,
+        };
+        crate::kinematics::for_index_map(&map).map_err(|e| {
+            SourceError::config(source, format!("index map '{}': kinematics: {e}", map.id()))
+        })?;
+        Ok(map)
+    }
+
+    /// [`build_unnamed_in`](Self::build_unnamed_in) with URDF paths relative to the working
+    /// directory.
     pub fn build_unnamed(&self, source: &str) -> Result<IndexMap, SourceError> {
-        let map = self.build(source)?;
+        self.build_unnamed_in(source, Path::new("."))
+    }
+
+    /// [`build_in`](Self::build_in) for a source that does not name its components (everything
+    /// but LeRobot): component `names` there could not be checked, so they are refused.
+    pub fn build_unnamed_in(
+        &self,
+        source: &str,
+        config_dir: &Path,
+    ) -> Result<IndexMap, SourceError> {
+        let map = self.build_in(source, config_dir)?;
         let named = [map.action(), map.state()]
             .iter()
             .flat_map(|m| m.expected_names())
@@ -642,7 +672,7 @@ impl SourceConfig {
                     // is: the native columns are kept, no slot is valid, and the ingest summary
                     // flags the sub-dataset (`fully_masked`).
                     let map = match d.index_map.as_ref().or(cfg.index_map.as_ref()) {
-                        Some(m) => m.build(&at)?,
+                        Some(m) => m.build_in(&at, config_dir)?,
                         None => IndexMapConfig::fully_masked(&unmapped_map_id(name), &c.frame)
                             .build()
                             .map_err(|e| SourceError::config(&at, e.to_string()))?,
@@ -673,7 +703,7 @@ impl SourceConfig {
                 Ok(Box::new(AgiBotSource {
                     common: c.clone(),
                     root,
-                    index_map: cfg.index_map.build_unnamed(name)?,
+                    index_map: cfg.index_map.build_unnamed_in(name, config_dir)?,
                     cameras: cfg.cameras.roles(name)?,
                     embodiment: cfg.embodiment.clone().unwrap_or_else(|| "agibot_g1".into()),
                 }))
@@ -715,7 +745,7 @@ impl SourceConfig {
                 Ok(Box::new(DroidRldsSource {
                     common: c.clone(),
                     root,
-                    index_map: cfg.index_map.build_unnamed(name)?,
+                    index_map: cfg.index_map.build_unnamed_in(name, config_dir)?,
                     cameras: cfg.cameras.roles(name)?,
                     embodiment: cfg.embodiment.clone().unwrap_or_else(|| "franka".into()),
                     native_fps,
@@ -735,7 +765,7 @@ impl SourceConfig {
                     c.clone(),
                     root,
                     cfg,
-                    cfg.index_map.build_unnamed(name)?,
+                    cfg.index_map.build_unnamed_in(name, config_dir)?,
                     cfg.cameras.roles(name)?,
                 )?))
             }

@@ -547,6 +547,8 @@ impl ArmKinematics {
     }
 }
 
+type BuiltChain = (Arc<Chain>, Vec<String>);
+
 /// Every `[[kinematics]]` entry of one index map, built, by its index in the declaration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MapKinematics {
@@ -561,8 +563,8 @@ impl MapKinematics {
         cfg: &IndexMapConfig,
         config_dir: &Path,
     ) -> Result<MapKinematics, KinematicsError> {
-        let mut chains: BTreeMap<(PathBuf, &str, &str), (Arc<Chain>, Vec<String>)> =
-            BTreeMap::new();
+        // A built chain with all joint names of its URDF, per (file, base, tip).
+        let mut chains: BTreeMap<(PathBuf, &str, &str), BuiltChain> = BTreeMap::new();
         let mut arms = Vec::with_capacity(cfg.kinematics.len());
         for kc in &cfg.kinematics {
             let path = resolve(config_dir, &kc.urdf);
@@ -610,7 +612,8 @@ fn resolve(config_dir: &Path, urdf: &str) -> PathBuf {
     if p.is_absolute() {
         p.to_path_buf()
     } else {
-        config_dir.join(p)
+        let joined = config_dir.join(p);
+        std::path::absolute(&joined).unwrap_or(joined)
     }
 }
 
@@ -620,6 +623,17 @@ fn resolve(config_dir: &Path, urdf: &str) -> PathBuf {
 pub fn resolve_urdf_paths(cfg: &mut IndexMapConfig, config_dir: &Path) {
     for kc in &mut cfg.kinematics {
         kc.urdf = resolve(config_dir, &kc.urdf).display().to_string();
+    }
+}
+
+/// The built kinematics of `map`, or `None` when it declares none (see [`cached`]).
+pub fn for_index_map(
+    map: &wamdata_manifests::index_map::IndexMap,
+) -> Result<Option<Arc<MapKinematics>>, KinematicsError> {
+    if map.config().kinematics.is_empty() {
+        Ok(None)
+    } else {
+        cached(map.config()).map(Some)
     }
 }
 

@@ -341,11 +341,25 @@ pub(crate) fn assemble(
         state_mask: Vec::with_capacity(rs.times.len()),
         native: Vec::new(),
     };
+    // Forward kinematics of the map's `[[kinematics]]` entries (built once per map, when the
+    // source was built; a URDF that went away since is the episode's reject).
+    let kinematics = crate::kinematics::for_index_map(parts.index_map).map_err(|e| {
+        h.reject(
+            Reason::InvalidMetadata,
+            &e.file.clone(),
+            "index_map.kinematics",
+            e.to_string(),
+        )
+    })?;
+    let fk = |k: usize, q: &[f64], out: &mut [f64]| match &kinematics {
+        Some(m) => m.fk(k, q, out),
+        None => Err("the index map has no kinematics".into()),
+    };
     let map_frame =
         |mapping: &Mapping, i: usize| -> Result<([f32; ACTION_DIM], SlotMask), EpisodeReject> {
             let mut local = vec![0.0; mapping.local_dim()];
             mapping
-                .convert(|f| native.fields.get(f).map(|x| x.frame(i)), &mut local)
+                .convert_with(|f| native.fields.get(f).map(|x| x.frame(i)), fk, &mut local)
                 .map_err(|e| {
                     let reason = match e.kind {
                         ConvertErrorKind::Missing => Reason::MissingField,
