@@ -7,10 +7,10 @@ fn main() {
         &Default::default(),
     )
     .expect("open");
-    println!("frame,mean,std,dark,sat,spread,chstd,sharp,mad,exact,hist,struct");
+    println!("frame,mean,std,dark,sat,spread,chstd,sharp,mad,exact,lag,hist,struct");
     for f in &m.frames {
         println!(
-            "{},{:.2},{:.2},{:.3},{:.3},{:.2},{:.2},{:.1},{:.3},{},{:.3},{:.3}",
+            "{},{:.2},{:.2},{:.3},{:.3},{:.2},{:.2},{:.1},{:.3},{},{},{:.3},{:.3}",
             f.frame,
             f.mean,
             f.std,
@@ -21,6 +21,7 @@ fn main() {
             f.sharpness,
             f.diff_mad,
             f.exact_repeat as u8,
+            f.repeat_lag,
             f.hist_dist,
             f.struct_change
         );

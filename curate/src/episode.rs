@@ -584,6 +584,7 @@ mod tests {
             sharpness: 200.0,
             diff_mad: 0.8,
             exact_repeat: false,
+            repeat_lag: 0,
             hist_dist: 0.01,
             struct_change: 0.02,
         }
@@ -670,6 +671,7 @@ mod tests {
                 if frozen.start < i && i < frozen.end {
                     f.diff_mad = 0.0;
                     f.exact_repeat = true;
+                    f.repeat_lag = 1;
                 }
                 f
             })

@@ -5,14 +5,19 @@
 //! Columns: `frame_index` (int64, the frame's index in its video file), `pts_s` (float64), then
 //! the metrics as float32 (`mean`, `std`, `dark_frac`, `sat_frac`, `colour_spread`,
 //! `channel_std`, `sharpness`, `diff_mad`, `hist_dist`, `struct_change`; `NaN` where a difference
-//! metric has no previous frame) and `exact_repeat` (bool). The schema metadata names the video
+//! metric has no previous frame), `exact_repeat` (bool) and, from schema version 2,
+//! `repeat_lag` (uint8: which of the previous [`MAX_REPEAT_LAG`] frames the plane repeats bit for
+//! bit, 0 for none; a version-1 table reads as `1` where `exact_repeat`, else `0`). The schema
+//! metadata names the video
 //! (`wamdata.video`), the camera (`wamdata.camera`), the stream and metric-plane sizes
 //! (`wamdata.stream_size`, `wamdata.plane_size`, `WxH`) and, when decoding failed part-way, the
 //! failing frame and message (`wamdata.decode_failure_frame`, `wamdata.decode_failure`).
 
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, RecordBatch};
+use arrow_array::{
+    ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, RecordBatch, UInt8Array,
+};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use bytes::Bytes;
 
@@ -21,7 +26,7 @@ use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec};
 /// Identity of the metrics table.
 pub const METRICS_TABLE: TableSpec = TableSpec {
     name: "vision_metrics",
-    version: 1,
+    version: 2,
 };
 
 /// Schema metadata key: the video file the rows come from.
@@ -36,6 +41,11 @@ pub const META_PLANE_SIZE: &str = "wamdata.plane_size";
 pub const META_FAILURE_FRAME: &str = "wamdata.decode_failure_frame";
 /// Schema metadata key: the decoder's message.
 pub const META_FAILURE: &str = "wamdata.decode_failure";
+/// How far back [`FrameMetrics::repeat_lag`] looks for a bit-exact repeat: lossy encoders code a
+/// frozen picture so that it repeats a frame two or four back (SVT-AV1 at GOP 2: every other
+/// frame a key frame; x264's B-frame pyramid) while it rarely repeats the frame just before
+/// (docs/research/frozen-under-lossy-codecs.md).
+pub const MAX_REPEAT_LAG: u8 = 4;
 
 /// The picture metrics of one decoded frame (computed by `wamdata-curate`'s vision metrics).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,6 +72,10 @@ pub struct FrameMetrics {
     pub diff_mad: f32,
     /// The metric plane is byte-identical to the previous frame's.
     pub exact_repeat: bool,
+    /// The smallest `k` in `1..=`[`MAX_REPEAT_LAG`] such that the metric plane is
+    /// byte-identical to that of the frame `k` back in the same stream; 0 when none is
+    /// (`exact_repeat` ⇔ `repeat_lag == 1`).
+    pub repeat_lag: u8,
     /// Total-variation distance (0–1) between the luma histograms of this and the previous
     /// frame (`NaN` for none).
     pub hist_dist: f32,
@@ -136,6 +150,7 @@ pub fn metrics_schema(t: &CameraMetrics) -> SchemaRef {
             .map(|n| Field::new(*n, DataType::Float32, false)),
     );
     fields.push(Field::new("exact_repeat", DataType::Boolean, false));
+    fields.push(Field::new("repeat_lag", DataType::UInt8, false));
     let base = table::versioned_schema(METRICS_TABLE, fields);
     let mut meta = base.metadata().clone();
     meta.insert(META_VIDEO.to_string(), t.video.clone());
@@ -166,6 +181,9 @@ pub fn write_metrics(t: &CameraMetrics, file: &str) -> Result<Vec<u8>, TableErro
     }
     columns.push(Arc::new(BooleanArray::from_iter(
         t.frames.iter().map(|m| Some(m.exact_repeat)),
+    )));
+    columns.push(Arc::new(UInt8Array::from_iter_values(
+        t.frames.iter().map(|m| m.repeat_lag),
     )));
     let batch = RecordBatch::try_new(metrics_schema(t), columns)
         .map_err(|e| TableError::new(file, TableErrorKind::Arrow(e.to_string())))?;
@@ -219,6 +237,16 @@ pub fn read_metrics(bytes: Bytes, file: &str) -> Result<CameraMetrics, TableErro
             .collect::<Result<Vec<_>, TableError>>()?;
         let rep: BooleanArray =
             table::downcast(&c.get("exact_repeat", &DataType::Boolean, false)?);
+        // version 1 has no lag column: a repeat there is a repeat of the previous frame
+        let lag: Option<UInt8Array> = if batch.schema().field_with_name("repeat_lag").is_ok() {
+            Some(table::downcast(&c.get(
+                "repeat_lag",
+                &DataType::UInt8,
+                false,
+            )?))
+        } else {
+            None
+        };
         for row in 0..batch.num_rows() {
             let v = |k: usize| floats[k].value(row);
             let frame = u64::try_from(idx.value(row)).map_err(|_| {
@@ -243,6 +271,9 @@ pub fn read_metrics(bytes: Bytes, file: &str) -> Result<CameraMetrics, TableErro
                 sharpness: v(6),
                 diff_mad: v(7),
                 exact_repeat: rep.value(row),
+                repeat_lag: lag
+                    .as_ref()
+                    .map_or(u8::from(rep.value(row)), |l| l.value(row)),
                 hist_dist: v(8),
                 struct_change: v(9),
             });
@@ -276,6 +307,11 @@ mod tests {
                 sharpness: 210.0,
                 diff_mad: if i == 0 { f32::NAN } else { 0.5 },
                 exact_repeat: i == 3,
+                repeat_lag: match i {
+                    3 => 1,
+                    4 => 3,
+                    _ => 0,
+                },
                 hist_dist: if i == 0 { f32::NAN } else { 0.02 },
                 struct_change: if i == 0 { f32::NAN } else { 0.01 },
             })
@@ -301,6 +337,7 @@ mod tests {
                     .map(|k| f32_of(m, k).to_bits())
                     .collect::<Vec<_>>(),
                 m.exact_repeat,
+                m.repeat_lag,
             )
         };
         a.video == b.video

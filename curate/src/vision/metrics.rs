@@ -29,7 +29,7 @@ pub const MAX_PLANE_WIDTH: u32 = 4096;
 /// Bins of the luma histogram behind `hist_dist`.
 pub const HIST_BINS: usize = 32;
 
-pub use wamdata_manifests::metrics::FrameMetrics;
+pub use wamdata_manifests::metrics::{FrameMetrics, MAX_REPEAT_LAG};
 
 /// The plane size for a `width × height` stream: fits inside [`MAX_METRIC_SIZE`] keeping the
 /// aspect ratio, never larger than the stream, even sides of at least 8.
@@ -44,8 +44,47 @@ pub fn metric_size(width: u32, height: u32) -> (u32, u32) {
     (w, h)
 }
 
-/// Computes [`FrameMetrics`] for a stream, frame after frame, keeping the previous frame's luma
-/// plane (one plane of memory per stream).
+/// The luma planes of the frames two to [`MAX_REPEAT_LAG`] back (the previous one is kept
+/// beside it), for [`FrameMetrics::repeat_lag`]; newest first, buffers reused.
+#[derive(Debug, Clone, Default)]
+struct RepeatHistory {
+    older: std::collections::VecDeque<Vec<u8>>,
+}
+
+impl RepeatHistory {
+    /// The repeat lag of `luma` given the previous plane (`None`: no previous frame).
+    fn lag(&self, luma: &[u8], prev: Option<&[u8]>) -> u8 {
+        match prev {
+            None => 0,
+            Some(p) if p == luma => 1,
+            Some(_) => self
+                .older
+                .iter()
+                .position(|o| o.as_slice() == luma)
+                .map_or(0, |j| j as u8 + 2),
+        }
+    }
+
+    /// Moves the previous plane into the history (call before it is replaced).
+    fn push(&mut self, prev: &[u8]) {
+        let keep = usize::from(MAX_REPEAT_LAG) - 1;
+        let mut buf = if self.older.len() >= keep {
+            self.older.pop_back().unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        buf.clear();
+        buf.extend_from_slice(prev);
+        self.older.push_front(buf);
+    }
+
+    fn clear(&mut self) {
+        self.older.clear();
+    }
+}
+
+/// Computes [`FrameMetrics`] for a stream, frame after frame, keeping the luma planes of the
+/// last [`MAX_REPEAT_LAG`] frames (a few planes of ≤ 96 × 72 bytes per stream).
 #[derive(Debug, Clone)]
 pub struct MetricsComputer {
     width: usize,
@@ -59,6 +98,7 @@ pub struct MetricsComputer {
     prev_mean: f64,
     prev_std: f64,
     has_prev: bool,
+    history: RepeatHistory,
 }
 
 impl MetricsComputer {
@@ -80,13 +120,15 @@ impl MetricsComputer {
             prev_mean: 0.0,
             prev_std: 0.0,
             has_prev: false,
+            history: RepeatHistory::default(),
         }
     }
 
-    /// Forgets the previous frame: the next frame gets no difference metrics (an episode
+    /// Forgets the previous frames: the next frame gets no difference metrics (an episode
     /// boundary inside a file holding several episodes).
     pub fn reset(&mut self) {
         self.has_prev = false;
+        self.history.clear();
     }
 
     /// The metrics of packed RGB24 `rgb` (`width × height × 3` bytes; a short or long buffer
@@ -139,6 +181,12 @@ impl MetricsComputer {
         } else {
             (f32::NAN, false, f32::NAN, f32::NAN)
         };
+        let repeat_lag = self
+            .history
+            .lag(&self.luma, self.has_prev.then_some(self.prev.as_slice()));
+        if self.has_prev {
+            self.history.push(&self.prev);
+        }
 
         std::mem::swap(&mut self.luma, &mut self.prev);
         self.prev_hist = hist;
@@ -157,6 +205,7 @@ impl MetricsComputer {
             sharpness: sharpness as f32,
             diff_mad,
             exact_repeat,
+            repeat_lag,
             hist_dist,
             struct_change,
         }
@@ -857,6 +906,7 @@ mod reference {
         prev_mean: f64,
         prev_std: f64,
         has_prev: bool,
+        history: RepeatHistory,
     }
 
     impl Reference {
@@ -875,11 +925,13 @@ mod reference {
                 prev_mean: 0.0,
                 prev_std: 0.0,
                 has_prev: false,
+                history: RepeatHistory::default(),
             }
         }
 
         fn reset(&mut self) {
             self.has_prev = false;
+            self.history.clear();
         }
 
         fn push_rgb(&mut self, frame: u64, pts_s: f64, rgb: &[u8]) -> FrameMetrics {
@@ -966,6 +1018,12 @@ mod reference {
             } else {
                 (f32::NAN, false, f32::NAN, f32::NAN)
             };
+            let repeat_lag = self
+                .history
+                .lag(&self.luma, self.has_prev.then_some(self.prev.as_slice()));
+            if self.has_prev {
+                self.history.push(&self.prev);
+            }
 
             std::mem::swap(&mut self.luma, &mut self.prev);
             self.prev_hist = hist;
@@ -984,6 +1042,7 @@ mod reference {
                 sharpness: sharpness as f32,
                 diff_mad,
                 exact_repeat,
+                repeat_lag,
                 hist_dist,
                 struct_change,
             }

@@ -176,13 +176,20 @@ config! {
         core_max_mad: f32 = 0.02,
         /// Shortest core run (reference: 8 frames).
         min_run: usize = 8,
-        /// Fraction of a core's frames that must be bit-exact repeats of their predecessor. A
-        /// frozen camera repeats its input, and encoders code a repeated picture as skipped
-        /// blocks that decode bit-exact (the sample's freezes: nearly every frame under x264,
-        /// every other frame under SVT-AV1, every frame of a JPEG sequence); slow real motion at
-        /// the noise floor never repeats exactly (the 8-frame run of clean egocentric footage
-        /// above has no exact repeat).
+        /// Fraction of a core's frames that must be bit-exact repeats of one of the
+        /// `max_repeat_lag` frames before them. A frozen camera repeats its input, and encoders
+        /// code a repeated picture as skipped blocks that decode bit-exact, though under lossy
+        /// settings rarely as a repeat of the frame just before: SVT-AV1 at GOP 2 (LeRobot's
+        /// setting) makes every other frame a key frame, so frame i equals frame i − 2, and
+        /// x264's B-frames put the repeats two or four frames apart. Measured
+        /// (docs/research/frozen-under-lossy-codecs.md): repeats of the previous frame are 0–1 %
+        /// of a planted freeze under x264 CRF 23/28 (preset medium) and 0 % under SVT-AV1,
+        /// repeats within 4 frames 38–99 %; moving content 0 %, still cameras with sensor noise
+        /// ≤ 14 %. Slow real motion at the noise floor never repeats exactly (the 8-frame run of
+        /// clean egocentric footage above has no repeat).
         min_exact_fraction: f32 = 0.25,
+        /// How far back (frames, 1 ..= 4) a repeat counts for `min_exact_fraction`.
+        max_repeat_lag: u8 = 4,
         /// Hysteresis threshold for extending a core.
         extend_max_mad: f32 = 0.1,
         /// Largest gap of key-frame refreshes joined inside a run.
@@ -373,8 +380,9 @@ impl VisionRule for FrozenFrames {
         )
         .into_iter()
         .filter(|r| {
+            let lag = self.max_repeat_lag.min(super::metrics::MAX_REPEAT_LAG);
             let exact = (r.start..r.end)
-                .filter(|&i| frames[i as usize].exact_repeat)
+                .filter(|&i| (1..=lag).contains(&frames[i as usize].repeat_lag))
                 .count();
             exact as f32 >= self.min_exact_fraction * r.len() as f32
         })
@@ -694,6 +702,7 @@ mod tests {
             sharpness: 200.0,
             diff_mad: mad,
             exact_repeat: mad == 0.0,
+            repeat_lag: u8::from(mad == 0.0),
             hist_dist: 0.01,
             struct_change: sc,
         }
@@ -772,6 +781,7 @@ mod tests {
         for (k, m) in mads.iter().enumerate() {
             f[30 + k].diff_mad = *m;
             f[30 + k].exact_repeat = *m == 0.0;
+            f[30 + k].repeat_lag = u8::from(*m == 0.0);
         }
         check(&f, &[(29, 58, Reason::FrozenFrames)]);
         // Seven frames at the noise floor are a pause, not a frozen camera.
@@ -779,6 +789,7 @@ mod tests {
         for x in &mut g[10..17] {
             x.diff_mad = 0.0;
             x.exact_repeat = true;
+            x.repeat_lag = 1;
         }
         check(&g, &[]);
         // Slow motion at the noise floor without a single exact repeat is not frozen either.
@@ -786,8 +797,28 @@ mod tests {
         for x in &mut h[10..22] {
             x.diff_mad = 0.012;
             x.exact_repeat = false;
+            x.repeat_lag = 0;
         }
         check(&h, &[]);
+    }
+
+    /// A lossy freeze (SVT-AV1 at GOP 2): the picture at the noise floor repeats the frame two
+    /// back, never the one just before. Found with the default lag of 4; not with 1, the
+    /// rule as it was.
+    #[test]
+    fn a_freeze_that_repeats_two_frames_back_is_frozen() {
+        let mut f = clean(80);
+        for (k, x) in f[30..50].iter_mut().enumerate() {
+            x.diff_mad = if k % 2 == 0 { 0.011 } else { 0.007 };
+            x.exact_repeat = false;
+            x.repeat_lag = if k >= 2 && k % 2 == 0 { 2 } else { 0 };
+        }
+        check(&f, &[(29, 50, Reason::FrozenFrames)]);
+        let lag1 = FrozenFrames {
+            max_repeat_lag: 1,
+            ..FrozenFrames::default()
+        };
+        assert!(lag1.detect(&f).is_empty());
     }
 
     #[test]
@@ -796,9 +827,11 @@ mod tests {
         for i in (42..60).step_by(3) {
             f[i].diff_mad = 0.0;
             f[i].exact_repeat = true;
+            f[i].repeat_lag = 1;
         }
         f[10].diff_mad = 0.0;
         f[10].exact_repeat = true;
+        f[10].repeat_lag = 1;
         check(&f, &[(40, 60, Reason::DuplicateFrames)]);
     }
 

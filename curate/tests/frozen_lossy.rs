@@ -1,0 +1,148 @@
+//! `FrozenFrames` on freezes encoded the way real datasets are: x264 at preset medium, CRF 23
+//! with its default long GOP and B-frames, and SVT-AV1 at GOP 2 / CRF 30 (LeRobot's setting),
+//! written by the ffmpeg CLI (scripts/setup.sh installs it). A moving textured scene with the
+//! source frame held over frames 100..200: the rule must find the freeze and nothing else. Under
+//! these codecs the held picture almost never repeats the frame just before it bit for bit
+//! (docs/research/frozen-under-lossy-codecs.md), so the rule as it was (repeats of the previous
+//! frame only, `max_repeat_lag = 1`) is measured beside it.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use wamdata_curate::vision::decode::decode_metrics;
+use wamdata_curate::vision::rules::{FrozenFrames, VisionRule};
+use wamdata_manifests::curated::FrameRange;
+
+const W: usize = 256;
+const H: usize = 192;
+const FRAMES: usize = 300;
+const FROZEN: std::ops::Range<usize> = 100..200;
+
+/// A textured scene panning and a patch moving, as RGB24; frame `t` of the source clock.
+fn scene(t: usize) -> Vec<u8> {
+    let mut v = Vec::with_capacity(W * H * 3);
+    let t = t as f64;
+    for y in 0..H {
+        for x in 0..W {
+            let (fx, fy) = (x as f64 + 1.7 * t, y as f64 + 0.6 * t);
+            let mut r = 128.0 + 60.0 * (fx / 9.0).sin() * (fy / 13.0).cos();
+            let mut g = 128.0 + 50.0 * ((fx + fy) / 17.0).sin();
+            let mut b = 110.0 + 40.0 * (fy / 7.0).cos();
+            let (px, py) = (
+                128.0 + 80.0 * (t / 23.0).sin(),
+                96.0 + 50.0 * (t / 31.0).cos(),
+            );
+            if (x as f64 - px).abs() < 20.0 && (y as f64 - py).abs() < 16.0 {
+                r = 230.0 - r / 4.0;
+                g = 40.0 + g / 5.0;
+                b = 30.0;
+            }
+            v.extend([r as u8, g as u8, b as u8]);
+        }
+    }
+    v
+}
+
+/// Encodes the clip (frames in `FROZEN` show the picture of `FROZEN.start`) with `codec_args`.
+fn encode(path: &Path, codec_args: &[&str]) {
+    let mut child = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
+        .args(["-s", &format!("{W}x{H}"), "-r", "30", "-i", "-"])
+        .args(codec_args)
+        .args(["-pix_fmt", "yuv420p", "-threads", "1"])
+        .arg(path)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the ffmpeg CLI (scripts/setup.sh installs it) must run");
+    {
+        let stdin = child.stdin.as_mut().unwrap();
+        let held = scene(FROZEN.start);
+        for t in 0..FRAMES {
+            let frame = if FROZEN.contains(&t) {
+                held.clone()
+            } else {
+                scene(t)
+            };
+            stdin.write_all(&frame).unwrap();
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "ffmpeg {codec_args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn frames_in(runs: &[FrameRange], within: std::ops::Range<u64>) -> u64 {
+    runs.iter()
+        .map(|r| {
+            r.end
+                .min(within.end)
+                .saturating_sub(r.start.max(within.start))
+        })
+        .sum()
+}
+
+#[test]
+fn lossy_freezes_are_found_and_moving_frames_are_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str]); 2] = [
+        (
+            "x264 medium CRF 23",
+            &["-c:v", "libx264", "-preset", "medium", "-crf", "23"],
+        ),
+        (
+            "SVT-AV1 GOP 2 CRF 30",
+            &["-c:v", "libsvtav1", "-g", "2", "-crf", "30"],
+        ),
+    ];
+    let frozen = FROZEN.start as u64..FROZEN.end as u64;
+    for (name, args) in cases {
+        let path = dir.path().join("clip.mp4");
+        encode(&path, args);
+        let m = decode_metrics(&path, &Default::default()).unwrap();
+        assert_eq!(m.frames.len(), FRAMES, "{name}");
+        let lag1 = m.frames[FROZEN]
+            .iter()
+            .filter(|f| f.repeat_lag == 1)
+            .count();
+        let lag4 = m.frames[FROZEN]
+            .iter()
+            .filter(|f| f.repeat_lag >= 1)
+            .count();
+        let moving_repeats = m
+            .frames
+            .iter()
+            .enumerate()
+            .filter(|(i, f)| !(FROZEN.start..FROZEN.end + 1).contains(i) && f.repeat_lag > 0)
+            .count();
+        let rule = FrozenFrames::default();
+        let runs = rule.detect(&m.frames);
+        let old = FrozenFrames {
+            max_repeat_lag: 1,
+            ..FrozenFrames::default()
+        }
+        .detect(&m.frames);
+        let found = frames_in(&runs, frozen.clone());
+        let outside = frames_in(&runs, 0..FRAMES as u64) - found;
+        eprintln!(
+            "{name}: repeats of the previous frame {lag1}/100, within 4 frames {lag4}/100, in \
+             moving frames {moving_repeats}; found {found}/100 frozen frames (the rule with \
+             lag 1: {}), {outside} outside",
+            frames_in(&old, frozen.clone())
+        );
+        assert_eq!(moving_repeats, 0, "{name}: moving content repeats a frame");
+        assert!(
+            found >= 95,
+            "{name}: only {found} of 100 frozen frames found: {runs:?}"
+        );
+        // the run may take the held picture's first frame and a refresh or two around it
+        assert!(
+            outside <= 3,
+            "{name}: {outside} frames outside the freeze: {runs:?}"
+        );
+    }
+}
