@@ -7,9 +7,12 @@
 //! The URDF is parsed by `urdf-rs` and built into a kinematic tree by `k` (OpenRR); the serial
 //! chain from the base link to the tip link is then taken out of the tree once as a flat list
 //! of joint origins and axes (consecutive fixed joints folded into one transform), which is what
-//! runs per frame: `T = Π origin_i · motion_i(q_i)`, about 10 M poses/s per core for SO-101
-//! (`cargo bench -p wamdata-ingest --bench kinematics`), where `k`'s own tree update behind its
-//! node locks is far slower.
+//! runs per frame: `T = Π origin_i · motion_i(q_i)`. Measured on the 6-joint SO-101 chain
+//! (`cargo bench -p wamdata-ingest --bench kinematics`, one core of a shared 2-core machine):
+//! 4.9 M poses/s, 5.1 M/s for the whole per-frame path (degrees, limit check, 6D), against
+//! 3.4 M/s for `k`'s own tree update; `k` also keeps the joint positions inside its locked
+//! nodes (one evaluation at a time per tree), where the flat chain is immutable and shared by
+//! every reader thread.
 //!
 //! Checked when the chain is built, each an error naming the file and the joint or link: a
 //! URDF that does not parse, a base or tip link it does not have, a tip not below the base,
