@@ -725,7 +725,7 @@ pub fn probe(path: &Path) -> Result<VideoInfo, MediaError> {
 /// Where an ISO base media file (MP4, MOV: its first box is `ftyp`) ends before its top-level
 /// boxes do, which box and how many bytes are missing; `None` for a complete file, another
 /// format, or a file that cannot be read.
-pub fn iso_bmff_truncation(path: &Path) -> Option<String> {
+fn iso_bmff_truncation(path: &Path) -> Option<String> {
     use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::File::open(path).ok()?;
     let len = f.metadata().ok()?.len();
