@@ -21,6 +21,8 @@
 //! a joint beyond its URDF limits by more than [`LIMIT_MARGIN`] of its range is an error that
 //! says so (the usual cause: degrees declared as `rad`, or a wrong offset or sign).
 
+pub mod ik;
+
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -117,6 +119,9 @@ pub enum KinematicsErrorKind {
         /// Values given.
         got: usize,
     },
+    /// An inverse-kinematics target that is no pose (non-finite, or a degenerate 6D rotation).
+    #[error("inverse kinematics target: {0}")]
+    BadTarget(String),
     /// A joint value outside the URDF limits (beyond [`LIMIT_MARGIN`]).
     #[error(
         "joint '{joint}' at {value:.4} {unit} (native {native}) is outside its URDF limits \
@@ -383,6 +388,19 @@ impl Chain {
         self.joints.len()
     }
 
+    /// The tip transform for `q` (URDF units, `q.len()` = [`dof`](Self::dof), unchecked).
+    fn transform(&self, q: &[f64]) -> Isometry3<f64> {
+        let mut t = Isometry3::<f64>::identity();
+        for (s, &v) in self.steps.iter().zip(q) {
+            t *= s.origin;
+            match &s.motion {
+                Motion::Revolute(axis) => t.rotation *= UnitQuaternion::from_axis_angle(axis, v),
+                Motion::Prismatic(axis) => t *= Translation3::from(axis.into_inner() * v),
+            }
+        }
+        t * self.tail
+    }
+
     /// The tip pose for joint values `q` in URDF units (rad, m), base to tip; no limit check.
     pub fn pose(&self, q: &[f64]) -> Result<Pose, KinematicsError> {
         if q.len() != self.steps.len() {
@@ -394,15 +412,7 @@ impl Chain {
                 },
             });
         }
-        let mut t = Isometry3::<f64>::identity();
-        for (s, &v) in self.steps.iter().zip(q) {
-            t *= s.origin;
-            match &s.motion {
-                Motion::Revolute(axis) => t.rotation *= UnitQuaternion::from_axis_angle(axis, v),
-                Motion::Prismatic(axis) => t *= Translation3::from(axis.into_inner() * v),
-            }
-        }
-        t *= self.tail;
+        let t = self.transform(q);
         let m = t.rotation.to_rotation_matrix();
         let m = m.matrix();
         let mut rotation = [[0.0; 3]; 3];
@@ -505,6 +515,14 @@ impl ArmKinematics {
     pub fn to_urdf(&self, native: &[f64], q: &mut [f64]) {
         for (((o, &n), s), off) in q.iter_mut().zip(native).zip(&self.scale).zip(&self.offset) {
             *o = s * n + off;
+        }
+    }
+
+    /// URDF joint values → native joint values (the inverse of [`to_urdf`](Self::to_urdf):
+    /// `q_native = (q_urdf − offset) / scale`).
+    pub fn to_native(&self, q: &[f64], native: &mut [f64]) {
+        for (((o, &v), s), off) in native.iter_mut().zip(q).zip(&self.scale).zip(&self.offset) {
+            *o = (v - off) / s;
         }
     }
 
