@@ -142,6 +142,11 @@ impl Predictor {
         self.index_maps = maps;
     }
 
+    /// The index maps predictions are converted back through.
+    pub fn index_maps(&self) -> &IndexMaps {
+        &self.index_maps
+    }
+
     fn batcher(&self) -> Batcher<'_> {
         Batcher {
             visual: &self.visual,

@@ -249,7 +249,7 @@ impl IkSolver {
         let mut zero = vec![0.0; self.limits.len()];
         self.clamp(&mut zero);
         let mut out: Vec<Vec<f64>> = Vec::new();
-        let alt = |a: f64, b: f64| move |i: usize| if i % 2 == 0 { a } else { b };
+        let alt = |a: f64, b: f64| move |i: usize| if i.is_multiple_of(2) { a } else { b };
         for s in [
             zero,
             at(&|_| 0.5),
