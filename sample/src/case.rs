@@ -92,6 +92,23 @@ pub enum Effect {
     Spike(f64),
     /// A triangular state bump of this height (m) over four frames: a jerk burst.
     Jerk(f64),
+    /// Joint-space arms: a one-sample glitch of one joint's recorded state (the sample nearest
+    /// the span start), in degrees; the end-effector jump is what forward kinematics makes of
+    /// it (`crate::sources::so101`).
+    JointSpike {
+        /// The joint's index in the arm's chain order.
+        joint: usize,
+        /// The glitch, degrees.
+        deg: f64,
+    },
+    /// Joint-space arms: the arm really steps — one joint jumps by `deg` between the two
+    /// frames around the span's midpoint and stays there (state, action and pictures alike).
+    JointStep {
+        /// The joint's index in the arm's chain order.
+        joint: usize,
+        /// The step, degrees.
+        deg: f64,
+    },
     /// The state does not track the action: std ratio and correlation per position axis.
     Untracked {
         /// std(state) / std(action).
@@ -234,7 +251,7 @@ fn clean(n: usize, frames: u64, first: usize) -> Vec<Case> {
 
 /// The cases of one sub-dataset of the sample, by a tag the source writers use
 /// (`egocentric`, `agibot`, `robocoin_cobot`, `robocoin_g1`, `droid`, `interndata_genie1`,
-/// `interndata_franka`). Durations are in target frames at `target_fps`.
+/// `interndata_franka`, `so101`). Durations are in target frames at `target_fps`.
 pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
     use Reason as R;
     use VisionKind as V;
@@ -762,6 +779,99 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                 )],
             ),
         ]),
+        // The joint-space SO-101 arm (`crate::sources::so101`): its motion, its defects and
+        // their truth go through forward kinematics of the real URDF. Defect names differ from
+        // AgiBot's (the truth's near misses are looked up by name).
+        "so101" => cases.extend([
+            Case::new(
+                "idle_pause",
+                long,
+                vec![
+                    item(
+                        "joints_idle_head",
+                        (0.0, 1.2),
+                        None,
+                        0.0,
+                        "motion rate",
+                        Some(R::IdleHead),
+                        Effect::Static { rate: 0.0 },
+                    ),
+                    item(
+                        "joints_mid_pause",
+                        (s(140.0), s(140.0) + 1.5),
+                        None,
+                        0.0,
+                        "motion rate",
+                        None,
+                        Effect::Static { rate: 0.0 },
+                    ),
+                    item(
+                        "joints_idle_tail",
+                        (s(300.0) - 1.2, s(300.0) + 1.0),
+                        None,
+                        0.0,
+                        "motion rate",
+                        Some(R::IdleTail),
+                        Effect::Static { rate: 0.0 },
+                    ),
+                ],
+            ),
+            Case::new(
+                "idle_drift",
+                200,
+                vec![item(
+                    "joints_idle_drift_head",
+                    (0.0, 1.2),
+                    None,
+                    0.05,
+                    "motion rate",
+                    Some(R::IdleHead),
+                    Effect::Static { rate: 0.05 },
+                )],
+            ),
+            Case::new(
+                "slow_start",
+                200,
+                vec![item(
+                    "joints_slow_start",
+                    (0.0, 1.2),
+                    None,
+                    0.5,
+                    "motion rate",
+                    None,
+                    Effect::Static { rate: 0.5 },
+                )],
+            ),
+            Case::new(
+                "elbow_spike",
+                long,
+                vec![item(
+                    "elbow_flex_spike",
+                    (s(150.0), s(151.0)),
+                    None,
+                    15.0,
+                    "deg on elbow_flex",
+                    Some(R::SpikeOutlier),
+                    Effect::JointSpike {
+                        joint: 2,
+                        deg: 15.0,
+                    },
+                )],
+            ),
+            Case::new(
+                "pan_step",
+                long,
+                vec![item(
+                    "shoulder_pan_step",
+                    (s(149.0), s(151.0)),
+                    None,
+                    8.0,
+                    "deg on shoulder_pan",
+                    Some(R::JerkOutlier),
+                    Effect::JointStep { joint: 0, deg: 8.0 },
+                )],
+            ),
+        ]),
         other => panic!("no catalogue for {other}"),
     }
     cases.extend(clean(extra, clean_len, 1));
@@ -846,7 +956,7 @@ pub fn target_range(source_index: &[usize], native: FrameRange) -> Option<FrameR
 mod tests {
     use super::*;
 
-    const TAGS: [&str; 7] = [
+    const TAGS: [&str; 8] = [
         "egocentric",
         "agibot",
         "robocoin_cobot",
@@ -854,6 +964,7 @@ mod tests {
         "droid",
         "interndata_genie1",
         "interndata_franka",
+        "so101",
     ];
 
     #[test]
