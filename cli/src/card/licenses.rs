@@ -1,5 +1,6 @@
 //! The per-source license table, a documented input of the card (docs/card.md): a built-in
-//! table for the recipe's five sources, replaced entry by entry by `--licenses FILE`:
+//! table for the recipe's five sources and the sample's joint-space SO-101 source, replaced
+//! entry by entry by `--licenses FILE`:
 //!
 //! ```toml
 //! [sources.droid]
@@ -50,7 +51,7 @@ fn entry(license: &str, name: &str, url: &str, note: &str) -> LicenseEntry {
     }
 }
 
-/// The built-in table: the recipe's five sources.
+/// The built-in table: the recipe's five sources and the sample's SO-101 arm.
 pub(super) fn defaults() -> BTreeMap<String, LicenseEntry> {
     BTreeMap::from([
         (
@@ -96,6 +97,15 @@ pub(super) fn defaults() -> BTreeMap<String, LicenseEntry> {
                 "RoboCOIN",
                 "https://huggingface.co/RoboCOIN",
                 "see source (each RoboCOIN dataset page states its terms)",
+            ),
+        ),
+        (
+            "so101".to_string(),
+            entry(
+                "other",
+                "SO-101 LeRobot datasets",
+                "https://github.com/TheRobotStudio/SO-ARM100",
+                "see source (each SO-101 dataset states its terms); the arm's URDF is Apache-2.0",
             ),
         ),
     ])

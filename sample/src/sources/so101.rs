@@ -71,9 +71,12 @@ pub const NAMES: [&str; 6] = [
 /// Sensor noise of the recorded joints (degrees, σ; a quarter of the STS3215's 0.088° encoder
 /// step) and of `gripper.pos` (of 0–100).
 pub const JOINT_NOISE: [f64; 2] = [0.02, 0.2];
-/// The posture the arm reaches around (degrees, chain order): the tool over the table about
-/// 0.27 m in front of the base.
-pub const CENTRE_DEG: [f64; 5] = [0.0, -5.0, 25.0, 45.0, 0.0];
+/// The posture the arm reaches around (degrees, chain order): the tool 0.30 m in front of the
+/// base and 0.12 m above its plane.
+pub const CENTRE_DEG: [f64; 5] = [0.0, -20.0, 20.0, 45.0, 0.0];
+/// The table: the tool stays at least this high above the base plane (m); a trajectory that
+/// would go lower is redrawn.
+pub const MIN_TOOL_Z: f64 = 0.01;
 /// Amplitude ranges (degrees) of each joint's slow and fast harmonic.
 const AMP_DEG: [[(f64, f64); 2]; 5] = [
     [(18.0, 28.0), (3.0, 6.0)],
@@ -263,8 +266,9 @@ fn speed(
 }
 
 /// Generates the episode of `case` at sample times `ts`: a trajectory drawn (and redrawn while
-/// an end the truth does not call idle moves slower than [`MIN_END_SPEED`]) from the episode's
-/// motion stream, the planted joint defects, sensor noise, and every row through `fk`.
+/// the tool would dip below [`MIN_TOOL_Z`] or an end the truth does not call idle moves slower
+/// than [`MIN_END_SPEED`]) from the episode's motion stream, the planted joint defects, sensor
+/// noise, and every row through `fk`.
 pub fn so101_episode(
     fk: &So101Kinematics,
     seed: u64,
@@ -287,7 +291,7 @@ pub fn so101_episode(
     for draw in 0..=MAX_DRAWS {
         if draw == MAX_DRAWS {
             return Err(invalid(format!(
-                "{label}: no trajectory in {MAX_DRAWS} draws whose ends move at {MIN_END_SPEED} m/s"
+                "{label}: no trajectory in {MAX_DRAWS} draws above the table whose ends move at {MIN_END_SPEED} m/s"
             )));
         }
         let traj = JointTrajectory::new(&mut rng);
@@ -317,6 +321,9 @@ pub fn so101_episode(
             })
             .collect::<Vec<_>>();
         let mut ok = true;
+        for row in &truth {
+            ok &= fk.pose(row)?.0[2] >= MIN_TOOL_Z;
+        }
         if !idle_head {
             for i in 0..END_FRAMES.min(n - 1) {
                 ok &= speed(fk, &truth, ts, i)? >= MIN_END_SPEED;
@@ -746,6 +753,12 @@ mod tests {
                     assert!((0.0..=100.0).contains(&r[5]), "{name}: {r:?}");
                 }
             }
+            assert!(
+                positions(&ep.signals.truth)
+                    .iter()
+                    .all(|p| p[2] >= MIN_TOOL_Z),
+                "{name}: the tool goes below the table"
+            );
             let tr = crate::robot::tracking(&ep.signals, 1);
             for (ratio, corr) in tr {
                 assert!(
