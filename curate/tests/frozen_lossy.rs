@@ -5,13 +5,17 @@
 //! these codecs the held picture almost never repeats the frame just before it bit for bit
 //! (docs/research/frozen-under-lossy-codecs.md), so the rule as it was (repeats of the previous
 //! frame only, `max_repeat_lag = 1`) is measured beside it.
+//!
+//! `DuplicateFrames` likewise, on the same scene with sensor noise and every 3rd frame of
+//! 100..199 repeating its predecessor (a rate conversion): through x264's long GOP the repeats
+//! are dips of the frame difference, not bit-exact repeats.
 
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
 use wamdata_curate::vision::decode::decode_metrics;
-use wamdata_curate::vision::rules::{FrozenFrames, VisionRule};
+use wamdata_curate::vision::rules::{DuplicateFrames, FrozenFrames, VisionRule};
 use wamdata_manifests::curated::FrameRange;
 
 const W: usize = 256;
@@ -44,8 +48,33 @@ fn scene(t: usize) -> Vec<u8> {
     v
 }
 
+/// `scene(t)` with ±4 grey levels of per-pixel sensor noise, a pure function of `t`.
+fn noisy_scene(t: usize) -> Vec<u8> {
+    let mut v = scene(t);
+    let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (t as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    for p in &mut v {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        *p = (*p as i32 + (x % 9) as i32 - 4).clamp(0, 255) as u8;
+    }
+    v
+}
+
 /// Encodes the clip (frames in `FROZEN` show the picture of `FROZEN.start`) with `codec_args`.
 fn encode(path: &Path, codec_args: &[&str]) {
+    let held = scene(FROZEN.start);
+    encode_frames(path, codec_args, |t| {
+        if FROZEN.contains(&t) {
+            held.clone()
+        } else {
+            scene(t)
+        }
+    });
+}
+
+/// Encodes `FRAMES` frames from `frame(t)` with `codec_args`.
+fn encode_frames(path: &Path, codec_args: &[&str], frame: impl Fn(usize) -> Vec<u8>) {
     let mut child = Command::new("ffmpeg")
         .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
         .args(["-s", &format!("{W}x{H}"), "-r", "30", "-i", "-"])
@@ -58,14 +87,8 @@ fn encode(path: &Path, codec_args: &[&str]) {
         .expect("the ffmpeg CLI (scripts/setup.sh installs it) must run");
     {
         let stdin = child.stdin.as_mut().unwrap();
-        let held = scene(FROZEN.start);
         for t in 0..FRAMES {
-            let frame = if FROZEN.contains(&t) {
-                held.clone()
-            } else {
-                scene(t)
-            };
-            stdin.write_all(&frame).unwrap();
+            stdin.write_all(&frame(t)).unwrap();
         }
     }
     let out = child.wait_with_output().unwrap();
@@ -143,6 +166,65 @@ fn lossy_freezes_are_found_and_moving_frames_are_not() {
         assert!(
             outside <= 3,
             "{name}: {outside} frames outside the freeze: {runs:?}"
+        );
+    }
+}
+
+/// Frames 100..199: every 3rd repeats its predecessor (source frame `t − 1`).
+const DUPLICATED: std::ops::Range<usize> = 100..199;
+
+fn source_of(t: usize) -> usize {
+    if DUPLICATED.contains(&t) && (t - DUPLICATED.start) % 3 == 2 {
+        t - 1
+    } else {
+        t
+    }
+}
+
+#[test]
+fn lossy_duplicates_are_found_through_a_long_gop() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str]); 3] = [
+        (
+            "x264 medium CRF 23",
+            &["-c:v", "libx264", "-preset", "medium", "-crf", "23"],
+        ),
+        (
+            "x264 veryfast CRF 23",
+            &["-c:v", "libx264", "-preset", "veryfast", "-crf", "23"],
+        ),
+        // Every other frame a key frame: no repeat decodes bit-exact, but on this panning
+        // scene the motion dwarfs the re-quantised noise and the repeats still dip (on the
+        // sample's RoboCOIN head camera, where the noise dwarfs a small arm's motion, they do
+        // not: docs/sample-data.md).
+        (
+            "SVT-AV1 GOP 2 CRF 30",
+            &["-c:v", "libsvtav1", "-g", "2", "-crf", "30"],
+        ),
+    ];
+    let dup = DUPLICATED.start as u64..DUPLICATED.end as u64;
+    for (name, args) in cases {
+        let path = dir.path().join("clip.mp4");
+        encode_frames(&path, args, |t| noisy_scene(source_of(t)));
+        let m = decode_metrics(&path, &Default::default()).unwrap();
+        assert_eq!(m.frames.len(), FRAMES, "{name}");
+        let exact = (DUPLICATED)
+            .filter(|&t| source_of(t) != t && m.frames[t].repeat_lag == 1)
+            .count();
+        let runs = DuplicateFrames::default().detect(&m.frames);
+        let found = frames_in(&runs, dup.clone());
+        let outside = frames_in(&runs, 0..FRAMES as u64) - found;
+        eprintln!(
+            "{name}: {exact} of 33 duplicates bit-exact; found {found}/99 frames of the \
+             duplicated span, {outside} outside: {runs:?}"
+        );
+        assert!(
+            outside <= 3,
+            "{name}: {outside} frames outside the duplicated span: {runs:?}"
+        );
+        assert!(
+            found >= 95,
+            "{name}: only {found} of 99 duplicated frames found: {runs:?}"
         );
     }
 }

@@ -197,9 +197,19 @@ config! {
     }
 }
 config! {
-    /// `DuplicateFrames`: exact repeats of the predecessor recurring with a fixed period (frame
+    /// `DuplicateFrames`: repeats of the predecessor recurring with a fixed period (frame
     /// duplication by a rate conversion); isolated repeats are left alone, since encoders emit
-    /// them on still content.
+    /// them on still content. A frame repeats its predecessor when it is a bit-exact repeat, or
+    /// when it is a *dip* in moving content: its difference is at most `max_dip_ratio` of the
+    /// median difference of the `dip_window` frames on each side, that median is above
+    /// `min_moving_mad`, and both its neighbours are at least `min_neighbour_ratio` of it (a
+    /// repeat is one frame; a slow or pausing camera dips for several frames in a row).
+    /// Through a lossy codec a repeated picture rarely decodes bit-exact (x264 codes it as a P
+    /// or B frame that refines the previous picture), but its difference holds only that
+    /// refinement while the frames around it carry the motion and the sensor noise. Around a
+    /// key frame the repeats are coded afresh or smeared over their neighbours, so up to four
+    /// repeats in a row may be missing from a periodic group; repeats two frames apart are a
+    /// GOP-2 stream's alternation and are left out.
     DuplicateFrames {
         /// Repeats needed in one periodic group.
         min_repeats: usize = 4,
@@ -207,6 +217,21 @@ config! {
         min_period: usize = 3,
         /// Longest period.
         max_period: usize = 8,
+        /// A dip's difference, as a fraction of the median difference around it. Measured on
+        /// the sample's AgiBot head camera (x264 CRF 23, preset veryfast, one key frame a
+        /// second; every 3rd frame repeated): repeats away from key frames 0.12–0.35 of their
+        /// surroundings; the frames after them 0.38–0.5, but those fail the neighbour test.
+        max_dip_ratio: f32 = 0.4,
+        /// Both neighbours of a dip are at least this fraction of the median around it. The
+        /// clean egocentric footage's slow head motion under x264 has runs of 2–8 frames at
+        /// 0.01–0.05 amid 0.3–0.5 (pauses, not repeats): this keeps them out.
+        min_neighbour_ratio: f32 = 0.5,
+        /// Frames on each side whose median difference a dip is measured against (at an
+        /// episode's edge, one side's worth is enough).
+        dip_window: usize = 4,
+        /// That median must be above this (grey levels): moving content, not a still scene
+        /// whose differences sit at the noise floor (`FrozenFrames`' `extend_max_mad`).
+        min_moving_mad: f32 = 0.1,
     }
 }
 config! {
@@ -418,6 +443,55 @@ impl VisionRule for FrozenFrames {
     }
 }
 
+impl DuplicateFrames {
+    /// Whether frame `i` (≥ 1) repeats frame `i − 1`: bit-exact, or as a dip in moving content
+    /// (see the rule).
+    fn repeats_predecessor(&self, frames: &[FrameMetrics], i: usize) -> bool {
+        if frames[i].exact_repeat {
+            return true;
+        }
+        let at = frames[i].diff_mad;
+        // Frame 0's difference compares with whatever preceded it in the file.
+        let lo = i.saturating_sub(self.dip_window).max(1);
+        let hi = (i + self.dip_window + 1).min(frames.len());
+        let mut around: Vec<f32> = (lo..hi)
+            .filter(|&j| j != i)
+            .map(|j| frames[j].diff_mad)
+            .filter(|d| d.is_finite())
+            .collect();
+        if i == 0 || !at.is_finite() || around.len() < self.dip_window.max(1) {
+            return false;
+        }
+        around.sort_by(f32::total_cmp);
+        let k = around.len();
+        let median = 0.5 * (around[(k - 1) / 2] + around[k / 2]);
+        // A neighbour outside the episode (or frame 0's meaningless difference) does not
+        // count against the dip.
+        let neighbour_high = |j: usize| {
+            j == 0 || j >= frames.len() || frames[j].diff_mad >= self.min_neighbour_ratio * median
+        };
+        median > self.min_moving_mad
+            && at <= self.max_dip_ratio * median
+            && neighbour_high(i - 1)
+            && neighbour_high(i + 1)
+    }
+
+    /// The periodic group of `reps` starting at `g` with period `p`: the index of its last
+    /// repeat and the repeats it holds. Gaps of up to five periods (four repeats missing)
+    /// go on.
+    fn group(reps: &[usize], g: usize, p: usize) -> (usize, usize) {
+        let mut e = g;
+        while e + 1 < reps.len() {
+            let gap = reps[e + 1] - reps[e];
+            if gap % p != 0 || gap > 5 * p {
+                break;
+            }
+            e += 1;
+        }
+        (e, e + 1 - g)
+    }
+}
+
 impl VisionRule for DuplicateFrames {
     fn name(&self) -> &'static str {
         "DuplicateFrames"
@@ -426,29 +500,44 @@ impl VisionRule for DuplicateFrames {
         Reason::DuplicateFrames
     }
     fn detect(&self, frames: &[FrameMetrics]) -> Vec<FrameRange> {
-        let reps: Vec<usize> = (1..frames.len())
-            .filter(|&i| frames[i].exact_repeat)
+        let all: Vec<usize> = (1..frames.len())
+            .filter(|&i| self.repeats_predecessor(frames, i))
             .collect();
-        let mut out = Vec::new();
+        // A repeat two frames from another is the inter-frame pattern of a GOP-2 stream (every
+        // other frame a key frame: still content skip-coded at every other frame, moving
+        // content alternating between key-frame and inter-frame differences), not a
+        // duplication, whose period is at least `min_period` ≥ 3.
+        let has = |j: usize| all.binary_search(&j).is_ok();
+        let reps: Vec<usize> = all
+            .iter()
+            .copied()
+            .filter(|&i| !(i >= 2 && has(i - 2)) && !has(i + 2))
+            .collect();
+        let mut out: Vec<FrameRange> = Vec::new();
         let mut g = 0;
         while g < reps.len() {
-            let mut e = g + 1;
-            if e < reps.len() {
-                let p = reps[e] - reps[g];
-                if (self.min_period..=self.max_period).contains(&p) {
-                    while e + 1 < reps.len() && reps[e + 1] - reps[e] == p {
-                        e += 1;
+            // The period that explains the most repeats from here (ties: the shortest); a
+            // group must hold at least half of the slots it spans, so that a sparse scatter
+            // of dips is not read as a pattern.
+            let best = (self.min_period.max(1)..=self.max_period)
+                .map(|p| (p, Self::group(&reps, g, p)))
+                .filter(|&(p, (e, n))| {
+                    let slots = (reps[e] - reps[g]) / p + 1;
+                    n >= self.min_repeats && 2 * n >= slots
+                })
+                .max_by_key(|&(p, (_, n))| (n, std::cmp::Reverse(p)));
+            match best {
+                Some((p, (e, _))) => {
+                    let start = (reps[g] + 1).saturating_sub(p) as u64;
+                    let end = (reps[e] + p).min(frames.len()) as u64;
+                    match out.last_mut() {
+                        Some(last) if start <= last.end => last.end = last.end.max(end),
+                        _ => out.push(FrameRange { start, end }),
                     }
-                    if e + 1 - g >= self.min_repeats {
-                        let start = (reps[g] + 1).saturating_sub(p) as u64;
-                        let end = (reps[e] + p).min(frames.len()) as u64;
-                        out.push(FrameRange { start, end });
-                        g = e + 1;
-                        continue;
-                    }
+                    g = e + 1;
                 }
+                None => g += 1,
             }
-            g += 1;
         }
         out
     }
@@ -833,6 +922,93 @@ mod tests {
         f[10].exact_repeat = true;
         f[10].repeat_lag = 1;
         check(&f, &[(40, 60, Reason::DuplicateFrames)]);
+    }
+
+    /// A deterministic wobble of ±20 % around `level` (frame-to-frame differences of moving,
+    /// lossy-coded footage are not constant).
+    fn wobble(i: usize, level: f32) -> f32 {
+        level * (1.0 + 0.2 * (((i * 7919) % 13) as f32 / 6.0 - 1.0))
+    }
+
+    #[test]
+    fn lossy_duplicates_are_dips_and_key_frames_do_not_break_the_group() {
+        // Every 3rd frame of 100..159 repeats its predecessor, as x264 leaves it: no bit-exact
+        // repeat, a difference 0.05–0.15 of the motion's 0.4 around it. A key frame at 130
+        // codes four repeats afresh (no dip) and spikes the difference.
+        let mut f: Vec<FrameMetrics> = (0..200)
+            .map(|i| frame(i as u64, 120.0, 20.0, wobble(i, 0.4), 0.02))
+            .collect();
+        for i in (102..159).step_by(3) {
+            if !(126..=135).contains(&i) {
+                f[i].diff_mad = 0.02 + 0.04 * ((i % 5) as f32 / 4.0);
+            }
+        }
+        f[130].diff_mad = 1.2;
+        f[131].diff_mad = 1.0;
+        assert!(f.iter().all(|x| !x.exact_repeat));
+        check(&f, &[(100, 159, Reason::DuplicateFrames)]);
+    }
+
+    #[test]
+    fn pauses_of_a_slow_camera_are_not_duplicates() {
+        // Clean slow footage under x264: runs of 2–4 frames at the noise floor amid motion,
+        // every 8 frames (the egocentric sample's head camera), and single shallow dips at
+        // 0.5 of the motion every 3rd frame (B-frame refinement): neither is a repeat.
+        let mut f: Vec<FrameMetrics> = (0..200)
+            .map(|i| frame(i as u64, 120.0, 20.0, wobble(i, 0.4), 0.02))
+            .collect();
+        for start in (10..190).step_by(8) {
+            for x in &mut f[start..start + 2 + start % 3] {
+                x.diff_mad = 0.02;
+            }
+        }
+        check(&f, &[]);
+        let mut g: Vec<FrameMetrics> = (0..200)
+            .map(|i| frame(i as u64, 120.0, 20.0, wobble(i, 0.4), 0.02))
+            .collect();
+        for i in (10..190).step_by(3) {
+            g[i].diff_mad = 0.2;
+        }
+        check(&g, &[]);
+    }
+
+    #[test]
+    fn the_alternation_of_a_gop_2_stream_is_not_duplication() {
+        // LeRobot's GOP 2: key frames differ by 1.5 from their predecessor, the frames between
+        // by 0.1 (moving) or 0.0 (still content skip-coded), with gaps in the alternation.
+        let mut f: Vec<FrameMetrics> = (0..300)
+            .map(|i| {
+                let mad = if i % 2 == 0 { 1.5 } else { 0.1 };
+                frame(i as u64, 120.0, 20.0, mad, 0.02)
+            })
+            .collect();
+        for i in (151..250).step_by(2) {
+            f[i].diff_mad = 0.0;
+            f[i].exact_repeat = true;
+            f[i].repeat_lag = 1;
+        }
+        for i in [123, 171, 173, 191, 193, 195, 221] {
+            f[i].diff_mad = 1.4;
+            f[i].exact_repeat = false;
+            f[i].repeat_lag = 0;
+        }
+        assert_eq!(
+            DuplicateFrames::default().detect(&f),
+            Vec::<FrameRange>::new()
+        );
+    }
+
+    #[test]
+    fn dips_in_a_still_scene_are_not_duplicates() {
+        // At the noise floor (0.04) a periodic wobble down to 0 is no motion missing.
+        let mut f: Vec<FrameMetrics> = (0..120)
+            .map(|i| frame(i as u64, 120.0, 20.0, wobble(i, 0.04), 0.02))
+            .collect();
+        for i in (10..110).step_by(3) {
+            f[i].diff_mad = 0.001;
+        }
+        let rule = DuplicateFrames::default();
+        assert_eq!(rule.detect(&f), Vec::<FrameRange>::new());
     }
 
     #[test]
