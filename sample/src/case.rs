@@ -475,6 +475,20 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                     Effect::Jerk(0.03),
                 )],
             ),
+            // Rate-converted frames on a long-GOP H.264 head camera (x264 CRF 23, one key
+            // frame a second, as AgiBot World's videos): the duplicates go through the codec.
+            Case::new(
+                "duplicates_late",
+                200,
+                vec![vision(
+                    "duplicated_frames",
+                    (s(160.0), s(200.0)),
+                    3.0,
+                    "every n-th frame repeated",
+                    Some(R::DuplicateFrames),
+                    V::Duplicates(3),
+                )],
+            ),
         ]),
         "robocoin_cobot" => cases.extend([
             Case::new(
@@ -552,9 +566,13 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                     Effect::Misaligned(0.75),
                 )],
             ),
-            // Frame repeats on the head camera, which the writer then encodes losslessly
-            // (`sources::plants_repeats`): here rather than on the G1 set, whose AV1 (SVT-AV1
-            // has no lossless mode) does not carry exact repeats.
+            // Frame repeats on the head camera, encoded as LeRobot writes (GOP 2, CRF 30). The
+            // duplicates do not survive that codec: every other frame is a key frame coded
+            // afresh and CRF 30 re-quantises the sensor noise, so a repeated picture decodes
+            // as different as any other (measured on the tiny sample: mean difference 0.83
+            // grey levels at the repeats, 0.89 and 0.94 at the other frames, σ 0.09; none
+            // bit-exact). Planted as the data really is, and expected to be kept; the
+            // duplicates that a long-GOP codec keeps visible are AgiBot's `duplicates_late`.
             Case::new(
                 "duplicates_tail",
                 200,
@@ -563,7 +581,7 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
                     (s(160.0), s(200.0)),
                     3.0,
                     "every n-th frame repeated",
-                    Some(R::DuplicateFrames),
+                    None,
                     V::Duplicates(3),
                 )],
             ),

@@ -171,11 +171,6 @@ pub struct EpisodeData<'a> {
     /// (and a file whose episodes all have no frame is missing). The v3.0 video bounds follow
     /// the frames actually written, as LeRobot takes them from the encoded videos.
     pub video_frames: Option<usize>,
-    /// Cameras (indices into [`DatasetSpec::cameras`], H.264 only) whose video of this episode
-    /// is encoded losslessly (x264 CRF 0, the GOP kept) instead of at [`VIDEO_CRF`]: every
-    /// decoded frame is then the rendered one, so a repeated picture decodes as an exact
-    /// repeat. In v3.0 a file is encoded losslessly when one of its episodes asks for it.
-    pub lossless_cameras: Vec<usize>,
 }
 
 /// Where one episode went.
@@ -358,7 +353,7 @@ impl Plan {
                     ),
                 ));
             }
-            let cfg = encode_config(&info, spec, ci, false)?;
+            let cfg = encode_config(spec, ci);
             if let Err(m) = cfg.validate() {
                 return Err(invalid(&info, format!("camera '{}': {m}", c.key)));
             }
@@ -371,25 +366,6 @@ impl Plan {
                         c.codec.codec_name()
                     )),
                 ));
-            }
-        }
-        for (e, ep) in episodes.iter().enumerate() {
-            for &c in &ep.lossless_cameras {
-                if c >= spec.cameras.len() {
-                    return Err(invalid(
-                        &info,
-                        format!("episode {e}: lossless camera {c} does not exist"),
-                    ));
-                }
-                encode_config(&info, spec, c, true).map_err(|_| {
-                    invalid(
-                        &info,
-                        format!(
-                            "episode {e}, camera '{}': lossless encoding needs H.264",
-                            spec.cameras[c].key
-                        ),
-                    )
-                })?;
             }
         }
 
@@ -1272,13 +1248,7 @@ fn write_parquet(
 
 /// The encoder settings of camera `cam`: the media defaults with LeRobot's GOP and CRF, and
 /// SVT-AV1's fastest preset (the sample's pictures are small; encoding speed matters more).
-/// `lossless`: CRF 0, which x264 codes losslessly (SVT-AV1 has no lossless mode: an error).
-fn encode_config(
-    path: &Path,
-    spec: &DatasetSpec,
-    cam: usize,
-    lossless: bool,
-) -> Result<EncodeConfig, SampleError> {
+fn encode_config(spec: &DatasetSpec, cam: usize) -> EncodeConfig {
     let c = &spec.cameras[cam];
     let mut cfg = EncodeConfig::new(c.codec, c.width, c.height, spec.fps);
     cfg.gop = VIDEO_GOP;
@@ -1286,20 +1256,7 @@ fn encode_config(
     if c.codec == VideoCodec::Av1 {
         cfg.preset = "12".to_string();
     }
-    if lossless {
-        if c.codec != VideoCodec::H264 {
-            return Err(invalid(
-                path,
-                format!(
-                    "camera '{}': lossless encoding needs H.264, not {}",
-                    c.key,
-                    c.codec.codec_name()
-                ),
-            ));
-        }
-        cfg.crf = 0;
-    }
-    Ok(cfg)
+    cfg
 }
 
 /// Encodes, for camera `cam`, the frames of `segments` (input episode index and its episode)
@@ -1320,10 +1277,7 @@ fn encode_video(
     if total == 0 {
         return Ok(vec![ImageHist::new(); segments.len()]);
     }
-    let lossless = segments
-        .iter()
-        .any(|(_, ep)| ep.lossless_cameras.contains(&cam));
-    let cfg = encode_config(path, spec, cam, lossless)?;
+    let cfg = encode_config(spec, cam);
     create_parent(path)?;
     let mut writer = VideoWriter::create(path, &cfg).map_err(|e| media(&e))?;
     let mut rgb = vec![0u8; c.width as usize * c.height as usize * 3];
@@ -1931,7 +1885,6 @@ mod tests {
                 }
             }),
             video_frames: None,
-            lossless_cameras: Vec::new(),
         }
     }
 

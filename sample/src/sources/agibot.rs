@@ -8,7 +8,7 @@ use wamdata_manifests::ground_truth::TruthEpisode;
 use wamdata_manifests::rotation::{QuatOrder, matrix_to_quat};
 use wamdata_media::video::VideoCodec;
 
-use super::{Ctx, TruthInput, damage_video, par_map, plants_repeats, truth_episode, write_video};
+use super::{Ctx, TruthInput, damage_video, par_map, truth_episode, write_video};
 use crate::case::{Case, catalogue};
 use crate::error::{SampleError, SampleErrorKind};
 use crate::h5::{H5Data, H5Tree, write_h5};
@@ -108,7 +108,6 @@ fn write_episode(ctx: &Ctx, job: &Job) -> Result<TruthEpisode, SampleError> {
             (w, h),
             NATIVE_FPS as u32,
             n,
-            plants_repeats(&job.case, c),
             |i, buf| {
                 let mut canvas = Canvas {
                     w: w as usize,

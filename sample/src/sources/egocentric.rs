@@ -10,7 +10,7 @@ use wamdata_manifests::ground_truth::{TruthEpisode, TruthRange};
 use wamdata_manifests::rotation::{Mat3, axis_rotation, mat_mul};
 use wamdata_media::video::VideoCodec;
 
-use super::{Ctx, TruthInput, damage_video, par_map, plants_repeats, truth_episode, write_video};
+use super::{Ctx, TruthInput, damage_video, par_map, truth_episode, write_video};
 use crate::case::{Case, Effect, VisionKind, catalogue, target_range};
 use crate::error::{SampleError, SampleErrorKind};
 use crate::h5::{H5Attr, H5Data, H5Tree, write_h5};
@@ -171,14 +171,12 @@ fn write_episode(ctx: &Ctx, job: &Job) -> Result<TruthEpisode, SampleError> {
     let scene = EgoScene::new(ctx.seed, &label);
     let mp4 = ctx.file(&format!("egocentric/{native_id}.mp4"))?;
     let (w, h) = SIZE;
-    let lossless = plants_repeats(&job.case, 0);
     write_video(
         &mp4,
         VideoCodec::H264,
         SIZE,
         FPS as u32,
         n,
-        lossless,
         |i, buf| {
             let k = source_frame(&job.case, 0, i, FPS);
             let (gain, fill_c, _blur, shift) = picture_edits(&job.case, 0, k, FPS);

@@ -5,7 +5,7 @@ use wamdata_manifests::ground_truth::TruthEpisode;
 use wamdata_manifests::rotation::{QuatOrder, matrix_to_quat};
 use wamdata_media::video::VideoCodec;
 
-use super::{Ctx, TruthInput, plants_repeats, truth_episode};
+use super::{Ctx, TruthInput, truth_episode};
 use crate::case::{Effect, catalogue};
 use crate::error::SampleError;
 use crate::lerobot::{
@@ -188,9 +188,6 @@ pub fn write_sub(ctx: &Ctx, sub: &LeRobotSub) -> Result<Vec<TruthEpisode>, Sampl
                     render_robot_frame(&ep.scene, cam.view, c, case, &ep.sig, fps, i, &mut canvas);
                 }),
                 video_frames: None,
-                lossless_cameras: (0..sub.cameras.len())
-                    .filter(|&c| plants_repeats(case, c))
-                    .collect(),
             }
         })
         .collect();

@@ -7,6 +7,7 @@ pub mod egocentric;
 pub mod interndata;
 pub mod lerobot_robot;
 pub mod robocoin;
+pub mod so101;
 
 use std::path::{Path, PathBuf};
 
@@ -15,7 +16,7 @@ use wamdata_manifests::ground_truth::{TruthEpisode, TruthRange};
 use wamdata_manifests::resample::resample;
 use wamdata_media::video::{EncodeConfig, VideoCodec, VideoWriter};
 
-use crate::case::{Case, Effect, Scale, VisionKind, expected_outcome};
+use crate::case::{Case, Effect, Scale, expected_outcome};
 use crate::error::{SampleError, SampleErrorKind};
 use crate::robot::TruthParts;
 
@@ -41,48 +42,18 @@ impl Ctx {
     }
 }
 
-/// Whether `case` plants frame repeats (a frozen run or duplicated frames) on `camera`. Such a
-/// camera's stream is encoded losslessly (x264 CRF 0, [`write_video`]'s `lossless`,
-/// [`crate::lerobot::EpisodeData::lossless_cameras`]): through a lossy encoder a repeated
-/// picture does not decode as a repeat — x264 refines a picture that stopped changing over the
-/// next frames, SVT-AV1 (which has no lossless mode) refines repeats too and at LeRobot's GOP 2
-/// re-encodes one that lands on a key frame as a new picture — while the truth says those frames
-/// repeat exactly. Lossless, every decoded frame is the rendered one: the repeats are exact and
-/// the other frames keep their sensor noise (docs/sample-data.md, Known limits).
-pub fn plants_repeats(case: &Case, camera: usize) -> bool {
-    case.items.iter().any(|p| {
-        (p.camera.is_none() || p.camera == Some(camera))
-            && matches!(
-                p.effect,
-                Effect::Vision(VisionKind::Frozen | VisionKind::Duplicates(_))
-            )
-    })
-}
-
-/// Encodes `n` frames of `w`×`h` from `render(i, buf)` into `path`, with the media defaults,
-/// or losslessly (`lossless`: x264 CRF 0; H.264 only).
+/// Encodes `n` frames of `w`×`h` from `render(i, buf)` into `path`, with the media defaults
+/// (lossy: x264 CRF 23 with a one-second GOP; planted frame repeats go through the codec as a
+/// real recording's would, docs/sample-data.md).
 pub fn write_video(
     path: &Path,
     codec: VideoCodec,
     (w, h): (u32, u32),
     fps: u32,
     n: usize,
-    lossless: bool,
     render: impl Fn(usize, &mut [u8]),
 ) -> Result<(), SampleError> {
-    let mut cfg = EncodeConfig::new(codec, w, h, fps);
-    if lossless {
-        if codec != VideoCodec::H264 {
-            return Err(SampleError::new(
-                path,
-                SampleErrorKind::Invalid(format!(
-                    "lossless encoding needs H.264, not {}",
-                    codec.codec_name()
-                )),
-            ));
-        }
-        cfg.crf = 0;
-    }
+    let cfg = EncodeConfig::new(codec, w, h, fps);
     let media = |e: wamdata_media::MediaError| {
         SampleError::new(path, SampleErrorKind::Media(e.to_string()))
     };

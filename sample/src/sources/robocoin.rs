@@ -143,9 +143,8 @@ fn g1_columns(sig: &RobotSignals) -> Vec<(String, Vec<f64>)> {
 pub fn subs() -> Vec<LeRobotSub> {
     // RoboCOIN ships AV1 (LeRobot's default): the dexterous set is AV1 where the system FFmpeg
     // has SVT-AV1; the bimanual one (three cameras) is H.264, which LeRobot sets also use, so
-    // that the sample stays quick to write. The cases that plant frame repeats are on the H.264
-    // set, whose head camera is then encoded losslessly for them (`super::plants_repeats`):
-    // SVT-AV1 has no lossless mode, and its lossy repeats do not decode as repeats.
+    // that the sample stays quick to write. Both are encoded as LeRobot writes (GOP 2, CRF 30),
+    // frame repeats included (docs/sample-data.md, Known limits: what that codec leaves of them).
     let codec = super::lerobot_codec();
     vec![
         LeRobotSub {
