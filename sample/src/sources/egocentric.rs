@@ -171,41 +171,34 @@ fn write_episode(ctx: &Ctx, job: &Job) -> Result<TruthEpisode, SampleError> {
     let scene = EgoScene::new(ctx.seed, &label);
     let mp4 = ctx.file(&format!("egocentric/{native_id}.mp4"))?;
     let (w, h) = SIZE;
-    write_video(
-        &mp4,
-        VideoCodec::H264,
-        SIZE,
-        FPS as u32,
-        n,
-        |i, buf| {
-            let k = source_frame(&job.case, 0, i, FPS);
-            let (gain, fill_c, _blur, shift) = picture_edits(&job.case, 0, k, FPS);
-            let p = &pose[k];
-            let mut canvas = Canvas {
-                w: w as usize,
-                h: h as usize,
-                px: buf,
-            };
-            scene.render(
-                p.yaw,
-                p.pitch,
-                &p.hands,
-                INTRINSICS,
-                ((shift * w as f32) as i64, 0),
-                &mut canvas,
-            );
-            match fill_c {
-                Some((c, noise)) => fill(buf, c, noise, scene.seed, k as u64),
-                None => expose(
-                    buf,
-                    gain * lighting(scene.seed, k as f64 / FPS),
-                    PIXEL_NOISE,
-                    scene.seed,
-                    k as u64,
-                ),
-            }
-        },
-    )?;
+    write_video(&mp4, VideoCodec::H264, SIZE, FPS as u32, n, |i, buf| {
+        let k = source_frame(&job.case, 0, i, FPS);
+        let (gain, fill_c, _blur, shift) = picture_edits(&job.case, 0, k, FPS);
+        let p = &pose[k];
+        let mut canvas = Canvas {
+            w: w as usize,
+            h: h as usize,
+            px: buf,
+        };
+        scene.render(
+            p.yaw,
+            p.pitch,
+            &p.hands,
+            INTRINSICS,
+            ((shift * w as f32) as i64, 0),
+            &mut canvas,
+        );
+        match fill_c {
+            Some((c, noise)) => fill(buf, c, noise, scene.seed, k as u64),
+            None => expose(
+                buf,
+                gain * lighting(scene.seed, k as f64 / FPS),
+                PIXEL_NOISE,
+                scene.seed,
+                k as u64,
+            ),
+        }
+    })?;
     damage_video(&job.case, &mp4)?;
     let h5 = ctx.file(&format!("egocentric/{native_id}.hdf5"))?;
     write_h5(&h5, &hdf5_tree(&job.case, &pose, desc1, desc2, task))
