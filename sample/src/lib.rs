@@ -1,11 +1,12 @@
 //! # wamdata-sample — `wamdata sample-data`
 //!
-//! Owns the sample generator: five sources written in their native on-disk layouts (EgoDex,
-//! AgiBot World, RoboCOIN as LeRobot v2.1, DROID as RLDS TFRecords, InternData-A1 as LeRobot
-//! v3.0), rendered scenes consistent with the recorded signals, planted defects at known frame
-//! ranges, and `ground_truth.json` saying what cleaning must find. [`generate`] is the entry
-//! point; [`case`] is the catalogue of episodes and what each plants (docs/sample-data.md is
-//! its prose version).
+//! Owns the sample generator: the recipe's five sources written in their native on-disk
+//! layouts (EgoDex, AgiBot World, RoboCOIN as LeRobot v2.1, DROID as RLDS TFRecords,
+//! InternData-A1 as LeRobot v3.0) and a joint-space SO-101 arm as LeRobot v2.1 with its URDF
+//! ([`sources::so101`]), rendered scenes consistent with the recorded signals, planted defects
+//! at known frame ranges, and `ground_truth.json` saying what cleaning must find. [`generate`]
+//! is the entry point; [`case`] is the catalogue of episodes and what each plants
+//! (docs/sample-data.md is its prose version).
 //!
 //! Determinism: every episode draws from its own seeded streams ([`rng`]) and is written by one
 //! thread, so the same seed gives byte-identical files whatever the thread count.
@@ -188,12 +189,13 @@ fn write_all(cfg: &SampleConfig, root: &Path) -> Result<GroundTruth, SampleError
         &sources::Ctx,
     )
         -> Result<Vec<wamdata_manifests::ground_truth::TruthEpisode>, SampleError>;
-    let writers: [Writer; 5] = [
+    let writers: [Writer; 6] = [
         sources::droid::write,
         sources::agibot::write,
         sources::robocoin::write,
         sources::egocentric::write,
         sources::interndata::write,
+        sources::so101::write,
     ];
     // The sources are independent: write them side by side (each one is itself parallel over
     // its episodes); the order of the truth is fixed by the sort below.

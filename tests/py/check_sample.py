@@ -98,9 +98,9 @@ def main(root):
             out["expected_frames"][path] = by[("egocentric", nid)]["native_frames"]
         elif parts[0] == "agibot":
             out["expected_frames"][path] = by[("agibot", f"{parts[2]}/{parts[3]}")]["native_frames"]
-        elif parts[0] == "robocoin":
+        elif parts[0] in ("robocoin", "so101"):
             idx = int(parts[-1][len("episode_") : -len(".mp4")])
-            out["expected_frames"][path] = by[("robocoin", f"{parts[1]}/episode_{idx:06d}")]["native_frames"]
+            out["expected_frames"][path] = by[(parts[0], f"{parts[1]}/episode_{idx:06d}")]["native_frames"]
     for info in sorted(glob.glob(f"{root}/interndata/*/meta/info.json")):
         ds = os.path.dirname(os.path.dirname(info))
         eps = pq.read_table(glob.glob(f"{ds}/meta/episodes/*/*.parquet")).to_pylist()

@@ -79,7 +79,7 @@ fn card_of_the_tiny_sample_is_deterministic_and_validates_with_mlcroissant() {
     }
     assert!(
         summary["warnings"].as_array().unwrap().is_empty(),
-        "the five recipe sources have licenses and the sample's signals are read: {}",
+        "the sample's six sources have licenses and the sample's signals are read: {}",
         summary["warnings"]
     );
 
@@ -120,7 +120,14 @@ fn card_of_the_tiny_sample_is_deterministic_and_validates_with_mlcroissant() {
     ] {
         assert!(readme.contains(section), "{section}");
     }
-    for source in ["agibot", "droid", "egocentric", "interndata", "robocoin"] {
+    for source in [
+        "agibot",
+        "droid",
+        "egocentric",
+        "interndata",
+        "robocoin",
+        "so101",
+    ] {
         assert!(readme.contains(&format!("| {source} |")), "{source}");
     }
     assert!(readme.contains("`vision.black_frames`"), "a removal reason");

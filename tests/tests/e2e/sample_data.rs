@@ -171,7 +171,8 @@ fn ground_truth_is_complete_and_consistent() {
             }
         }
     }
-    assert_eq!(per_source.len(), 5, "{per_source:?}");
+    // the recipe's five sources and the joint-space SO-101 arm
+    assert_eq!(per_source.len(), 6, "{per_source:?}");
     assert!(
         gt.episodes
             .windows(2)
@@ -222,6 +223,8 @@ fn ground_truth_is_complete_and_consistent() {
         "slow_start",
         "mid_pause",
         "black_65pct",
+        "joints_slow_start",
+        "joints_mid_pause",
     ] {
         let eps: Vec<_> = gt
             .episodes
@@ -242,7 +245,14 @@ fn ground_truth_is_complete_and_consistent() {
         .unwrap()
         .parse()
         .unwrap();
-    assert_eq!(sources["source"].as_array().unwrap().len(), 5);
+    assert_eq!(sources["source"].as_array().unwrap().len(), 6);
+    // the SO-101 source's URDF is the real one, byte for byte (the fixture its kinematics names)
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/third_party/urdf/so101_new_calib.urdf");
+    assert_eq!(
+        std::fs::read(dir.join(wamdata_sample::sources::so101::URDF_PATH)).unwrap(),
+        std::fs::read(fixture).unwrap()
+    );
 }
 
 #[test]
