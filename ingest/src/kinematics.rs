@@ -20,6 +20,9 @@
 //! axis), and the declared joint names against the chain's movable joints, in order. Per frame,
 //! a joint beyond its URDF limits by more than [`LIMIT_MARGIN`] of its range is an error that
 //! says so (the usual cause: degrees declared as `rad`, or a wrong offset or sign).
+//!
+//! The way back, a pose to joints (for `wamdata predict --ik`), is [`ik`]: damped least
+//! squares on the same chain with `k`'s Jacobian, every solution with its residuals.
 
 pub mod ik;
 

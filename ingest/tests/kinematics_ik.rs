@@ -3,7 +3,8 @@
 //! arm, forward kinematics → inverse kinematics from a perturbed seed, the reached pose checked
 //! again here by forward kinematics (not trusting the solver's own residuals); an unreachable
 //! target reported as not converged with its residual; degrees, offsets and signs back to
-//! native units; a chunk marched from the state's solution.
+//! native units; a chunk marched from the state's solution; `k`'s Jacobian of the chain against
+//! finite differences of its forward kinematics.
 
 use std::path::{Path, PathBuf};
 
@@ -347,4 +348,52 @@ fn a_pose_round_trips_through_its_slots_and_a_degenerate_rotation_is_refused() {
     s[0] = f64::NAN;
     assert!(Pose::from_slots(&s).is_err());
     assert!(Pose::from_slots(&s[..8]).is_err());
+}
+
+#[test]
+fn the_k_jacobian_of_the_chain_matches_finite_differences_of_its_pose() {
+    for arm in [so101(), so100()] {
+        let solver = IkSolver::new(&arm);
+        let q = [0.3, 0.7, -1.1, 0.4, -0.9];
+        let j = solver.jacobian(&q).unwrap();
+        assert_eq!(j.shape(), (6, 5));
+        let h = 1e-6;
+        for c in 0..5 {
+            let (mut qp, mut qm) = (q, q);
+            qp[c] += h;
+            qm[c] -= h;
+            let (tp, tm) = (
+                arm.chain().pose(&qp).unwrap(),
+                arm.chain().pose(&qm).unwrap(),
+            );
+            // dR = R(q + h) R(q − h)ᵀ ≈ I + [ω]× · 2h.
+            let mut d = [[0.0; 3]; 3];
+            for r in 0..3 {
+                for k in 0..3 {
+                    d[r][k] = (0..3).map(|i| tp.rotation[r][i] * tm.rotation[k][i]).sum();
+                }
+            }
+            let w = [
+                (d[2][1] - d[1][2]) / 2.0,
+                (d[0][2] - d[2][0]) / 2.0,
+                (d[1][0] - d[0][1]) / 2.0,
+            ];
+            for r in 0..3 {
+                let dp = (tp.position[r] - tm.position[r]) / (2.0 * h);
+                let dw = w[r] / (2.0 * h);
+                assert!(
+                    (j[(r, c)] - dp).abs() < 1e-6,
+                    "J[{r},{c}] {} vs {dp}",
+                    j[(r, c)]
+                );
+                assert!(
+                    (j[(r + 3, c)] - dw).abs() < 1e-6,
+                    "J[{},{c}] {} vs {dw}",
+                    r + 3,
+                    j[(r + 3, c)]
+                );
+            }
+        }
+        assert!(solver.jacobian(&q[..4]).is_err());
+    }
 }

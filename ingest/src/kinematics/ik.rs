@@ -274,6 +274,20 @@ impl IkSolver {
         (e, dp.norm(), dr.norm())
     }
 
+    /// The geometric Jacobian at `q` (URDF units): 6 × dof, rows the tip's linear then angular
+    /// velocity in the base frame per unit joint velocity, from [`k::jacobian`].
+    pub fn jacobian(&self, q: &[f64]) -> Result<DMatrix<f64>, KinematicsError> {
+        let n = self.arm.chain().dof();
+        if q.len() != n {
+            return Err(self.err(KinematicsErrorKind::Dof {
+                expected: n,
+                got: q.len(),
+            }));
+        }
+        self.serial.set_joint_positions_unchecked(q);
+        Ok(k::jacobian(&self.serial))
+    }
+
     /// Solves for `target` from the seed `seed` (URDF units, clamped into the limits first).
     pub fn solve_urdf(
         &self,
@@ -310,8 +324,7 @@ impl IkSolver {
         );
         let mut cand = vec![0.0; n];
         while iterations < opts.max_iterations && !(pr <= stop_p && rr <= stop_r) {
-            self.serial.set_joint_positions_unchecked(&q);
-            let mut j: DMatrix<f64> = k::jacobian(&self.serial);
+            let mut j = self.jacobian(&q)?;
             for r in 3..6 {
                 j.row_mut(r).scale_mut(w);
             }
@@ -488,52 +501,5 @@ impl ChunkIk {
     /// Every solved step converged.
     pub fn all_converged(&self) -> bool {
         self.n_converged == self.n_solved
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::kinematics::Chain;
-
-    #[test]
-    fn the_k_jacobian_of_the_chain_matches_finite_differences_of_its_pose() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../tests/fixtures/third_party/urdf/so101_new_calib.urdf");
-        let chain = Chain::from_urdf_file(&path, "base_link", "gripper_frame_link").unwrap();
-        let serial = serial_chain(&chain);
-        let q = [0.3, -0.7, 1.1, 0.4, -0.9];
-        serial.set_joint_positions_unchecked(&q);
-        // k's end transform is the chain's own forward kinematics.
-        let t = chain.transform(&q);
-        let tk = serial.end_transform();
-        assert!((t.translation.vector - tk.translation.vector).norm() < 1e-12);
-        assert!(t.rotation.angle_to(&tk.rotation) < 1e-9);
-        let j = k::jacobian(&serial);
-        assert_eq!(j.shape(), (6, 5));
-        let h = 1e-6;
-        for c in 0..5 {
-            let (mut qp, mut qm) = (q, q);
-            qp[c] += h;
-            qm[c] -= h;
-            let (tp, tm) = (chain.transform(&qp), chain.transform(&qm));
-            let dp = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
-            let dr = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
-            for r in 0..3 {
-                assert!(
-                    (j[(r, c)] - dp[r]).abs() < 1e-6,
-                    "J[{r},{c}] {} vs {}",
-                    j[(r, c)],
-                    dp[r]
-                );
-                assert!(
-                    (j[(r + 3, c)] - dr[r]).abs() < 1e-6,
-                    "J[{},{c}] {} vs {}",
-                    r + 3,
-                    j[(r + 3, c)],
-                    dr[r]
-                );
-            }
-        }
     }
 }
