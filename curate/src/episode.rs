@@ -264,7 +264,8 @@ fn curate_mapped(
     // --- vision, every camera ---------------------------------------------------------------
     let mut head_frozen: Vec<FrameRange> = Vec::new();
     let mut frozen_by_camera: Vec<(String, Vec<FrameRange>)> = Vec::new();
-    let mut static_by_camera: Vec<(String, Vec<FrameRange>)> = Vec::new();
+    // `None`: the camera cannot tell a still scene from slow motion (crosscheck).
+    let mut static_by_camera: Vec<(String, Option<Vec<FrameRange>>)> = Vec::new();
     let mut vision_removals: Vec<Removal> = Vec::new();
     for (cam, map) in inp.cameras.iter().zip(frames) {
         let m = &cam.metrics;
@@ -313,7 +314,18 @@ fn curate_mapped(
             min_exact_fraction: 0.0,
             ..cfg.vision.frozen.clone()
         };
-        static_by_camera.push((cam.name.clone(), runs_on_grid(&still_rule)));
+        let contrast = crate::vision::rules::still_contrast(&m.frames);
+        if let Some(c) = contrast {
+            evidence.push(Evidence {
+                name: format!("crosscheck.{}.still_contrast", cam.name),
+                value: c as f64,
+            });
+        }
+        let informative = contrast.is_some_and(|c| c <= cfg.signal.crosscheck.max_still_contrast);
+        static_by_camera.push((
+            cam.name.clone(),
+            informative.then(|| runs_on_grid(&still_rule)),
+        ));
         if cam.role == CameraRole::Head {
             head_frozen = frozen_target.clone();
         }

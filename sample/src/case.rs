@@ -760,6 +760,24 @@ pub fn catalogue(tag: &str, scale: Scale, target_fps: f64) -> Vec<Case> {
             ),
         ]),
         "interndata_franka" => cases.extend([
+            // Jitter on a still robot whose cameras keep their noise (LeRobot's GOP 2 / CRF 30:
+            // the still span decodes as noisy as the moving ones, so no camera can call it
+            // static and the state decides, `signal::crosscheck`). 0.9 s: the set has no
+            // other still frames, and 30 or more jittery ones would become the robot's noise
+            // calibration (docs/cleaning.md, limits).
+            Case::new(
+                "jitter_noisy_cameras",
+                200,
+                vec![item(
+                    "sensor_jitter",
+                    (s(200.0) - 0.9, s(200.0) + 1.0),
+                    None,
+                    0.008,
+                    "m (state σ)",
+                    Some(R::SensorJitter),
+                    Effect::Jitter(0.008),
+                )],
+            ),
             Case::new(
                 "jump_mid",
                 long,

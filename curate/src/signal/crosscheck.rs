@@ -25,7 +25,14 @@
 //!   extended to the episode's edge where it reaches the last frame with a second difference.
 //!   It is jitter when every camera is static on at least `min_static_fraction` of it and the
 //!   arm makes no net motion over it (between the run's noise-averaged ends: a tremble has no
-//!   path of its own to speak of, and its back-and-forth must not count as motion).
+//!   path of its own to speak of, and its back-and-forth must not count as motion). A camera
+//!   whose stillest frames differ almost as much as its moving ones (its still contrast,
+//!   `vision::rules::still_contrast`, above `max_still_contrast`: the codec's or the sensor's
+//!   noise hides a still scene, as under LeRobot's GOP 2 / CRF 30 or on a JPEG camera) can
+//!   neither confirm nor refute stillness and is left out. With no camera able to tell, the
+//!   state decides alone, and then its path must say still too (the path rate through the
+//!   `path_block_s` block means, which average the tremble out, below the idle confirmation
+//!   rates): a robot that moves out and back trembles with no net motion as well.
 //! - **everything is still** — a still robot in a still scene decodes as a frozen picture: not
 //!   a defect. The frozen-picture finding is withdrawn there (the idle rule trims the episode's
 //!   ends; a mid-episode pause is kept).
@@ -55,6 +62,11 @@ pub struct VisualCrossCheck {
     pub max_frozen_moving_fraction: f64,
     /// The blocks (s) whose mean positions the path of a frozen run is measured through.
     pub path_block_s: f64,
+    /// Jitter: a camera whose still contrast (`vision::rules::still_contrast`) is above this
+    /// cannot tell a still scene from slow motion and is left out of the static test.
+    /// Measured on the sample: long-GOP x264 streams 0.01–0.26, GOP-2 CRF-30 and JPEG streams
+    /// 0.47–0.88.
+    pub max_still_contrast: f32,
 }
 
 impl Default for VisualCrossCheck {
@@ -66,6 +78,7 @@ impl Default for VisualCrossCheck {
             min_static_fraction: 0.5,
             max_frozen_moving_fraction: 0.2,
             path_block_s: 0.5,
+            max_still_contrast: 0.35,
         }
     }
 }
@@ -129,14 +142,15 @@ impl VisualCrossCheck {
     }
 
     /// Runs the check. `frozen` and `still` hold each camera's frozen and visually static runs
-    /// on the target grid.
+    /// on the target grid; a camera's static runs are `None` when it cannot tell a still scene
+    /// from slow motion (see the module docs).
     pub fn check(
         &self,
         kin: &Kinematics,
         th: &RobotThresholds,
         idle: &IdleTrim,
         frozen: &[(String, Vec<FrameRange>)],
-        still: &[(String, Vec<FrameRange>)],
+        still: &[(String, Option<Vec<FrameRange>>)],
         ev: &mut Vec<Evidence>,
     ) -> CrossCheck {
         let n = kin.len();
@@ -162,9 +176,11 @@ impl VisualCrossCheck {
             let (vp, vr) = kin.mean_rates(r.start as usize, r.end as usize, idle.end_frames);
             vp >= idle.max_translation_m_s || vr >= max_rot
         };
-        // every camera static
+        // every camera that can tell static (all of them when none can: the state decides)
+        let state_alone = !still.is_empty() && still.iter().all(|(_, r)| r.is_none());
         let mut all_static = vec![!still.is_empty(); n];
         for (_, runs) in still {
+            let Some(runs) = runs else { continue };
             let mut s = vec![false; n];
             for r in runs {
                 for f in r.start.min(n as u64)..r.end.min(n as u64) {
@@ -177,7 +193,10 @@ impl VisualCrossCheck {
         }
         for r in self.tremble_runs(kin, th) {
             let st = (r.start..r.end).filter(|&f| all_static[f as usize]).count() as f64;
-            if st / r.len() as f64 >= self.min_static_fraction && !arm_travels(r) {
+            if st / r.len() as f64 >= self.min_static_fraction
+                && !arm_travels(r)
+                && !(state_alone && arm_moves(r))
+            {
                 out.jitter.push(r);
             }
         }
@@ -209,6 +228,10 @@ impl VisualCrossCheck {
                 out.frozen_camera = Some(name);
             }
         }
+        ev.push(Evidence {
+            name: "crosscheck.uninformative_cameras".into(),
+            value: still.iter().filter(|(_, r)| r.is_none()).count() as f64,
+        });
         ev.push(Evidence {
             name: "crosscheck.jitter_frames".into(),
             value: out.jitter.iter().map(FrameRange::len).sum::<u64>() as f64,
@@ -267,6 +290,43 @@ mod tests {
         FrameRange { start: a, end: b }
     }
 
+    /// Every camera able to tell a still scene, with these static runs.
+    fn informative(runs: &[(String, Vec<FrameRange>)]) -> Vec<(String, Option<Vec<FrameRange>>)> {
+        runs.iter()
+            .map(|(n, r)| (n.clone(), Some(r.clone())))
+            .collect()
+    }
+
+    #[test]
+    fn cameras_that_cannot_tell_stillness_neither_confirm_nor_refute_jitter() {
+        let c = VisualCrossCheck::default();
+        let idle = IdleTrim::default();
+        // the head sees the jitter span static; the wrist's noise hides stillness (None)
+        let still = vec![
+            ("head".to_string(), Some(vec![r(200, 240)])),
+            ("wrist".to_string(), None),
+        ];
+        let mut ev = Vec::new();
+        let out = c.check(&kin(), &th(), &idle, &[], &still, &mut ev);
+        assert_eq!(out.jitter, vec![r(200, 240)]);
+        assert!(
+            ev.iter()
+                .any(|e| e.name == "crosscheck.uninformative_cameras" && e.value == 1.0),
+            "{ev:?}"
+        );
+        // no camera can tell: the state decides alone
+        let still = vec![("head".to_string(), None), ("wrist".to_string(), None)];
+        let out = c.check(&kin(), &th(), &idle, &[], &still, &mut Vec::new());
+        assert_eq!(out.jitter, vec![r(200, 240)]);
+        // an informative camera that sees motion there still refutes it
+        let still = vec![
+            ("head".to_string(), Some(vec![])),
+            ("wrist".to_string(), None),
+        ];
+        let out = c.check(&kin(), &th(), &idle, &[], &still, &mut Vec::new());
+        assert!(out.jitter.is_empty());
+    }
+
     #[test]
     fn still_jitter_and_frozen_while_moving() {
         let c = VisualCrossCheck::default();
@@ -281,20 +341,41 @@ mod tests {
             ),
         ];
         let mut ev = Vec::new();
-        let out = c.check(&kin(), &th(), &idle, &frozen, &frozen, &mut ev);
+        let out = c.check(
+            &kin(),
+            &th(),
+            &idle,
+            &frozen,
+            &informative(&frozen),
+            &mut ev,
+        );
         assert_eq!(out.jitter, vec![r(200, 240)]);
         assert_eq!(out.still, vec![r(100, 140), r(100, 140)]);
         assert_eq!(out.frozen_camera, None, "30 of 300 frames is below 20 %");
         // frozen while moving on 61 of 300 frames: a capture defect
         let frozen = vec![("wrist".to_string(), vec![r(20, 81)])];
-        let out = c.check(&kin(), &th(), &idle, &frozen, &frozen, &mut Vec::new());
+        let out = c.check(
+            &kin(),
+            &th(),
+            &idle,
+            &frozen,
+            &informative(&frozen),
+            &mut Vec::new(),
+        );
         assert_eq!(out.frozen_camera.as_deref(), Some("wrist"));
         // jitter needs every camera static: one camera that sees motion there is not jitter
         let frozen = vec![
             ("head".to_string(), vec![r(200, 240)]),
             ("wrist".to_string(), vec![]),
         ];
-        let out = c.check(&kin(), &th(), &idle, &frozen, &frozen, &mut Vec::new());
+        let out = c.check(
+            &kin(),
+            &th(),
+            &idle,
+            &frozen,
+            &informative(&frozen),
+            &mut Vec::new(),
+        );
         assert!(out.jitter.is_empty());
     }
 
@@ -349,14 +430,21 @@ mod tests {
         // a camera frozen over the whole excursion (121 of 300 frames): a capture defect
         let frozen = vec![("head".to_string(), vec![r(60, 181)])];
         let mut ev = Vec::new();
-        let out = c.check(&kin, &th, &idle, &frozen, &frozen, &mut ev);
+        let out = c.check(&kin, &th, &idle, &frozen, &informative(&frozen), &mut ev);
         assert_eq!(out.frozen_camera.as_deref(), Some("head"), "{ev:?}");
         assert!(out.still.is_empty());
         // frozen over the noisy still stretch: the robot is still, the finding withdrawn
         let (noise_rate, _) = kin.path_rates(190, 300, 8);
         assert!(noise_rate < 0.005, "1 mm noise reads as {noise_rate} m/s");
         let frozen = vec![("head".to_string(), vec![r(190, 300)])];
-        let out = c.check(&kin, &th, &idle, &frozen, &frozen, &mut Vec::new());
+        let out = c.check(
+            &kin,
+            &th,
+            &idle,
+            &frozen,
+            &informative(&frozen),
+            &mut Vec::new(),
+        );
         assert_eq!(out.frozen_camera, None);
         assert!(out.jitter.is_empty(), "{:?}", out.jitter);
         assert_eq!(out.still, vec![r(190, 300)]);

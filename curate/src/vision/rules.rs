@@ -571,6 +571,28 @@ impl VisionRule for AbruptJump {
     }
 }
 
+/// How well a camera's pictures can tell a still scene from slow motion: the 10th percentile
+/// of its per-frame difference over the 90th, both of the two-frame maximum
+/// `max(diff_mad[i], diff_mad[i − 1])` (which a GOP-2 stream's alternation does not break).
+/// Near 0, the camera's stillest frames are far quieter than its moving ones; near 1, its
+/// stillest frames differ as much as any (the codec or the sensor noise dominates: a picture
+/// of a small arm under LeRobot's GOP 2 / CRF 30, a JPEG camera that keeps its noise).
+/// Measured on the sample: 0.01–0.26 for the long-GOP x264 streams (AgiBot, EgoDex),
+/// 0.47–0.88 for the GOP-2 CRF-30 and JPEG ones. `None` with fewer than 8 differences.
+pub fn still_contrast(frames: &[FrameMetrics]) -> Option<f32> {
+    let mut m2: Vec<f32> = (2..frames.len())
+        .map(|i| frames[i].diff_mad.max(frames[i - 1].diff_mad))
+        .filter(|d| d.is_finite())
+        .collect();
+    if m2.len() < 8 {
+        return None;
+    }
+    m2.sort_by(f32::total_cmp);
+    let q = |p: f32| m2[((m2.len() - 1) as f32 * p).round() as usize];
+    let (p10, p90) = (q(0.1), q(0.9));
+    Some(if p90 > 0.0 { p10 / p90 } else { 0.0 })
+}
+
 /// `UndecodableVideo`: decoding failed at a frame; everything from there on is lost.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -996,6 +1018,26 @@ mod tests {
             DuplicateFrames::default().detect(&f),
             Vec::<FrameRange>::new()
         );
+    }
+
+    #[test]
+    fn still_contrast_separates_quiet_still_frames_from_noise_that_hides_them() {
+        // x264 long GOP: still frames at 0.02, moving ones at 0.4
+        let mut f: Vec<FrameMetrics> = (0..100)
+            .map(|i| frame(i as u64, 120.0, 20.0, wobble(i, 0.4), 0.02))
+            .collect();
+        for x in &mut f[20..60] {
+            x.diff_mad = 0.02;
+        }
+        let c = still_contrast(&f).unwrap();
+        assert!(c < 0.1, "{c}");
+        // the same scene where the noise is 0.9 and motion adds 0.1
+        for (i, x) in f.iter_mut().enumerate() {
+            x.diff_mad = wobble(i, 0.9) + if (20..60).contains(&i) { 0.0 } else { 0.1 };
+        }
+        let c = still_contrast(&f).unwrap();
+        assert!(c > 0.6, "{c}");
+        assert_eq!(still_contrast(&f[..5]), None);
     }
 
     #[test]
