@@ -288,6 +288,42 @@ fn slot_contents_and_masks_are_exact() {
         [range(0..9), range(10..17), range(34..43), range(44..51)].concat()
     );
 
+    // SO-101 (joints in degrees, no pose field): the right-arm position and 6D rotation are
+    // forward kinematics of the native joints through the URDF the sample wrote (ingest's chain),
+    // equal to the sample's own FK of the same values (`k` on `urdf-rs`, an independent
+    // implementation); the joints stay native columns; gripper.pos 0..100 with 0 = closed
+    let s = got.signals("so101_pick_place/episode_000000");
+    let fk = wamdata_sample::sources::so101::So101Kinematics::new().unwrap();
+    for (stream, field) in [(0, "observation.state"), (1, "action")] {
+        let col = s.native.iter().find(|c| c.name == field).unwrap();
+        assert_eq!(col.width, 6, "{field}");
+        for f in [0usize, 77, 199] {
+            let row: Vec<f64> = col.values[f * 6..f * 6 + 6]
+                .iter()
+                .map(|v| f64::from(*v))
+                .collect();
+            let (pos, rot) = fk.pose(&row).unwrap();
+            let u = if stream == 0 {
+                &s.state[f]
+            } else {
+                &s.action[f]
+            };
+            close(&u[34..37], &pos, "so101 position");
+            close(
+                &u[37..43],
+                &wamdata_manifests::rotation::matrix_to_rot6(&rot),
+                "so101 rot6",
+            );
+            close(&[u[43]], &[1.0 - row[5] / 100.0], "so101 gripper");
+        }
+    }
+    assert!(
+        s.state_mask
+            .iter()
+            .chain(&s.action_mask)
+            .all(|m| mask_slots(m) == range(34..44))
+    );
+
     // InternData-A1 Franka (v3.0): the right block only; the episode's span in the shared mp4
     let e = got.episode("franka_pick_block/episode_000001");
     let head = e
