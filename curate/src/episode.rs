@@ -310,10 +310,7 @@ fn curate_mapped(
                 .collect()
         };
         let frozen_target = runs_on_grid(&cfg.vision.frozen);
-        let still_rule = crate::vision::rules::FrozenFrames {
-            min_exact_fraction: 0.0,
-            ..cfg.vision.frozen.clone()
-        };
+        let still_rule = crate::vision::rules::still_rule(&cfg.vision.frozen, &m.frames);
         let contrast = crate::vision::rules::still_contrast(&m.frames);
         if let Some(c) = contrast {
             evidence.push(Evidence {

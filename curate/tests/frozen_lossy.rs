@@ -15,7 +15,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 use wamdata_curate::vision::decode::decode_metrics;
-use wamdata_curate::vision::rules::{DuplicateFrames, FrozenFrames, VisionRule};
+use wamdata_curate::vision::rules::{
+    DuplicateFrames, FrozenFrames, VisionRule, still_contrast, still_rule,
+};
 use wamdata_manifests::curated::FrameRange;
 
 const W: usize = 256;
@@ -225,6 +227,73 @@ fn lossy_duplicates_are_found_through_a_long_gop() {
         assert!(
             found >= 95,
             "{name}: only {found} of 99 duplicated frames found: {runs:?}"
+        );
+    }
+}
+
+/// Frames 100..200 hold the scene still; the sensor noise (±8 grey levels) stays fresh on
+/// every frame.
+fn still_then_moving(t: usize) -> Vec<u8> {
+    let mut v = scene(if FROZEN.contains(&t) { FROZEN.start } else { t });
+    let mut x = 0x2545_F491_4F6C_DD1Du64 ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    for p in &mut v {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        *p = (*p as i32 + (x % 17) as i32 - 8).clamp(0, 255) as u8;
+    }
+    v
+}
+
+#[test]
+fn a_still_camera_that_keeps_its_noise_is_static() {
+    let dir = tempfile::tempdir().unwrap();
+    let still = FROZEN.start as u64..FROZEN.end as u64;
+    let cases: [(&str, &[&str]); 2] = [
+        (
+            "x264 medium CRF 18",
+            &["-c:v", "libx264", "-preset", "medium", "-crf", "18"],
+        ),
+        (
+            "x264 veryfast CRF 23",
+            &["-c:v", "libx264", "-preset", "veryfast", "-crf", "23"],
+        ),
+    ];
+    for (name, args) in cases {
+        let path = dir.path().join("clip.mp4");
+        encode_frames(&path, args, still_then_moving);
+        let m = decode_metrics(&path, &Default::default()).unwrap();
+        let fixed = FrozenFrames {
+            min_exact_fraction: 0.0,
+            ..FrozenFrames::default()
+        };
+        let rule = still_rule(&FrozenFrames::default(), &m.frames);
+        let runs = rule.detect(&m.frames);
+        let found = frames_in(&runs, still.clone());
+        let outside = frames_in(&runs, 0..FRAMES as u64) - found;
+        let with_fixed = frames_in(&fixed.detect(&m.frames), still.clone());
+        let contrast = still_contrast(&m.frames).unwrap();
+        let median = |r: std::ops::Range<usize>| {
+            let mut d: Vec<f32> = m.frames[r].iter().map(|f| f.diff_mad).collect();
+            d.sort_by(f32::total_cmp);
+            d[d.len() / 2]
+        };
+        eprintln!(
+            "{name}: still frames differ by {:.3} (median), moving ones by {:.3}; floor {:.3}; \
+             static {found}/100 (the fixed floor {}: {with_fixed}), {outside} outside; still \
+             contrast {contrast:.2}",
+            median(FROZEN.start + 1..FROZEN.end),
+            median(200..FRAMES),
+            rule.core_max_mad,
+            FrozenFrames::default().core_max_mad,
+        );
+        assert!(
+            found >= 90,
+            "{name}: {found} of 100 still frames static: {runs:?}"
+        );
+        assert!(
+            outside <= 3,
+            "{name}: {outside} moving frames static: {runs:?}"
         );
     }
 }

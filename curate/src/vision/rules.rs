@@ -593,6 +593,38 @@ pub fn still_contrast(frames: &[FrameMetrics]) -> Option<f32> {
     Some(if p90 > 0.0 { p10 / p90 } else { 0.0 })
 }
 
+/// The visually-static test of one camera of one episode: `frozen` without its exact-repeat
+/// test (a still scene is not a frozen camera: the encoder codes no skip) and with the
+/// camera's own noise floor. A high-quality encode keeps a still camera's sensor noise, several
+/// times `frozen`'s fixed floor and far below moving content, so the core threshold is
+/// `1.5 ×` the camera's 10th-percentile difference in the episode (its stillest frames are its
+/// noise) and the extension threshold `3 ×` it, each at least `frozen`'s own and at most half
+/// the 90th percentile (moving content), so that a camera that never stands still cannot call
+/// its slowest motion static. On the lossy sample streams the floor is below `frozen`'s and
+/// nothing changes.
+pub fn still_rule(frozen: &FrozenFrames, frames: &[FrameMetrics]) -> FrozenFrames {
+    let mut d: Vec<f32> = frames
+        .iter()
+        .skip(1)
+        .map(|f| f.diff_mad)
+        .filter(|d| d.is_finite())
+        .collect();
+    let mut rule = FrozenFrames {
+        min_exact_fraction: 0.0,
+        ..frozen.clone()
+    };
+    if d.len() < 8 {
+        return rule;
+    }
+    d.sort_by(f32::total_cmp);
+    let q = |p: f32| d[((d.len() - 1) as f32 * p).round() as usize];
+    let (p10, p90) = (q(0.1), q(0.9));
+    let cap = 0.5 * p90;
+    rule.core_max_mad = frozen.core_max_mad.max((1.5 * p10).min(cap));
+    rule.extend_max_mad = frozen.extend_max_mad.max((3.0 * p10).min(cap));
+    rule
+}
+
 /// `UndecodableVideo`: decoding failed at a frame; everything from there on is lost.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
