@@ -4,8 +4,9 @@
 //! both boundaries within one frame; for these sources the native grid is the target grid).
 //! Egocentric episodes also get `HandsOutOfView` from their HDF5 hand confidences.
 //! Precision and recall per rule are printed and must be 1.0, and nothing may fire on the clean
-//! and near-miss episodes. The sample encodes the cameras that plant frame repeats (frozen runs,
-//! duplicates) losslessly, so that those repeats decode exactly as planted (docs/sample-data.md).
+//! and near-miss episodes. The cameras that plant frame repeats (frozen runs, duplicates) are
+//! encoded with their source's lossy settings like every other: a frozen run may be found up to
+//! four frames late, where the encoder refines the held picture (`FROZEN_START_LAG`).
 //! DROID's head camera (`exterior_image_1_left`, JPEG per step in the RLDS TFRecords) is scored
 //! on the target grid (15 → 10 fps through the ingest resampling). AgiBot's head videos are
 //! decoded for `vision.undecodable` only (its 30 → 15 fps grid and idle spans are the signal
@@ -152,8 +153,22 @@ fn expected(e: &TruthEpisode) -> Vec<(FrameRange, Reason)> {
         .collect()
 }
 
-fn close(a: FrameRange, b: FrameRange) -> bool {
-    a.start.abs_diff(b.start) <= 1 && a.end.abs_diff(b.end) <= 1
+/// How many frames a found frozen run may start after the truth's: the encoder refines a held
+/// picture over its first frames (x264 CRF 23, one key frame a second, on the egocentric
+/// sample: differences 0.13–0.76 over 2–4 frames, while the slow head motion before the freeze
+/// differs by 0.06–0.56 per frame), so no frame statistic tells those frames from the motion
+/// before them (docs/sample-data.md, Known limits). A run found early is still a miss.
+const FROZEN_START_LAG: u64 = 4;
+
+/// Whether found range `a` matches true range `b` of `reason`: both boundaries within one
+/// frame, a frozen run's start up to [`FROZEN_START_LAG`] late.
+fn close(a: FrameRange, b: FrameRange, reason: Reason) -> bool {
+    let start = if reason == Reason::FrozenFrames {
+        a.start + 1 >= b.start && a.start <= b.start + FROZEN_START_LAG
+    } else {
+        a.start.abs_diff(b.start) <= 1
+    };
+    start && a.end.abs_diff(b.end) <= 1
 }
 
 #[derive(Default)]
@@ -348,7 +363,9 @@ fn vision_rules_match_the_ground_truth() {
         score_frames(&mut scores, &want, found);
         let mut ok_reasons: BTreeMap<Reason, bool> = BTreeMap::new();
         for (r, why) in &want {
-            let hit = found.iter().any(|f| f.reason == *why && close(f.range, *r));
+            let hit = found
+                .iter()
+                .any(|f| f.reason == *why && close(f.range, *r, *why));
             let s = scores.entry(why.code()).or_default();
             s.truth += 1;
             s.matched_truth += hit as usize;
@@ -357,7 +374,7 @@ fn vision_rules_match_the_ground_truth() {
         for f in found {
             let hit = want
                 .iter()
-                .any(|(r, why)| f.reason == *why && close(f.range, *r));
+                .any(|(r, why)| f.reason == *why && close(f.range, *r, *why));
             let s = scores.entry(f.reason.code()).or_default();
             s.found += 1;
             s.matched_found += hit as usize;
@@ -378,7 +395,7 @@ fn vision_rules_match_the_ground_truth() {
         lines.join("\n")
     );
     println!(
-        "\nranges: matched when both boundaries are within 1 frame; frames: those within 1 frame \
+        "\nranges: matched when both boundaries are within 1 frame (a frozen run may start up to 4 late); frames: those within 1 frame \
          of a true boundary not counted\n{:<28} {:>5} {:>5} {:>9} {:>6} | {:>9} {:>9} {:>6}",
         "rule", "truth", "found", "precision", "recall", "frames tp", "precision", "recall"
     );

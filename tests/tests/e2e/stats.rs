@@ -551,8 +551,23 @@ fn shard_set(base: &Path, name: &str) -> (PathBuf, Vec<PlanRecord>) {
         "plan.parquet",
     )
     .unwrap();
+    // Episodes whose video cannot be decoded (the sample's planted corrupt files) are left
+    // out: any real curation drops them, and the synthetic one above keeps every episode.
+    let truth: Value =
+        serde_json::from_slice(&std::fs::read(ingested().0.join("ground_truth.json")).unwrap())
+            .unwrap();
+    let undecodable: Vec<&str> = truth["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["reason"] == "vision.undecodable")
+        .map(|e| e["episode_id"].as_str().unwrap())
+        .collect();
     let mut keep: Vec<PlanRecord> = Vec::new();
     for r in rows {
+        if undecodable.contains(&r.episode_id.as_str()) {
+            continue;
+        }
         if r.windows() > 0 && keep.iter().filter(|k| k.source == r.source).count() < 2 {
             keep.push(r);
         }
