@@ -793,10 +793,25 @@ mod tests {
     fn the_sample_config_parses() {
         let f = SourcesFile::parse(SAMPLE, "sources.toml").unwrap();
         let kinds: Vec<_> = f.sources.iter().map(|s| s.kind()).collect();
+        // the recipe's five sources, then the joint-space SO-101 arm (LeRobot)
         assert_eq!(
             kinds,
-            ["egodex", "agibot", "lerobot", "droid_rlds", "lerobot"]
+            [
+                "egodex",
+                "agibot",
+                "lerobot",
+                "droid_rlds",
+                "lerobot",
+                "lerobot"
+            ]
         );
+        let SourceConfig::Lerobot(so101) = &f.sources[5] else {
+            panic!()
+        };
+        let Some(IndexMapRef::Inline(map)) = &so101.dataset[0].index_map else {
+            panic!("the SO-101 dataset has an inline index map")
+        };
+        assert_eq!(map.kinematics.len(), 2, "state and action");
         let SourceConfig::Lerobot(rc) = &f.sources[2] else {
             panic!()
         };

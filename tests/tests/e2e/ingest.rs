@@ -332,7 +332,8 @@ fn slot_contents_and_masks_are_exact() {
         .find(|c| c.role == CameraRole::Head)
         .unwrap();
     assert!((head.start_s - 200.0 / 30.0).abs() < 1e-6, "{head:?}");
-    assert!((head.end_s - 500.0 / 30.0).abs() < 1e-6, "{head:?}");
+    // episode 0 is 200 frames, episode 1 (the jitter case) 200 more
+    assert!((head.end_s - 400.0 / 30.0).abs() < 1e-6, "{head:?}");
     let s = got.signals("franka_pick_block/episode_000001");
     assert!(
         mask_slots(&s.action_mask[0])
@@ -958,16 +959,20 @@ fn index_maps_json_declares_the_rows_maps_and_one_id_must_mean_one_map() {
         ids
     );
 
-    // the G1 inline map declared under the AgiBot map's id (roots made absolute)
+    // the G1 inline map declared under the AgiBot map's id (roots and the SO-101 URDF made
+    // absolute)
     let text = std::fs::read_to_string(sample.join("sources.toml")).unwrap();
     assert!(text.contains("id = \"robocoin.g1edu.sample\""));
     let mut clash = text.replace(
         "id = \"robocoin.g1edu.sample\"",
         "id = \"agibot.end_effector.sample\"",
     );
-    for line in text.lines().filter(|l| l.starts_with("root = \"")) {
-        let rel = line.trim_start_matches("root = \"").trim_end_matches('"');
-        clash = clash.replace(line, &format!("root = \"{}\"", sample.join(rel).display()));
+    for key in ["root", "urdf"] {
+        let start = format!("{key} = \"");
+        for line in text.lines().filter(|l| l.starts_with(&start)) {
+            let rel = line.trim_start_matches(&start).trim_end_matches('"');
+            clash = clash.replace(line, &format!("{start}{}\"", sample.join(rel).display()));
+        }
     }
     let cfg = tmp.path().join("clash.toml");
     std::fs::write(&cfg, clash).unwrap();
