@@ -411,7 +411,6 @@ mod tests {
             (64, 48),
             30,
             N,
-            false,
             |i, rgb| rgb.fill((i * 20) as u8),
         )
         .unwrap();

@@ -75,7 +75,6 @@ fn write(root: &Path, version: LeRobotVersion) {
                 )],
                 render: Box::new(|_, i, buf: &mut [u8]| buf.fill((i as u8).wrapping_mul(20))),
                 video_frames: None,
-                lossless_cameras: Vec::new(),
             }
         })
         .collect();

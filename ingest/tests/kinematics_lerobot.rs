@@ -85,7 +85,6 @@ fn write(dir: &Path) {
         ],
         render: Box::new(|_, f, rgb: &mut [u8]| rgb.fill((f * 10) as u8)),
         video_frames: None,
-        lossless_cameras: vec![],
     };
     write_dataset(&dir.join("data/so101"), &spec, vec![ep]).unwrap();
     std::fs::create_dir_all(dir.join("urdf")).unwrap();

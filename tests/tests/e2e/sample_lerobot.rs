@@ -65,7 +65,6 @@ fn episode(spec: &DatasetSpec, e: usize, n: usize, task: &str) -> EpisodeData<'s
             }
         }),
         video_frames: None,
-        lossless_cameras: Vec::new(),
     }
 }
 
