@@ -4,7 +4,8 @@
 //! refused for a shard set whose digest or normalisation statistics differ; a fresh run into an
 //! existing run directory is refused; `--init` keeps the checkpoint's modules; checkpoints are
 //! self-contained; `predict` returns an action chunk in slot units and the held-out evaluation
-//! reports the model and the mean-action baseline.
+//! reports the model and the mean-action baseline; on the joint-space SO-101 source `predict
+//! --ik` gives the chunk as poses and as joints in degrees with their residuals.
 
 use std::path::{Path, PathBuf};
 
@@ -366,6 +367,80 @@ fn train_resume_is_exact_and_predict_denoises() {
     // without --sources the maps come from the shard index (recorded from the episode
     // manifest's index_maps.json): the same native chunk
     assert_eq!(p["prediction"]["native"], n["prediction"]["native"], "{p}");
+
+    // The joint-space SO-101 source (forward kinematics of its URDF at ingest): the chunk as
+    // end-effector poses and, with --ik, as joints in the dataset's degrees with residuals.
+    let mut k = 0u64;
+    let mut found = false;
+    for s in index["shards"].as_array().unwrap() {
+        if s["source"] == "so101" && s["n_windows"].as_u64().unwrap() > 0 {
+            found = true;
+            break;
+        }
+        k += s["n_windows"].as_u64().unwrap();
+    }
+    assert!(found, "no SO-101 window in the tiny shard set");
+    let ik: Value = serde_json::from_str(&wamdata_ok(&[
+        "predict",
+        "--ckpt",
+        full.to_str().unwrap(),
+        "--shards",
+        shards.to_str().unwrap(),
+        "--window",
+        &k.to_string(),
+        "--ik",
+    ]))
+    .unwrap();
+    let arms = ik["kinematics"].as_array().expect("a kinematics block");
+    assert_eq!(arms.len(), 1, "{ik}");
+    let arm = &arms[0];
+    assert_eq!(arm["units"], "deg", "{arm}");
+    assert_eq!(
+        arm["joints"],
+        serde_json::json!([
+            "shoulder_pan",
+            "shoulder_lift",
+            "elbow_flex",
+            "wrist_flex",
+            "wrist_roll"
+        ]),
+        "{arm}"
+    );
+    assert_eq!(arm["pose"].as_array().unwrap().len(), horizon, "{arm}");
+    assert_eq!(
+        arm["state_pose"]["position"].as_array().unwrap().len(),
+        3,
+        "{arm}"
+    );
+    let solve = &arm["ik"];
+    // the window's state pose is forward kinematics of real joints: reachable, solved exactly
+    assert_eq!(solve["state"]["converged"], true, "{solve}");
+    assert!(
+        solve["state"]["position_residual_m"].as_f64().unwrap() <= 1e-4,
+        "{solve}"
+    );
+    let joints = solve["joints"].as_array().unwrap();
+    assert_eq!(joints.len(), horizon, "{solve}");
+    // every step solved, its residuals reported (a predicted pose off the 5-joint arm's
+    // reachable set is flagged by them, not hidden)
+    assert_eq!(
+        solve["n_solved"].as_u64().unwrap() as usize,
+        horizon,
+        "{solve}"
+    );
+    for (step, q) in joints.iter().enumerate() {
+        let q = q.as_array().unwrap();
+        assert_eq!(q.len(), 5, "step {step}: {solve}");
+        assert!(q.iter().all(|v| v.as_f64().unwrap().is_finite()), "{solve}");
+        let r = solve["position_residual_m"][step].as_f64().unwrap();
+        assert!(r.is_finite() && r >= 0.0, "{solve}");
+        let converged = solve["converged"][step].as_bool().unwrap();
+        assert_eq!(
+            converged,
+            r <= 1e-4 && solve["rotation_residual_rad"][step].as_f64().unwrap() <= 1e-3,
+            "step {step}: {solve}"
+        );
+    }
 }
 
 /// The acceptance of issue 12, too heavy for CI (one full epoch of the default model: minutes on
