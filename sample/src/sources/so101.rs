@@ -1,7 +1,8 @@
 //! SO-101 as LeRobot v2.1: a joint-space arm, as the LeRobot community records its SO-101
 //! follower — `observation.state` and `action` are the six joints in degrees
 //! (`shoulder_pan.pos` … `wrist_roll.pos`, then `gripper.pos` in 0–100, 0 = closed), a front and
-//! a wrist camera, 30 fps, `robot_type: so101_follower`. The dataset carries no end-effector
+//! a wrist camera encoded as LeRobot encodes them (AV1 where the system FFmpeg has SVT-AV1, else
+//! H.264: [`super::lerobot_codec`]), 30 fps, `robot_type: so101_follower`. The dataset carries no end-effector
 //! pose; the ingest config maps it through a `[[kinematics]]` entry of its index map onto the
 //! real SO-101 description, which the sample writes beside the dataset
 //! (`so101/urdf/so101_new_calib.urdf`, byte for byte the fixture
@@ -20,7 +21,6 @@ use std::path::Path;
 
 use wamdata_manifests::ground_truth::TruthEpisode;
 use wamdata_manifests::rotation::{EulerConvention, Mat3, matrix_to_euler};
-use wamdata_media::video::VideoCodec;
 
 use super::lerobot_robot::{Camera, feature};
 use super::{Ctx, TruthInput, grid, truth_episode};
@@ -461,7 +461,7 @@ pub fn write(ctx: &Ctx) -> Result<Vec<TruthEpisode>, SampleError> {
                 key: c.key.to_string(),
                 width: c.size.0,
                 height: c.size.1,
-                codec: VideoCodec::H264,
+                codec: super::lerobot_codec(),
             })
             .collect(),
         episodes_per_file: 1,
