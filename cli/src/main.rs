@@ -75,7 +75,22 @@ fn rerun_with_quiet_svt_av1() -> Option<ExitCode> {
     ))
 }
 
+/// Ignores SIGXFSZ for this process (and the children it starts, which inherit the
+/// disposition). Its default action kills a process that writes past `RLIMIT_FSIZE` (exit 153,
+/// staging files left behind); ignored, the write fails with `EFBIG` ("File too large"), an
+/// ordinary I/O error that every stage reports naming the file and cleans up after, as it does
+/// for a full disk (`ENOSPC`). docs/faults.md, "Limits".
+#[allow(unsafe_code)]
+fn ignore_file_size_signal() {
+    // SAFETY: `signal` with `SIG_IGN` installs no handler (no code runs in signal context) and
+    // is called once, first thing in `main`, before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
 fn main() -> ExitCode {
+    ignore_file_size_signal();
     let cli = Cli::parse();
     if matches!(cli.command, Command::SampleData(_) | Command::Demo(_))
         && let Some(code) = rerun_with_quiet_svt_av1()
@@ -89,6 +104,10 @@ fn main() -> ExitCode {
         Err(e) if e.downcast_ref::<exit::NothingProduced>().is_some() => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::NOTHING_PRODUCED)
+        }
+        Err(e) if e.downcast_ref::<exit::UsageError>().is_some() => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::USAGE)
         }
         Err(e) => {
             eprintln!("error: {e:#}");

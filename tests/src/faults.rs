@@ -354,12 +354,14 @@ fn listing_problems(root: &Path) -> Vec<String> {
 }
 
 /// Runs `wamdata args` with every file it writes limited to `max_file_bytes` (`prlimit
-/// --fsize`, SIGXFSZ ignored so that a write past the limit fails with `EFBIG`, "File too
-/// large", the way a full disk fails it with `ENOSPC`). Needs `sh` and util-linux's `prlimit`.
+/// --fsize`). SIGXFSZ keeps its default action here (it kills the process): `wamdata` itself
+/// ignores it, so a write past the limit fails with `EFBIG`, "File too large", the way a full
+/// disk fails it with `ENOSPC`; a build that did not would die of the signal (exit 153), which
+/// the callers count as a failure. Needs `sh` and util-linux's `prlimit`.
 pub fn run_with_file_size_limit(args: &[String], max_file_bytes: u64) -> Output {
     Command::new("sh")
         .arg("-c")
-        .arg("trap '' XFSZ; exec prlimit --fsize=\"$0\" -- \"$@\"")
+        .arg("exec prlimit --fsize=\"$0\" -- \"$@\"")
         .arg(max_file_bytes.to_string())
         .arg(wamdata_bin())
         .args(args)

@@ -54,7 +54,14 @@ pub(crate) fn run(args: CurateArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let task = match (args.task_index, args.task_count) {
         (Some(index), Some(count)) => {
             if index >= count {
-                anyhow::bail!("--task-index {index} must be below --task-count {count}");
+                return Err(crate::exit::UsageError {
+                    message: format!(
+                        "--task-index {index} must be below --task-count {count} (tasks are \
+                         numbered 0 to {})",
+                        count - 1
+                    ),
+                }
+                .into());
             }
             Task { index, count }
         }
