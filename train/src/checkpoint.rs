@@ -26,7 +26,7 @@ use wamdata_shards::Position;
 use wamdata_shards::index::DatasetStats;
 
 use crate::config::TrainConfig;
-use crate::error::{Result, TrainError};
+use crate::error::{Fault, Result, TrainError};
 use crate::optim::Schedule;
 use crate::rng::Rng;
 
@@ -151,11 +151,16 @@ pub fn save(
     keep: usize,
 ) -> Result<PathBuf> {
     let dir = run.join("checkpoints");
+    let name = format!("step-{:08}", record.step);
+    // Nothing non-finite is ever written: checked before anything is staged.
+    let fin = dir.join(&name);
+    check_finite(&fin.join(MODEL_FILE), weights)?;
+    check_finite(&fin.join(OPTIMIZER_FILE), optimizer)?;
+    check_record_finite(&fin.join(RECORD_FILE), &record)?;
     std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
     // What a killed save or prune left: staging and half-removed directories (one process
     // trains into a run directory, so none of them is live).
     sweep(&dir);
-    let name = format!("step-{:08}", record.step);
     let tmp = dir.join(format!("{TMP_PREFIX}{name}"));
     std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     // A save that fails part-way (disk full, …) removes its staging directory.
@@ -174,7 +179,6 @@ pub fn save(
     let rp = tmp.join(RECORD_FILE);
     let json = serde_json::to_vec_pretty(&record).map_err(|e| io(&rp, e))?;
     write_atomic(&rp, &json)?;
-    let fin = dir.join(&name);
     if fin.exists() {
         std::fs::remove_dir_all(&fin).map_err(|e| io(&fin, e))?;
     }
@@ -214,10 +218,84 @@ pub fn save(
     Ok(fin)
 }
 
+/// The first non-finite element of the tensors (in name order): [`Fault::NonFiniteCheckpoint`]
+/// naming the tensor, the element and `file`, the file that would have held it.
+pub fn check_finite(
+    file: &Path,
+    tensors: &std::collections::BTreeMap<String, Tensor>,
+) -> Result<()> {
+    for (name, t) in tensors {
+        let values = t
+            .flatten_all()?
+            .to_dtype(candle_core::DType::F32)?
+            .to_vec1::<f32>()?;
+        if let Some((element, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(Fault::NonFiniteCheckpoint {
+                file: file.display().to_string(),
+                what: "tensor",
+                name: name.clone(),
+                element,
+                value: v.to_string(),
+            }
+            .into());
+        }
+    }
+    Ok(())
+}
+
+/// A record with a non-finite number: [`Fault::NonFiniteCheckpoint`] naming its key (JSON has
+/// no NaN, so such a record could not be read back: "invalid type: null"). The config's and the
+/// schedule's numbers are checked by name; every other number by reading the JSON back, which
+/// names the path of the first `null` where a number belongs.
+fn check_record_finite(file: &Path, record: &CheckpointRecord) -> Result<()> {
+    let fault = |name: String, value: String| -> TrainError {
+        Fault::NonFiniteCheckpoint {
+            file: file.display().to_string(),
+            what: "value",
+            name,
+            element: 0,
+            value,
+        }
+        .into()
+    };
+    let named = record
+        .config
+        .numeric_settings()
+        .into_iter()
+        .map(|(k, v, _)| (format!("config.{k}"), v))
+        .chain([
+            ("schedule.lr".to_string(), record.schedule.lr),
+            ("schedule.min_ratio".to_string(), record.schedule.min_ratio),
+        ]);
+    for (key, v) in named {
+        if !v.is_finite() {
+            return Err(fault(key, v.to_string()));
+        }
+    }
+    let json = serde_json::to_vec(record).map_err(|e| io(file, e))?;
+    let back: std::result::Result<CheckpointRecord, _> =
+        serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_slice(&json));
+    match back {
+        Err(e) => Err(fault(e.path().to_string(), "non-finite".into())),
+        // an optional number written as null reads back as absent
+        Ok(r) if r != *record => Err(fault("(an optional number)".into(), "non-finite".into())),
+        Ok(_) => Ok(()),
+    }
+}
+
 /// Prefix of a checkpoint being written (`checkpoints/.tmp-step-…`).
 pub const TMP_PREFIX: &str = ".tmp-";
 /// Prefix of a pruned checkpoint being removed (`checkpoints/.trash-step-…`).
 pub const TRASH_PREFIX: &str = ".trash-";
+
+/// Removes what a killed save or prune left in the run directory `run` (staging and
+/// half-removed checkpoint directories, `checkpoints/.tmp-…` and `checkpoints/.trash-…`): run
+/// at the start and the end of every training invocation, so a kill inside the last save's
+/// prune is cleaned up even when no later save comes. One process trains into a run directory,
+/// so none of them is live.
+pub fn sweep_run(run: &Path) {
+    sweep(&run.join("checkpoints"));
+}
 
 /// Removes staging and pruned directories under `checkpoints/` (best effort).
 fn sweep(dir: &Path) {
@@ -263,8 +341,11 @@ pub struct Loaded {
 }
 
 /// The checkpoint directory `path` names: a run directory (its `latest.json`) or a checkpoint
-/// directory.
-pub fn resolve(path: &Path) -> Result<PathBuf> {
+/// directory. Where `latest.json` names a checkpoint that is gone (no `checkpoint.json`:
+/// deleted by hand, or lost), the newest older `checkpoints/step-…` that is present is used
+/// instead, and `warning` says so; with none, the error names `latest.json` and the missing
+/// checkpoint.
+pub fn resolve_with(path: &Path, warning: &mut dyn FnMut(String)) -> Result<PathBuf> {
     if path.join(RECORD_FILE).is_file() {
         return Ok(path.to_path_buf());
     }
@@ -276,12 +357,56 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
         )
     })?;
     let latest: Latest = serde_json::from_slice(&bytes).map_err(|e| io(&lp, e))?;
-    Ok(path.join(latest.checkpoint))
+    let named = path.join(&latest.checkpoint);
+    if named.join(RECORD_FILE).is_file() {
+        return Ok(named);
+    }
+    // The newest complete checkpoint older than the one named.
+    let older = std::fs::read_dir(path.join("checkpoints"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let n = e.file_name().to_str()?.to_string();
+            let step: u64 = n.strip_prefix("step-")?.parse().ok()?;
+            (step < latest.step && e.path().join(RECORD_FILE).is_file()).then_some((step, n))
+        })
+        .max();
+    match older {
+        Some((step, n)) => {
+            warning(format!(
+                "{}: names {} (step {}), which holds no {RECORD_FILE}; using the newest older \
+                 checkpoint present, checkpoints/{n} (step {step})",
+                lp.display(),
+                latest.checkpoint,
+                latest.step
+            ));
+            Ok(path.join("checkpoints").join(n))
+        }
+        None => Err(TrainError::new(
+            lp.display().to_string(),
+            format!(
+                "names {} (step {}), which holds no {RECORD_FILE}, and no older checkpoint is \
+                 present",
+                latest.checkpoint, latest.step
+            ),
+        )),
+    }
+}
+
+/// [`resolve_with`] with its warning sent nowhere.
+pub fn resolve(path: &Path) -> Result<PathBuf> {
+    resolve_with(path, &mut |_| {})
 }
 
 /// Reads the checkpoint `path` names (see [`resolve`]) and checks its file digests.
 pub fn load(path: &Path, dev: &Device) -> Result<Loaded> {
-    let dir = resolve(path)?;
+    load_with(path, dev, &mut |_| {})
+}
+
+/// [`load`], with the warning of a fallback ([`resolve_with`]) passed to `warning`.
+pub fn load_with(path: &Path, dev: &Device, warning: &mut dyn FnMut(String)) -> Result<Loaded> {
+    let dir = resolve_with(path, warning)?;
     let rp = dir.join(RECORD_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| io(&rp, e))?;
     let record: CheckpointRecord = serde_json::from_slice(&bytes)
@@ -339,6 +464,132 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, ["step-00000002"]);
+    }
+
+    fn record(step: u64) -> CheckpointRecord {
+        let config = TrainConfig::default();
+        CheckpointRecord {
+            format: CHECKPOINT_FORMAT.into(),
+            format_version: CHECKPOINT_VERSION,
+            step,
+            schedule: Schedule::new(&config.optim, 10),
+            config,
+            geometry: [1, 1, 1, 1, 1],
+            n_params: 2,
+            shard_set: ShardSetRef {
+                path: "s".into(),
+                set_digest: "d".into(),
+                n_windows: 1,
+                n_train_windows: 1,
+            },
+            stats: Vec::new(),
+            optimizer_t: step,
+            position: Position {
+                seed: 0,
+                epoch: 0,
+                index: step,
+                set_digest: [0; 32],
+            },
+            rng: Rng::new(1),
+            init_from: None,
+            train_action_means: crate::data::ChunkMeans::default(),
+            model_blake3: String::new(),
+            optimizer_blake3: String::new(),
+        }
+    }
+
+    fn tensors(values: &[f32]) -> std::collections::BTreeMap<String, Tensor> {
+        let t = Tensor::from_vec(values.to_vec(), values.len(), &Device::Cpu).unwrap();
+        [("a.weight".to_string(), t)].into_iter().collect()
+    }
+
+    #[test]
+    fn a_checkpoint_with_a_non_finite_weight_or_value_is_refused_and_nothing_is_written() {
+        let d = tempfile::tempdir().unwrap();
+        let run = d.path();
+        let good = tensors(&[1.0, 2.0]);
+        let nan = tensors(&[1.0, f32::NAN]);
+        let e = save(run, record(1), &nan, &good, 2).unwrap_err();
+        match e.fault() {
+            Some(Fault::NonFiniteCheckpoint {
+                file,
+                what,
+                name,
+                element,
+                value,
+            }) => {
+                assert!(
+                    file.ends_with("checkpoints/step-00000001/model.safetensors"),
+                    "{e}"
+                );
+                assert_eq!(
+                    (*what, name.as_str(), *element, value.as_str()),
+                    ("tensor", "a.weight", 1, "NaN")
+                );
+            }
+            _ => panic!("{e}"),
+        }
+        let inf = tensors(&[f32::NEG_INFINITY, 0.0]);
+        let e = save(run, record(1), &good, &inf, 2).unwrap_err();
+        assert!(
+            e.to_string().contains("optimizer.safetensors") && e.to_string().contains("-inf"),
+            "{e}"
+        );
+        // a config value (the schedule's copy of it too)
+        let mut r = record(1);
+        r.config.optim.lr = f64::NAN;
+        let e = save(run, r, &good, &good, 2).unwrap_err();
+        assert!(
+            e.to_string().contains("value config.optim.lr holds NaN"),
+            "{e}"
+        );
+        // a number elsewhere in the record, found by its path
+        let mut r = record(1);
+        r.train_action_means.0.push(crate::data::ChunkMean {
+            source: "s".into(),
+            sub_dataset: "d".into(),
+            n_windows: 1,
+            sum: vec![0.0, f64::INFINITY],
+            count: vec![1, 1],
+        });
+        let e = save(run, r, &good, &good, 2).unwrap_err();
+        assert!(
+            e.to_string().contains("train_action_means[0].sum[1]"),
+            "{e}"
+        );
+        assert!(!run.join("checkpoints").exists() && !run.join(LATEST_FILE).exists());
+        // finite: written and read back
+        let dir = save(run, record(1), &good, &good, 2).unwrap();
+        let l = load(run, &Device::Cpu).unwrap();
+        assert_eq!((l.dir, l.record.step), (dir, 1));
+    }
+
+    #[test]
+    fn a_latest_json_naming_a_deleted_checkpoint_falls_back_to_the_newest_older_one() {
+        let d = tempfile::tempdir().unwrap();
+        let run = d.path();
+        let good = tensors(&[1.0, 2.0]);
+        for step in [2, 4, 6] {
+            save(run, record(step), &good, &good, 3).unwrap();
+        }
+        std::fs::remove_dir_all(run.join("checkpoints/step-00000006")).unwrap();
+        let mut warned = Vec::new();
+        let dir = resolve_with(run, &mut |w| warned.push(w)).unwrap();
+        assert_eq!(dir, run.join("checkpoints/step-00000004"));
+        assert_eq!(warned.len(), 1);
+        assert!(
+            warned[0].contains("checkpoints/step-00000006") && warned[0].contains("step-00000004"),
+            "{warned:?}"
+        );
+        assert_eq!(load(run, &Device::Cpu).unwrap().record.step, 4);
+        // none older: an error naming latest.json and the missing checkpoint
+        std::fs::remove_dir_all(run.join("checkpoints/step-00000004")).unwrap();
+        std::fs::remove_dir_all(run.join("checkpoints/step-00000002")).unwrap();
+        let e = resolve(run).unwrap_err().to_string();
+        assert!(
+            e.contains("latest.json") && e.contains("step-00000006"),
+            "{e}"
+        );
     }
 
     #[test]

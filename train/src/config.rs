@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::TrainError;
+use crate::error::{Fault, TrainError};
 
 /// Who may see whom in the joint self-attention (SPEC §7). Inside video the clean first frame
 /// attends only to itself and the other frames attend to all video; inside actions attention is
@@ -352,29 +352,186 @@ impl Default for TrainConfig {
     }
 }
 
+/// The documented range of a numeric setting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Range {
+    /// Finite and > 0.
+    Positive,
+    /// Finite and ≥ 0.
+    NonNegative,
+    /// In [0, 1).
+    FractionBelowOne,
+    /// In [0, 1].
+    Fraction,
+    /// An integer ≥ 1.
+    AtLeastOne,
+}
+
+impl Range {
+    fn holds(self, v: f64) -> bool {
+        match self {
+            Range::Positive => v.is_finite() && v > 0.0,
+            Range::NonNegative => v.is_finite() && v >= 0.0,
+            Range::FractionBelowOne => (0.0..1.0).contains(&v),
+            Range::Fraction => (0.0..=1.0).contains(&v),
+            Range::AtLeastOne => v >= 1.0,
+        }
+    }
+
+    fn text(self) -> &'static str {
+        match self {
+            Range::Positive => "a finite number > 0",
+            Range::NonNegative => "a finite number >= 0",
+            Range::FractionBelowOne => "a fraction in [0, 1)",
+            Range::Fraction => "a fraction in [0, 1]",
+            Range::AtLeastOne => "an integer >= 1",
+        }
+    }
+}
+
+/// The line (1-based) of `key` (`optim.lr`, `batch_size`) in TOML `text`: under its `[table]`
+/// header, or as a dotted key at the top level. `None` when it is not written there (a default).
+pub fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
+    let assigns = |line: &str, k: &str| {
+        line.strip_prefix(k)
+            .is_some_and(|rest| rest.trim_start().starts_with('='))
+    };
+    let mut current = String::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if let Some(h) = line.strip_prefix('[') {
+            current = h
+                .trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string();
+            continue;
+        }
+        if (current == table && assigns(line, leaf)) || (current.is_empty() && assigns(line, key)) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
 impl TrainConfig {
-    /// Parses `train.toml` text; `file` names it in errors.
+    /// Parses `train.toml` text; `file` names it in errors (with the line of a value out of
+    /// range).
     pub fn from_toml(text: &str, file: &str) -> Result<TrainConfig, TrainError> {
         let c: TrainConfig =
             toml::from_str(text).map_err(|e| TrainError::new(file, e.to_string()))?;
-        c.validate(file)?;
+        c.validate(file).map_err(|e| {
+            // the line of a value out of range, which only the text knows
+            let with_line = match e.fault() {
+                Some(Fault::ConfigRange {
+                    file,
+                    key,
+                    value,
+                    range,
+                    ..
+                }) => Some(TrainError::from(Fault::ConfigRange {
+                    file: file.clone(),
+                    line: line_of(text, key),
+                    key: key.clone(),
+                    value: value.clone(),
+                    range: range.clone(),
+                })),
+                _ => None,
+            };
+            with_line.unwrap_or(e)
+        })?;
         Ok(c)
     }
 
-    /// Checks the settings against each other; errors name the field.
+    /// Every numeric setting with its documented range (docs/train.md, "The config").
+    pub(crate) fn numeric_settings(&self) -> Vec<(&'static str, f64, Range)> {
+        use Range::*;
+        let (d, e, m, o, op, n) = (
+            &self.data,
+            &self.encoder,
+            &self.model,
+            &self.objective,
+            &self.optim,
+            &self.norm,
+        );
+        let u = |x: usize| x as f64;
+        let mut v = vec![
+            ("batch_size", u(self.batch_size), AtLeastOne),
+            ("checkpoint_every", self.checkpoint_every as f64, AtLeastOne),
+            ("keep_checkpoints", u(self.keep_checkpoints), AtLeastOne),
+            ("data.threads", u(d.threads), AtLeastOne),
+            ("data.prefetch", u(d.prefetch), AtLeastOne),
+            (
+                "data.holdout_fraction",
+                d.holdout_fraction,
+                FractionBelowOne,
+            ),
+            ("encoder.spatial", u(e.spatial), AtLeastOne),
+            ("encoder.temporal", u(e.temporal), AtLeastOne),
+            ("encoder.channels", u(e.channels), AtLeastOne),
+            ("encoder.scale", f64::from(e.scale), Positive),
+            ("text.dim", u(self.text.dim), AtLeastOne),
+            ("text.buckets", self.text.buckets as f64, AtLeastOne),
+            ("model.d_model", u(m.d_model), AtLeastOne),
+            ("model.n_layers", u(m.n_layers), AtLeastOne),
+            ("model.n_heads", u(m.n_heads), AtLeastOne),
+            ("model.mlp_ratio", u(m.mlp_ratio), AtLeastOne),
+            ("model.rope_theta", m.rope_theta, Positive),
+            ("objective.rho", o.rho, Positive),
+            ("objective.lambda_video", o.lambda_video, NonNegative),
+            ("objective.lambda_action", o.lambda_action, NonNegative),
+            ("objective.weight_center", o.weight_center, Fraction),
+            ("objective.weight_sigma", o.weight_sigma, Positive),
+            ("optim.lr", op.lr, Positive),
+            ("optim.beta1", op.beta1, FractionBelowOne),
+            ("optim.beta2", op.beta2, FractionBelowOne),
+            ("optim.eps", op.eps, Positive),
+            ("optim.weight_decay", op.weight_decay, NonNegative),
+            ("optim.warmup_frac", op.warmup_frac, FractionBelowOne),
+            ("optim.min_lr_ratio", op.min_lr_ratio, Fraction),
+            ("optim.clip_norm", op.clip_norm, Positive),
+            ("norm.min_scale", n.min_scale, Positive),
+            ("norm.clip", n.clip, Positive),
+            ("inference.steps", u(self.inference.steps), AtLeastOne),
+        ];
+        if let Some(s) = self.max_steps {
+            v.push(("max_steps", s as f64, AtLeastOne));
+        }
+        v
+    }
+
+    /// Checks every numeric setting against its range ([`Fault::ConfigRange`], naming the key,
+    /// the value and the range) and the settings against each other; errors name the field.
     pub fn validate(&self, file: &str) -> Result<(), TrainError> {
+        for (key, value, range) in self.numeric_settings() {
+            if !range.holds(value) {
+                return Err(Fault::ConfigRange {
+                    file: file.to_string(),
+                    line: None,
+                    key: key.to_string(),
+                    value: value.to_string(),
+                    range: range.text().to_string(),
+                }
+                .into());
+            }
+        }
         let bad = |field: &str, m: String| Err(TrainError::new(file, format!("{field}: {m}")));
-        if self.batch_size == 0 {
-            return bad("batch_size", "must be at least 1".into());
+        if self.objective.lambda_video + self.objective.lambda_action <= 0.0 {
+            return bad(
+                "objective.lambda_video",
+                "objective.lambda_video and objective.lambda_action are both 0: nothing would \
+                 be trained"
+                    .into(),
+            );
         }
         if let Err(m) = parse_device(&self.device) {
             return bad("device", m);
         }
-        if self.checkpoint_every == 0 {
-            return bad("checkpoint_every", "must be at least 1".into());
-        }
         let m = &self.model;
-        if m.d_model == 0 || m.n_heads == 0 || !m.d_model.is_multiple_of(m.n_heads) {
+        if !m.d_model.is_multiple_of(m.n_heads) {
             return bad(
                 "model.d_model",
                 format!(
@@ -405,35 +562,11 @@ impl TrainConfig {
                 format!("'{}' is unknown (patch_projection)", self.encoder.kind),
             );
         }
-        if self.encoder.spatial == 0 || self.encoder.temporal == 0 || self.encoder.channels == 0 {
-            return bad(
-                "encoder",
-                "spatial, temporal and channels must be positive".into(),
-            );
-        }
         if self.text.kind != "hashed_ngram" {
             return bad(
                 "text.kind",
                 format!("'{}' is unknown (hashed_ngram)", self.text.kind),
             );
-        }
-        if self.text.dim == 0 || self.text.buckets == 0 {
-            return bad("text", "dim and buckets must be positive".into());
-        }
-        if self.objective.rho.is_nan() || self.objective.rho <= 0.0 {
-            return bad("objective.rho", "must be positive".into());
-        }
-        if self.objective.weight_sigma.is_nan() || self.objective.weight_sigma <= 0.0 {
-            return bad("objective.weight_sigma", "must be positive".into());
-        }
-        if !(0.0..1.0).contains(&self.data.holdout_fraction) {
-            return bad("data.holdout_fraction", "must be in [0, 1)".into());
-        }
-        if !(0.0..1.0).contains(&self.optim.warmup_frac) {
-            return bad("optim.warmup_frac", "must be in [0, 1)".into());
-        }
-        if self.inference.steps == 0 {
-            return bad("inference.steps", "must be at least 1".into());
         }
         Ok(())
     }
@@ -459,6 +592,89 @@ mod tests {
         assert!(e.to_string().contains("model.d_model"), "{e}");
         let e = TrainConfig::from_toml("device = \"gpu\"\n", "t.toml").unwrap_err();
         assert!(e.to_string().contains("t.toml: device"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_and_out_of_range_values_are_refused_naming_file_line_key_and_range() {
+        let text = "seed = 1\n[optim]\nbeta1 = 0.9\nlr = nan\n";
+        let e = TrainConfig::from_toml(text, "t.toml").unwrap_err();
+        assert_eq!(
+            e.fault(),
+            Some(&Fault::ConfigRange {
+                file: "t.toml".into(),
+                line: Some(4),
+                key: "optim.lr".into(),
+                value: "NaN".into(),
+                range: "a finite number > 0".into(),
+            })
+        );
+        assert_eq!(
+            e.to_string(),
+            "t.toml:4: optim.lr = NaN is out of range: a finite number > 0"
+        );
+        for (text, key, line) in [
+            ("[optim]\nlr = -1\n", "optim.lr", 2),
+            ("[optim]\nlr = 0.0\n", "optim.lr", 2),
+            ("[optim]\nlr = inf\n", "optim.lr", 2),
+            ("[optim]\neps = -inf\n", "optim.eps", 2),
+            ("[optim]\nclip_norm = nan\n", "optim.clip_norm", 2),
+            ("optim.beta2 = 1.0\n", "optim.beta2", 1),
+            ("[optim]\nmin_lr_ratio = 1.5\n", "optim.min_lr_ratio", 2),
+            ("[optim]\nweight_decay = -0.1\n", "optim.weight_decay", 2),
+            (
+                "[data]\nholdout_fraction = nan\n",
+                "data.holdout_fraction",
+                2,
+            ),
+            ("[data]\nthreads = 0\n", "data.threads", 2),
+            ("[norm]\nmin_scale = 0\n", "norm.min_scale", 2),
+            ("[norm]\n\nclip = -5.0\n", "norm.clip", 3),
+            (
+                "[objective]\nlambda_video = nan\n",
+                "objective.lambda_video",
+                2,
+            ),
+            (
+                "[objective]\nweight_center = 2\n",
+                "objective.weight_center",
+                2,
+            ),
+            ("[model]\nrope_theta = -1\n", "model.rope_theta", 2),
+            ("[model]\nn_layers = 0\n", "model.n_layers", 2),
+            ("[encoder]\nscale = inf\n", "encoder.scale", 2),
+            ("keep_checkpoints = 0\n", "keep_checkpoints", 1),
+            ("max_steps = 0\n", "max_steps", 1),
+        ] {
+            let e = TrainConfig::from_toml(text, "t.toml").unwrap_err();
+            match e.fault() {
+                Some(Fault::ConfigRange {
+                    key: k, line: l, ..
+                }) => {
+                    assert_eq!((k.as_str(), *l), (key, Some(line)), "{text}: {e}")
+                }
+                _ => panic!("{text}: not a range error: {e}"),
+            }
+            assert!(
+                e.to_string()
+                    .starts_with(&format!("t.toml:{line}: {key} = ")),
+                "{e}"
+            );
+        }
+        // the resolved config (a --max-steps override): no line to name
+        let mut c = TrainConfig::default();
+        c.optim.lr = -1.0;
+        let e = c.validate("config").unwrap_err();
+        assert_eq!(e.location, "config", "{e}");
+        let e = TrainConfig::from_toml(
+            "[objective]\nlambda_video = 0\nlambda_action = 0\n",
+            "t.toml",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("nothing would be trained"), "{e}");
+        // in range: accepted, and a default is not named by a line
+        assert!(TrainConfig::from_toml("[optim]\nlr = 3e-4\nbeta1 = 0\n", "t").is_ok());
+        assert_eq!(line_of("[optim]\nlr = 1\n", "norm.clip"), None);
+        assert_eq!(line_of("[optim]\nlrx = 1\nlr=2\n", "optim.lr"), Some(3));
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::checkpoint::{
 use crate::config::TrainConfig;
 use crate::data::{Batcher, ChunkMeans, Normalization, held_out};
 use crate::encoder::{HashedNgramEncoder, PatchEncoder};
-use crate::error::{Result, TrainError};
+use crate::error::{Fault, Result, TrainError};
 use crate::model::{ModelShape, WamModel};
 use crate::objective::losses;
 use crate::optim::{AdamW, Schedule};
@@ -99,6 +99,9 @@ pub trait Observer {
     fn step(&mut self, _m: &StepMetrics) {}
     /// A checkpoint was written.
     fn checkpoint(&mut self, _dir: &Path) {}
+    /// Something the user should know that does not stop the run (a `latest.json` naming a
+    /// checkpoint that is gone, so an older one is resumed).
+    fn warning(&mut self, _message: &str) {}
 }
 
 /// The quiet observer.
@@ -164,7 +167,8 @@ pub(crate) fn build(
     Ok((visual, text, model))
 }
 
-/// Compares two configs' TOML tables key by key, ignoring `skip`; the first differing key.
+/// Compares two configs' TOML tables key by key, ignoring `skip` (top-level keys, or
+/// `table.key`); the first differing key.
 fn first_difference(a: &TrainConfig, b: &TrainConfig, skip: &[&str]) -> Option<String> {
     let ta = toml::Value::try_from(a).ok()?;
     let tb = toml::Value::try_from(b).ok()?;
@@ -180,13 +184,14 @@ fn first_difference(a: &TrainConfig, b: &TrainConfig, skip: &[&str]) -> Option<S
         }
         match (ta.get(k), tb.get(k)) {
             (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                let skipped = |f: &str| skip.contains(&format!("{k}.{f}").as_str());
                 for (f, v) in x {
-                    if y.get(f) != Some(v) {
+                    if y.get(f) != Some(v) && !skipped(f) {
                         return Some(format!("{k}.{f}"));
                     }
                 }
                 for f in y.keys() {
-                    if !x.contains_key(f) {
+                    if !x.contains_key(f) && !skipped(f) {
                         return Some(format!("{k}.{f}"));
                     }
                 }
@@ -196,6 +201,42 @@ fn first_difference(a: &TrainConfig, b: &TrainConfig, skip: &[&str]) -> Option<S
         }
     }
     None
+}
+
+/// The fault of a step whose loss is not finite: the step, and the batch's windows (`shard:local`
+/// in the epoch order's terms), shard files and episodes, each once in batch order.
+fn non_finite_loss(
+    run: &str,
+    step: u64,
+    loss: f32,
+    windows: &[wamdata_shards::Window],
+    index: &wamdata_shards::index::ShardSetIndex,
+) -> Fault {
+    let mut shards: Vec<String> = Vec::new();
+    let mut episodes: Vec<String> = Vec::new();
+    let mut refs = Vec::new();
+    for w in windows {
+        let p = &w.provenance;
+        refs.push(format!("{}:{}", p.window.shard, p.window.local));
+        let file = index
+            .shards
+            .get(p.window.shard as usize)
+            .map_or_else(|| format!("shard {}", p.window.shard), |s| s.file.clone());
+        if !shards.contains(&file) {
+            shards.push(file);
+        }
+        if !episodes.contains(&p.episode_id) {
+            episodes.push(p.episode_id.clone());
+        }
+    }
+    Fault::NonFiniteLoss {
+        run: run.to_string(),
+        step,
+        loss,
+        windows: refs.join(", "),
+        shards: shards.join(", "),
+        episodes: episodes.join(", "),
+    }
 }
 
 /// The config of an `--init` run: the checkpoint's record, `text` layered on top, the module
@@ -265,7 +306,9 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             (c.clone(), None, None)
         }
         Start::Resume(c) => {
-            let loaded = checkpoint::load(out, &host)?;
+            let loaded = checkpoint::load_with(out, &host, &mut |w| observer.warning(&w))?;
+            // A kill inside the previous invocation's last prune left its `.trash-…`.
+            checkpoint::sweep_run(out);
             let r = &loaded.record;
             let rp = loaded
                 .dir
@@ -292,11 +335,15 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 ));
             }
             if let Some(c) = c {
+                // Not part of the run's identity: the reader yields windows in the same order
+                // whatever its thread count and read-ahead (docs/train.md, "Exact resume").
                 let skip = [
                     "max_steps",
                     "checkpoint_every",
                     "keep_checkpoints",
                     "device",
+                    "data.threads",
+                    "data.prefetch",
                 ];
                 if let Some(k) = first_difference(c, &r.config, &skip) {
                     return Err(TrainError::new(
@@ -313,6 +360,8 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 rc.checkpoint_every = c.checkpoint_every;
                 rc.keep_checkpoints = c.keep_checkpoints;
                 rc.device = c.device.clone();
+                rc.data.threads = c.data.threads;
+                rc.data.prefetch = c.data.prefetch;
             }
             (rc, Some(loaded), None)
         }
@@ -388,6 +437,39 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         None => WindowReader::new(set.clone(), rcfg),
     }
     .map_err(|e| TrainError::new(&sp, e.to_string()))?;
+    let end = cfg.max_steps.map_or(total, |m| m.min(total));
+    if let Some(l) = &resume {
+        if end < step {
+            return Err(Fault::ResumeBehind {
+                run: ops,
+                step,
+                max_steps: end,
+            }
+            .into());
+        }
+        if end == step {
+            // Nothing left to train (the epoch or --max-steps reached): the run directory is
+            // left as it is.
+            observer.start(step, end, total);
+            return Ok(TrainSummary {
+                run: ops,
+                first_step: step,
+                step,
+                total_steps: total,
+                n_params: model.params().n_values(),
+                n_windows: index.n_windows,
+                n_train_windows: n_train,
+                first_loss: None,
+                last_loss: None,
+                loss_first_tenth: None,
+                loss_last_tenth: None,
+                samples_per_s: 0.0,
+                data_wait_frac: 0.0,
+                seconds: 0.0,
+                checkpoint: Some(l.dir.display().to_string()),
+            });
+        }
+    }
     if let Some(l) = &init {
         let f = l.dir.join(checkpoint::MODEL_FILE).display().to_string();
         model.params().load(&l.weights, &f)?;
@@ -414,7 +496,6 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         .append(true)
         .open(&mp)
         .map_err(|e| TrainError::new(&mps, e.to_string()))?;
-    let end = cfg.max_steps.map_or(total, |m| m.min(total));
     observer.start(step, end, total);
     let batcher = Batcher {
         visual: &visual,
@@ -483,6 +564,10 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         let refs: Vec<&wamdata_shards::Window> = windows.iter().collect();
         let batch = batcher.batch(&refs)?;
         let l = losses(&model, &batch, &cfg.objective, &mut rng, &dev)?;
+        let loss = l.total.to_scalar::<f32>()?;
+        if !loss.is_finite() {
+            return Err(non_finite_loss(&ops, step + 1, loss, &windows, &index).into());
+        }
         let grads = l.total.backward()?;
         let vars = model.params().vars();
         let gn = AdamW::grad_norm(vars, &grads)?;
@@ -497,13 +582,6 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         let dt = t0.elapsed().as_secs_f64();
         wait_total += wait;
         samples += windows.len() as u64;
-        let loss = l.total.to_scalar::<f32>()?;
-        if !loss.is_finite() {
-            return Err(TrainError::new(
-                &ops,
-                format!("step {step}: the loss is {loss}; lower optim.lr or check the data"),
-            ));
-        }
         losses_seen.push(loss);
         let m = StepMetrics {
             step,
@@ -542,6 +620,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
     metrics
         .sync_all()
         .map_err(|e| TrainError::new(&mps, e.to_string()))?;
+    checkpoint::sweep_run(out);
     let secs = started.elapsed().as_secs_f64();
     let tenth = |first: bool| -> Option<f32> {
         if losses_seen.is_empty() {

@@ -68,6 +68,9 @@ impl Observer for BarObserver {
         self.bar.set_position(m.step);
         self.bar.set_message(format!("loss {:.4}", m.loss));
     }
+    fn warning(&mut self, message: &str) {
+        self.bar.suspend(|| tracing::warn!("{message}"));
+    }
 }
 
 /// Trains: the entry point of `wamdata train` (and of `wamdata demo`). `config` is the TOML file

@@ -26,3 +26,4 @@ mod shards;
 mod stats;
 mod third_party;
 mod train;
+mod train_limits;
