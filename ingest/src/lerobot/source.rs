@@ -121,6 +121,18 @@ impl LeRobotSource {
         root: PathBuf,
         datasets: Vec<LeRobotDataset>,
     ) -> Result<LeRobotSource, SourceError> {
+        if datasets.is_empty() {
+            // No `[[source.dataset]]` and nothing found below the root: an empty or wrong root
+            // is an error, as an EgoDex root without episode files is, not a source of 0
+            // episodes.
+            return Err(SourceError::new(
+                &common.name,
+                &root.display().to_string(),
+                "no meta/info.json in the root or in the folders below it (6 levels); is it a \
+                 LeRobot dataset? Root the source at a dataset (or a folder of datasets), or \
+                 list them as [[source.dataset]] path = \"...\"",
+            ));
+        }
         let source_root = DatasetRoot::new(&root.display().to_string());
         let mut loaded = Vec::new();
         for cfg in datasets {
@@ -588,5 +600,43 @@ impl Source for LeRobotSource {
             },
             native,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    #[test]
+    fn a_lerobot_root_without_any_dataset_is_a_source_error_naming_the_root() {
+        let dir = tempfile::tempdir().unwrap();
+        let build = |root: &Path| {
+            let toml = format!(
+                "[[source]]\nname = \"lr\"\nkind = \"lerobot\"\ntype = \"real\"\nroot = \"{}\"\n\
+                 target_fps = 30\nframe = \"g1_joints\"\nsub_dataset = \"dataset\"\n",
+                root.display()
+            );
+            crate::config::SourcesFile::parse(&toml, "sources.toml")
+                .unwrap_or_else(|e| panic!("{e}"))
+                .sources[0]
+                .build(Path::new("/"))
+        };
+        // empty, and a tree of other files (an EgoDex task folder)
+        let empty = dir.path().join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        let other = dir.path().join("egodex/task");
+        std::fs::create_dir_all(&other).unwrap();
+        std::fs::write(other.join("0.mp4"), b"").unwrap();
+        for root in [empty, dir.path().join("egodex")] {
+            let e = match build(&root) {
+                Ok(_) => panic!("{} built a source", root.display()),
+                Err(e) => e,
+            };
+            assert_eq!(e.at, root.display().to_string(), "{e}");
+            assert!(
+                e.message.contains("meta/info.json") && e.message.contains("LeRobot"),
+                "{e}"
+            );
+        }
     }
 }
