@@ -652,7 +652,7 @@ pub fn latest_checkpoint_verifies(dir: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// The disk-full checks of shard, curate and train (module docs of `docs/faults.md`): each
+/// The disk-full checks of shard, curate, mix and train (module docs of `docs/faults.md`): each
 /// stage rerun over its complete output with a file limit below its largest file, and a fresh
 /// run with such a limit; the train checks resume a 2-step run towards 4 steps with the limit
 /// below the weights' size, then resume without the limit and compare with `reference_run` (an
@@ -734,6 +734,50 @@ pub fn disk_full_checks(
         ));
     }
     out.push(r);
+
+    // mix: a fresh plan, and a rerun over a complete one, with plan.parquet too big
+    let mix_args = |d: &Path| -> Vec<String> {
+        [
+            "--quiet",
+            "mix",
+            "--in",
+            s(&inputs.curated).as_str(),
+            "--out",
+            s(d).as_str(),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let clean = work.join("df-mix-clean");
+    let (res, _) = run_timed(&mix_args(&clean));
+    assert!(
+        res.status.success(),
+        "mix: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let (_, pbig) = largest_file(&clean, |r| r == "plan.parquet").expect("plan.parquet");
+    let dir = work.join("df-mix-over");
+    crate::faults::copy_tree(&clean, &dir);
+    out.push(disk_full(
+        "mix: rerun over a complete plan",
+        &mix_args(&dir),
+        &dir,
+        pbig / 2,
+        Some(&clean),
+        &[],
+        None,
+    ));
+    let fresh = work.join("df-mix-fresh");
+    out.push(disk_full(
+        "mix: fresh directory",
+        &mix_args(&fresh),
+        &fresh,
+        pbig / 2,
+        None,
+        &[],
+        None,
+    ));
 
     // train: a run with a checkpoint at step 2, resumed towards 4 with the weights too big
     let tr = train_stage(&inputs.shards, train_cfg, 4);
