@@ -483,7 +483,7 @@ impl DuplicateFrames {
         let mut e = g;
         while e + 1 < reps.len() {
             let gap = reps[e + 1] - reps[e];
-            if gap % p != 0 || gap > 5 * p {
+            if !gap.is_multiple_of(p) || gap > 5 * p {
                 break;
             }
             e += 1;
@@ -511,7 +511,7 @@ impl VisionRule for DuplicateFrames {
         let reps: Vec<usize> = all
             .iter()
             .copied()
-            .filter(|&i| !(i >= 2 && has(i - 2)) && !has(i + 2))
+            .filter(|&i| !(has(i + 2) || i >= 2 && has(i - 2)))
             .collect();
         let mut out: Vec<FrameRange> = Vec::new();
         let mut g = 0;
