@@ -52,13 +52,20 @@ fn scene(t: usize) -> Vec<u8> {
 
 /// `scene(t)` with ±4 grey levels of per-pixel sensor noise, a pure function of `t`.
 fn noisy_scene(t: usize) -> Vec<u8> {
-    let mut v = scene(t);
-    let mut x = 0x9E37_79B9_7F4A_7C15u64 ^ (t as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    with_noise(
+        scene(t),
+        4,
+        0x9E37_79B9_7F4A_7C15 ^ (t as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9),
+    )
+}
+
+/// `v` with uniform per-pixel noise of ±`amp` grey levels from an xorshift stream seeded `x`.
+fn with_noise(mut v: Vec<u8>, amp: u64, mut x: u64) -> Vec<u8> {
     for p in &mut v {
         x ^= x << 13;
         x ^= x >> 7;
         x ^= x << 17;
-        *p = (*p as i32 + (x % 9) as i32 - 4).clamp(0, 255) as u8;
+        *p = (*p as i32 + (x % (2 * amp + 1)) as i32 - amp as i32).clamp(0, 255) as u8;
     }
     v
 }
@@ -234,15 +241,12 @@ fn lossy_duplicates_are_found_through_a_long_gop() {
 /// Frames 100..200 hold the scene still; the sensor noise (±8 grey levels) stays fresh on
 /// every frame.
 fn still_then_moving(t: usize) -> Vec<u8> {
-    let mut v = scene(if FROZEN.contains(&t) { FROZEN.start } else { t });
-    let mut x = 0x2545_F491_4F6C_DD1Du64 ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    for p in &mut v {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        *p = (*p as i32 + (x % 17) as i32 - 8).clamp(0, 255) as u8;
-    }
-    v
+    let picture = scene(if FROZEN.contains(&t) { FROZEN.start } else { t });
+    with_noise(
+        picture,
+        8,
+        0x2545_F491_4F6C_DD1D ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    )
 }
 
 #[test]
