@@ -83,12 +83,58 @@ fn read_file(p: &Path) -> Result<Vec<u8>, ShardError> {
     std::fs::read(p).map_err(|e| ShardError::new(p.display().to_string(), e.to_string()))
 }
 
-/// Reads and checks `index.json` of the shard set at `root`: its format and version, and that
-/// every file it names is a plain relative path inside the set.
+/// Checks `index.json`'s bytes against the size and BLAKE3 the set's `wamdata.json`
+/// (`manifest`, its bytes, when the set has one) records for it (`shard` writes both). The index
+/// carries the statistics the trainer normalises with and the checksums of every other file,
+/// so an edit or a flipped byte in it must be refused by every reader. A set without
+/// `wamdata.json`, or whose manifest does not list `index.json` (written before it did, or by
+/// hand), is read as it is. `index_file` and `manifest_file` name the two in errors.
+pub fn check_index_digest(
+    index: &[u8],
+    manifest: Option<&[u8]>,
+    index_file: &str,
+    manifest_file: &str,
+) -> Result<(), ShardError> {
+    use wamdata_manifests::artifact::{ARTIFACT_FILE, ArtifactManifest, digest};
+    let Some(manifest) = manifest else {
+        return Ok(());
+    };
+    let manifest = ArtifactManifest::from_json_bytes(manifest, manifest_file)
+        .map_err(|e| ShardError::new(manifest_file, e.to_string()))?;
+    let Some(rec) = manifest.outputs.iter().find(|o| o.path == INDEX_JSON) else {
+        return Ok(());
+    };
+    let d = digest(index);
+    if rec.bytes != index.len() as u64 || rec.blake3 != d {
+        return Err(ShardError::new(
+            index_file,
+            format!(
+                "{} bytes, BLAKE3 {d}; {ARTIFACT_FILE} records {} bytes, BLAKE3 {} (the index \
+                 was edited or corrupted after the set was written)",
+                index.len(),
+                rec.bytes,
+                rec.blake3
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads and checks `index.json` of the shard set at `root`: its bytes against the digest the
+/// set's `wamdata.json` records for it, its format and version, and that every file it names
+/// is a plain relative path inside the set.
 pub fn read_index(root: &Path) -> Result<ShardSetIndex, ShardError> {
     let p = root.join(INDEX_JSON);
     let ps = p.display().to_string();
-    let index: ShardSetIndex = serde_json::from_slice(&read_file(&p)?)
+    let bytes = read_file(&p)?;
+    let m = root.join(wamdata_manifests::artifact::ARTIFACT_FILE);
+    let manifest = match std::fs::read(&m) {
+        Ok(b) => Some(b),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(ShardError::new(m.display().to_string(), e.to_string())),
+    };
+    check_index_digest(&bytes, manifest.as_deref(), &ps, &m.display().to_string())?;
+    let index: ShardSetIndex = serde_json::from_slice(&bytes)
         .map_err(|e| ShardError::new(&ps, format!("not a shard-set index: {e}")))?;
     if index.format != FORMAT {
         return Err(ShardError::new(

@@ -398,13 +398,22 @@ fn render(s: &ShardSummary) -> String {
     text
 }
 
+/// Whether `dir`'s `wamdata.json` says it holds a shard set.
+fn is_shard_set(dir: &Path) -> bool {
+    std::fs::read(dir.join(ARTIFACT_FILE))
+        .ok()
+        .and_then(|b| ArtifactManifest::from_json_bytes(&b, ARTIFACT_FILE).ok())
+        .is_some_and(|m| m.kind == ArtifactKind::Shards)
+}
+
 fn run_verify(v: VerifyArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let threads = rayon::current_num_threads();
     let order = v.order.then_some((v.seed, v.epoch, v.batch, threads));
     let report = match verify(&v.dir, order) {
         Ok(r) => r,
-        Err(e) if v.dir.join(INDEX_JSON).exists() => {
-            // The index exists but cannot be used: that is a failed check, not a usage problem.
+        Err(e) if v.dir.join(INDEX_JSON).exists() || is_shard_set(&v.dir) => {
+            // The index exists but cannot be used, or the directory is a shard set whose index
+            // is gone: a failed check, not a usage problem.
             eprintln!("error: {e}");
             std::process::exit(i32::from(exit::CHECK_FAILED));
         }

@@ -25,6 +25,9 @@ fn read_index(dir: &Location) -> anyhow::Result<ShardSetIndex> {
     let bytes = loc
         .read()
         .with_context(|| format!("cannot read {}", loc.uri()))?;
+    let mloc = dir.join(wamdata_manifests::artifact::ARTIFACT_FILE)?;
+    let manifest = mloc.exists()?.then(|| mloc.read()).transpose()?;
+    wamdata_shards::reader::check_index_digest(&bytes, manifest.as_deref(), loc.uri(), mloc.uri())?;
     let index: ShardSetIndex = serde_json::from_slice(&bytes)
         .with_context(|| format!("{}: not a shard-set index", loc.uri()))?;
     anyhow::ensure!(

@@ -155,6 +155,69 @@ fn shards_from_the_tiny_sample_verify_and_read_in_python() {
     assert_eq!(r.status.code(), Some(3));
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains(&shard) && err.contains("truncated"), "{err}");
+
+    the_index_is_covered_by_its_digest(&a);
+}
+
+/// `index.json` is covered by the digest `wamdata.json` records for it: a normalisation
+/// statistic edited in place, or a shard's window count lowered, passes no reader (`shard
+/// verify` exits 3 naming the index, `stats` and `train` refuse the set); a deleted index of a
+/// shard set is a failed check (3) naming the file.
+fn the_index_is_covered_by_its_digest(intact: &Path) {
+    let work = tempfile::tempdir().unwrap();
+    let copy = |name: &str| {
+        let to = work.path().join(name);
+        let st = std::process::Command::new("cp")
+            .arg("-a")
+            .arg(intact)
+            .arg(&to)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        to
+    };
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    for (name, edit) in [
+        ("q99", "a q99 of the statistics"),
+        ("n_windows", "a shard's n_windows"),
+    ] {
+        let dir = copy(name);
+        let p = dir.join("index.json");
+        let mut v: Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        if name == "q99" {
+            let d = v["stats"]
+                .as_array_mut()
+                .unwrap()
+                .iter_mut()
+                .find(|d| !d["action"].as_array().unwrap().is_empty())
+                .unwrap();
+            let q = d["action"][0]["q99"].as_f64().unwrap();
+            d["action"][0]["q99"] = Value::from(q + 1.0);
+        } else {
+            let n = v["shards"][0]["n_windows"].as_u64().unwrap();
+            v["shards"][0]["n_windows"] = Value::from(n.saturating_sub(1));
+        }
+        std::fs::write(&p, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+        let r = wamdata(&["shard", "verify", &s(&dir)]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(3), "{edit}: {err}");
+        assert!(
+            err.contains("index.json") && err.contains("wamdata.json records"),
+            "{edit}: {err}"
+        );
+        let r = wamdata(&["stats", &s(&dir)]);
+        assert!(!r.status.success(), "stats read a set with {edit} edited");
+        assert!(
+            String::from_utf8_lossy(&r.stderr).contains("wamdata.json records"),
+            "{edit}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+    }
+    let dir = copy("deleted");
+    std::fs::remove_file(dir.join("index.json")).unwrap();
+    let r = wamdata(&["shard", "verify", &s(&dir)]);
+    assert_eq!(r.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("index.json"));
 }
 
 #[test]

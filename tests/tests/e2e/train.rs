@@ -129,13 +129,27 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-/// A copy of the shard set with `index.json` edited by `edit`.
+/// A copy of the shard set with `index.json` edited by `edit` and its digest recorded anew in
+/// `wamdata.json` (another intact set, as `shard` would have written it; an index edited behind
+/// the manifest's back is refused by every reader, `shards::the_index_is_covered_by_its_digest`).
 fn edited_copy(shards: &Path, to: &Path, edit: impl Fn(&mut Value)) -> PathBuf {
     copy_dir(shards, to);
     let p = to.join("index.json");
     let mut v: Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
     edit(&mut v);
-    std::fs::write(&p, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    let bytes = serde_json::to_vec_pretty(&v).unwrap();
+    std::fs::write(&p, &bytes).unwrap();
+    let m = to.join("wamdata.json");
+    let mut man: Value = serde_json::from_slice(&std::fs::read(&m).unwrap()).unwrap();
+    let out = man["outputs"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .find(|o| o["path"] == "index.json")
+        .expect("wamdata.json lists index.json");
+    out["bytes"] = Value::from(bytes.len() as u64);
+    out["blake3"] = Value::from(blake3::hash(&bytes).to_hex().to_string());
+    std::fs::write(&m, serde_json::to_vec_pretty(&man).unwrap()).unwrap();
     to.to_path_buf()
 }
 
