@@ -18,7 +18,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 use wamdata_curate::config::CurateConfig;
 use wamdata_curate::job::{self, JobConfig, JobOutcome, JobProgress, JobState, Phase, Task};
-use wamdata_manifests::artifact::{InputDigest, digest};
+use wamdata_manifests::artifact::{ArtifactKind, InputDigest, digest};
 
 use crate::GlobalArgs;
 use crate::output::{self, thousands};
@@ -48,9 +48,13 @@ pub(crate) struct CurateArgs {
     #[arg(long, default_value_t = 1, value_name = "N",
           value_parser = clap::value_parser!(u16).range(1..))]
     decoder_threads: u16,
+    /// Write into `--out` even when it holds another stage's artifact (its wamdata.json).
+    #[arg(long)]
+    force: bool,
 }
 
 pub(crate) fn run(args: CurateArgs, global: &GlobalArgs) -> anyhow::Result<()> {
+    super::refuse_foreign_output(&args.out, ArtifactKind::Curated, args.force)?;
     let task = match (args.task_index, args.task_count) {
         (Some(index), Some(count)) => {
             if index >= count {

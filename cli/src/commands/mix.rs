@@ -33,9 +33,13 @@ pub(crate) struct MixArgs {
     /// The plan directory to write.
     #[arg(long, value_name = "DIR")]
     out: String,
+    /// Write into `--out` even when it holds another stage's artifact (its wamdata.json).
+    #[arg(long)]
+    force: bool,
 }
 
 pub(crate) fn run(args: MixArgs, global: &GlobalArgs) -> anyhow::Result<()> {
+    super::refuse_foreign_output(&args.out, ArtifactKind::Plan, args.force)?;
     let (summary, out) = write(&args.input, args.recipe.as_deref(), args.seed, &args.out)?;
     if global.json {
         return output::print_json(&summary);

@@ -51,6 +51,9 @@ pub(crate) struct ShardArgs {
     /// The episode manifest directory; found through the plan's lineage when omitted.
     #[arg(long, value_name = "DIR")]
     episodes: Option<String>,
+    /// Write into `--out` even when it holds another stage's artifact (its wamdata.json).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -119,6 +122,7 @@ pub(crate) fn run(args: ShardArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let (Some(plan), Some(out)) = (args.plan.as_deref(), args.out.as_deref()) else {
         bail!("wamdata shard needs --plan and --out (or the verify subcommand)");
     };
+    super::refuse_foreign_output(out, ArtifactKind::Shards, args.force)?;
     let bar = Bar::new(global.quiet);
     let summary = write(
         plan,

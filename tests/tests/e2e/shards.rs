@@ -270,3 +270,69 @@ fn shards_refuse_a_plan_without_lineage_and_bad_configs() {
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("index.json"));
 }
+
+/// `curate`, `mix` and `shard` refuse an `--out` holding another stage's artifact (here an
+/// episode manifest's `wamdata.json`), leaving it as it was, unless `--force`.
+#[test]
+fn stages_refuse_to_write_over_another_artifact() {
+    let t = wamdata_tests::tiny_plan(0);
+    let work = tempfile::tempdir().unwrap();
+    let foreign = work.path().join("episodes-like");
+    std::fs::create_dir_all(&foreign).unwrap();
+    let manifest = std::fs::read(t.episodes.join("wamdata.json")).unwrap();
+    std::fs::write(foreign.join("wamdata.json"), &manifest).unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let attempts: [Vec<String>; 3] = [
+        vec![
+            "curate".into(),
+            "--in".into(),
+            s(&t.episodes),
+            "--out".into(),
+            s(&foreign),
+        ],
+        vec![
+            "mix".into(),
+            "--in".into(),
+            s(&t.curated),
+            "--out".into(),
+            s(&foreign),
+        ],
+        vec![
+            "shard".into(),
+            "--plan".into(),
+            s(&t.plan),
+            "--out".into(),
+            s(&foreign),
+        ],
+    ];
+    for args in &attempts {
+        let mut a: Vec<&str> = vec!["--quiet"];
+        a.extend(args.iter().map(String::as_str));
+        let r = wamdata(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("holds another artifact")
+                && err.contains("\"episodes\"")
+                && err.contains("--force"),
+            "{args:?}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(foreign.join("wamdata.json")).unwrap(),
+            manifest
+        );
+        assert_eq!(
+            std::fs::read_dir(&foreign).unwrap().count(),
+            1,
+            "{args:?} wrote"
+        );
+    }
+    // --force: mix replaces it with a plan
+    let mut a: Vec<&str> = vec!["--quiet"];
+    a.extend(attempts[1].iter().map(String::as_str));
+    a.push("--force");
+    wamdata_ok(&a);
+    let m: Value =
+        serde_json::from_slice(&std::fs::read(foreign.join("wamdata.json")).unwrap()).unwrap();
+    assert_eq!(m["kind"], "plan");
+}
