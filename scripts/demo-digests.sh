@@ -27,7 +27,22 @@ work="${WAMDATA_DIGEST_DIR:-/tmp/wamdata-demo-digests}"
 rm -rf "$work"
 mkdir -p "$work"
 "$bin" demo --quiet --scale medium --max-steps 20 --eval 8 --out "$work/demo" >/dev/null
-digests() { (cd "$1" && find . -type f -print0 | LC_ALL=C sort -z | xargs -0 sha256sum); }
+# The trainer's metrics.jsonl records its wall-clock throughput (samples_per_s,
+# data_wait_frac) beside the deterministic values: those two keys are left out of its digest.
+digests() {
+  (cd "$1" && find . -type f -print0 | LC_ALL=C sort -z | while IFS= read -r -d '' f; do
+    case "$f" in
+    */metrics.jsonl)
+      d=$(python3 -c 'import json,sys
+for line in open(sys.argv[1]):
+    r = json.loads(line); r.pop("samples_per_s", None); r.pop("data_wait_frac", None)
+    print(json.dumps(r, sort_keys=True))' "$f" | sha256sum | cut -d" " -f1)
+      echo "$d  $f (timing left out)"
+      ;;
+    *) sha256sum "$f" ;;
+    esac
+  done)
+}
 if [ "$mode" = record ]; then
   mkdir -p "$(dirname "$file")"
   digests "$work/demo" >"$file"

@@ -243,10 +243,8 @@ pub fn stage_root(
     };
     let mut bytes = serde_json::to_vec_pretty(&index).map_err(|e| fail(e.to_string()))?;
     bytes.push(b'\n');
-    let part = tmp.join(format!("{}-index.part", std::process::id()));
-    std::fs::write(&part, &bytes)
-        .and_then(|()| std::fs::rename(&part, &index_path))
-        .map_err(|e| fail(format!("cannot write {}: {e}", index_path.display())))?;
+    wamdata_manifests::store::write_local_file(&index_path, &bytes, false)
+        .map_err(|e| fail(format!("cannot write {e}")))?;
     let listing: String = index
         .objects
         .iter()

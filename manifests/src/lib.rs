@@ -23,6 +23,7 @@
 
 pub mod action_space;
 pub mod artifact;
+pub mod artifact_io;
 pub mod clip;
 pub mod curated;
 pub mod episode;

@@ -279,7 +279,7 @@ impl Location {
     pub fn write(&self, bytes: impl Into<Bytes>) -> Result<(), StoreError> {
         let bytes = bytes.into();
         if let Some(dest) = &self.local {
-            return write_local(dest, &bytes).map_err(|(what, source)| StoreError {
+            return write_local(dest, &bytes, false).map_err(|(what, source)| StoreError {
                 uri: self.uri.clone(),
                 kind: StoreErrorKind::Io { what, source },
             });
@@ -407,13 +407,31 @@ fn create_staging(dest: &FsPath) -> Result<(std::fs::File, PathBuf, u32), IoFail
     ))
 }
 
-/// The local write of [`Location::write`].
-fn write_local(dest: &FsPath, bytes: &[u8]) -> Result<(), IoFail> {
+/// Writes a local file atomically, as [`Location::write`] does (a locked `name#<n>` staging file,
+/// then rename; parents created; on failure nothing is left under either name and an earlier
+/// file keeps its bytes); with `sync`, the bytes are on disk before the rename (a checkpoint
+/// that must survive a power cut). The one atomic writer of byte files for every crate.
+pub fn write_local_file(dest: &FsPath, bytes: &[u8], sync: bool) -> Result<(), StoreError> {
+    write_local(dest, bytes, sync).map_err(|(what, source)| StoreError {
+        uri: dest.display().to_string(),
+        kind: StoreErrorKind::Io { what, source },
+    })
+}
+
+/// The local write of [`Location::write`] and [`write_local_file`].
+fn write_local(dest: &FsPath, bytes: &[u8], sync: bool) -> Result<(), IoFail> {
     use std::io::Write;
     let (mut f, staging, n) = create_staging(dest)?;
     let r = f
         .write_all(bytes)
         .map_err(|e| ("writing", e))
+        .and_then(|()| {
+            if sync {
+                f.sync_all().map_err(|e| ("syncing", e))
+            } else {
+                Ok(())
+            }
+        })
         .and_then(|()| {
             std::fs::rename(&staging, dest).map_err(|e| ("renaming the staging file into place", e))
         });

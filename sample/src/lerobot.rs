@@ -27,8 +27,8 @@
 //!   episodes of one file are concatenated; an episode's `from_timestamp` is the video time of
 //!   its first frame (frames before it / fps) and `to_timestamp` adds its own video frames / fps.
 //!
-//! Every file is written under a hidden temporary name in its directory (`.<stem>.partial.<ext>`)
-//! and renamed when complete; `meta/info.json` is written last. Output is a function of the
+//! Every file is written atomically (`wamdata_manifests::store::write_local_file`: a staging
+//! name beside it, renamed when complete); `meta/info.json` is written last. Output is a function of the
 //! inputs only: v2.1 episodes, v3.0 files and cameras are written in parallel with rayon, but
 //! nothing in a file depends on scheduling (video bytes are as deterministic as the encoder).
 //! All inputs are checked before anything is written; errors name the episode and the field.
@@ -489,20 +489,6 @@ fn v30_video_rel(key: &str, chunk: u64, file: u64) -> String {
     format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4")
 }
 
-/// The hidden temporary name a file is written under: `.<stem>.partial.<ext>` (the extension
-/// is kept: FFmpeg picks the container from it).
-fn partial_path(path: &Path) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let name = match path.extension() {
-        Some(ext) => format!(".{stem}.partial.{}", ext.to_string_lossy()),
-        None => format!(".{stem}.partial"),
-    };
-    path.with_file_name(name)
-}
-
 fn create_parent(path: &Path) -> Result<(), SampleError> {
     if let Some(dir) = path.parent() {
         fs::create_dir_all(dir).map_err(|e| SampleError::new(dir, e))?;
@@ -510,16 +496,14 @@ fn create_parent(path: &Path) -> Result<(), SampleError> {
     Ok(())
 }
 
-/// Writes `bytes` to `path` through its temporary name.
+/// Writes `bytes` to `path` atomically (`wamdata_manifests::store::write_local_file`).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SampleError> {
-    create_parent(path)?;
-    let tmp = partial_path(path);
-    let done = fs::write(&tmp, bytes).and_then(|()| fs::rename(&tmp, path));
-    if let Err(e) = done {
-        let _ = fs::remove_file(&tmp);
-        return Err(SampleError::new(path, e));
-    }
-    Ok(())
+    wamdata_manifests::store::write_local_file(path, bytes, false).map_err(|e| match e.kind {
+        wamdata_manifests::store::StoreErrorKind::Io { source, .. } => {
+            SampleError::new(path, source)
+        }
+        other => SampleError::new(path, std::io::Error::other(other.to_string())),
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1816,18 +1800,6 @@ mod tests {
         assert_eq!((w[0], w[478]), (1, 1));
     }
 
-    #[test]
-    fn partial_names_keep_the_extension() {
-        assert_eq!(
-            partial_path(Path::new("/a/b/file-000.mp4")),
-            PathBuf::from("/a/b/.file-000.partial.mp4")
-        );
-        assert_eq!(
-            partial_path(Path::new("meta/info.json")),
-            PathBuf::from("meta/.info.partial.json")
-        );
-    }
-
     fn spec(version: LeRobotVersion, cameras: Vec<CameraSpec>) -> DatasetSpec {
         DatasetSpec {
             version,
@@ -2109,10 +2081,10 @@ mod tests {
 
     #[test]
     fn v30_videos_concatenate_episodes_and_honour_video_frames() {
-        if !VideoCodec::H264.available() {
-            eprintln!("skipped: no libx264 in the system ffmpeg");
-            return;
-        }
+        assert!(
+            VideoCodec::H264.available(),
+            "no libx264 in the system ffmpeg (scripts/setup.sh installs FFmpeg with it)"
+        );
         let dir = tempfile::tempdir().unwrap();
         let cam = CameraSpec {
             key: "images.rgb.head".into(),
@@ -2154,10 +2126,10 @@ mod tests {
 
     #[test]
     fn av1_cameras_probe_as_av1() {
-        if !VideoCodec::Av1.available() {
-            eprintln!("skipped: no libsvtav1 in the system ffmpeg");
-            return;
-        }
+        assert!(
+            VideoCodec::Av1.available(),
+            "no libsvtav1 in the system ffmpeg (scripts/setup.sh installs FFmpeg with it)"
+        );
         let dir = tempfile::tempdir().unwrap();
         let cam = CameraSpec {
             key: "observation.images.cam_head_left_rgb".into(),
@@ -2182,10 +2154,10 @@ mod tests {
 
     #[test]
     fn zero_video_frames_leave_the_v21_video_missing() {
-        if !VideoCodec::H264.available() {
-            eprintln!("skipped: no libx264 in the system ffmpeg");
-            return;
-        }
+        assert!(
+            VideoCodec::H264.available(),
+            "no libx264 in the system ffmpeg (scripts/setup.sh installs FFmpeg with it)"
+        );
         let dir = tempfile::tempdir().unwrap();
         let cam = CameraSpec {
             key: "cam".into(),

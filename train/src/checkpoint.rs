@@ -17,7 +17,6 @@
 //! checkpoint current and never a half-written one.
 
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
@@ -113,21 +112,13 @@ fn io(p: &Path, e: impl std::fmt::Display) -> TrainError {
     TrainError::new(p.display().to_string(), e.to_string())
 }
 
-/// Writes `bytes` to `path` atomically (temporary file, sync, rename).
+/// Writes `bytes` to `path` atomically and durably (a staging file, synced, renamed into place:
+/// `wamdata_manifests::store::write_local_file`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    let written = std::fs::File::create(&tmp)
-        .and_then(|mut f| {
-            f.write_all(bytes)?;
-            f.sync_all()
-        })
-        .map_err(|e| io(&tmp, e));
-    if let Err(e) = written {
-        // disk full or the like: the earlier file stays, the partial one goes
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    wamdata_manifests::store::write_local_file(path, bytes, true).map_err(|e| {
+        let uri = e.uri.clone();
+        TrainError::new(uri, e.kind.to_string())
+    })
 }
 
 fn file_digest(p: &Path) -> Result<String> {
@@ -597,9 +588,20 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("latest.json");
         write_atomic(&p, b"old").unwrap();
-        // a directory where the temporary file would go makes the write fail
-        std::fs::create_dir(d.path().join("latest.tmp")).unwrap();
-        assert!(write_atomic(&p, b"new").is_err());
-        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        // a non-empty directory where the file would go makes the rename fail
+        let blocked = d.path().join("blocked");
+        std::fs::create_dir_all(blocked.join("inner")).unwrap();
+        let e = write_atomic(&blocked, b"x").unwrap_err().to_string();
+        assert!(e.contains("blocked"), "{e}");
+        assert!(blocked.join("inner").is_dir(), "the directory is untouched");
+        let names: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        let mut names = names;
+        names.sort();
+        assert_eq!(names, ["blocked", "latest.json"], "no staging file left");
     }
 }

@@ -16,7 +16,8 @@ mod plots;
 
 use std::collections::BTreeMap;
 
-use wamdata_manifests::artifact::{ARTIFACT_FILE, ArtifactKind, ArtifactManifest, OutputFile};
+use wamdata_manifests::artifact::{ARTIFACT_FILE, ArtifactKind, ArtifactManifest};
+use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
 use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::store::Location;
 
@@ -161,20 +162,17 @@ pub(crate) fn write(req: &CardRequest<'_>) -> anyhow::Result<CardSummary> {
             },
         )
         .collect();
-    manifest.outputs = files.iter().map(|(p, b)| OutputFile::of(p, b)).collect();
-    manifest
-        .counts
-        .insert("windows".into(), card.inputs.index.n_windows);
-    manifest
-        .counts
-        .insert("shards".into(), card.inputs.index.shards.len() as u64);
-    manifest
-        .counts
-        .insert("sources".into(), card.sources.len() as u64);
+    // not checked: the card is published at the shard-set root (`--base-url`), where its
+    // wamdata.json replaces the set's (the placement issue 27 is about)
+    let w = ArtifactWriter::create(&out, manifest, Staging::InPlace, true)?;
     for (path, bytes) in &files {
-        out.join(path)?.write(bytes.clone())?;
+        w.put(path, bytes.clone())?;
     }
-    out.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
+    w.finish([
+        ("windows", card.inputs.index.n_windows),
+        ("shards", card.inputs.index.shards.len() as u64),
+        ("sources", card.sources.len() as u64),
+    ])?;
     let mut names: Vec<String> = files.iter().map(|(p, _)| p.clone()).collect();
     names.push(ARTIFACT_FILE.to_string());
     names.sort();

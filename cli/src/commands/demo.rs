@@ -16,7 +16,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, OutputFile};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest};
+use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
 use wamdata_manifests::ground_truth::{GROUND_TRUTH_FILE, GroundTruth};
 use wamdata_manifests::store::Location;
 
@@ -68,8 +69,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     let out_str = args.out.to_string_lossy().to_string();
     let out = Location::parse(&out_str).with_context(|| format!("demo output '{out_str}'"))?;
     let mut clock = std::time::Instant::now();
-    let contract = out.join("contract")?;
-    let mut manifest = ArtifactManifest::new(
+    let manifest = ArtifactManifest::new(
         ArtifactKind::Demo,
         "demo",
         env!("CARGO_PKG_VERSION"),
@@ -80,20 +80,18 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         ("reasons.json", to_json(&schema::reasons_json())?),
         ("tables.json", to_json(&schema::tables_json())?),
     ];
+    // the demo's own wamdata.json covers the contract files; each stage's directory has its own
+    let w = ArtifactWriter::create(&out, manifest, Staging::InPlace, false)?;
     let mut written = Vec::new();
     for (name, bytes) in docs {
         let path = format!("contract/{name}");
-        manifest.outputs.push(OutputFile::of(&path, &bytes));
-        contract.join(name)?.write(bytes)?;
+        w.put(&path, bytes)?;
         written.push(path);
     }
-    manifest.counts.insert("action_slots".into(), 80);
-    manifest.counts.insert(
-        "reason_codes".into(),
-        wamdata_manifests::Reason::ALL.len() as u64,
-    );
-    out.join(wamdata_manifests::artifact::ARTIFACT_FILE)?
-        .write(manifest.to_json_bytes())?;
+    w.finish([
+        ("action_slots", 80),
+        ("reason_codes", wamdata_manifests::Reason::ALL.len() as u64),
+    ])?;
     tracing::info!(out = %out, "demo outputs written");
 
     let mut stages = vec![StageJson {
@@ -214,6 +212,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         Some(&sample_dir.join("recipe.toml")),
         None,
         &args.out.join("plan").to_string_lossy(),
+        false,
     )?;
     stages.push(StageJson {
         seconds: lap(&mut clock),

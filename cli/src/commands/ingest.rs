@@ -27,7 +27,6 @@
 //! `--json` prints the `IngestSummary` of `wamdata_ingest::run`.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use anyhow::Context;
 use clap::Args;
@@ -35,9 +34,8 @@ use wamdata_ingest::config::SourcesFile;
 use wamdata_ingest::run::{IngestSummary, SkippedSource, ingest};
 use wamdata_ingest::source::{Source, SourceErrorKind, signals_path};
 use wamdata_ingest::stage::{StageReport, default_cache_dir, is_remote_root, stage_root};
-use wamdata_manifests::artifact::{
-    ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
-};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
 use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE, write_episodes_with_sub_tasks};
 use wamdata_manifests::index_map::INDEX_MAPS_FILE;
 use wamdata_manifests::rejects::{REJECTS_FILE, REJECTS_TABLE, write_rejects};
@@ -166,7 +164,20 @@ pub(crate) fn write_with(
 
     // the output is checked before any work, so a refusal costs nothing
     let final_out = Location::parse(out)?;
-    let target = OutputTarget::prepare(&final_out, options.force)?;
+    let mut manifest = ArtifactManifest::new(
+        ArtifactKind::Episodes,
+        "ingest",
+        env!("CARGO_PKG_VERSION"),
+        serde_json::to_value(&file)?,
+    );
+    manifest.inputs = vec![InputDigest {
+        uri: config
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into()),
+        bytes: text.len() as u64,
+        blake3: digest(text.as_bytes()),
+    }];
+    let mut target = ArtifactWriter::create(&final_out, manifest, Staging::Swap, options.force)?;
 
     let bar = Bar::new(options.quiet);
     let mut staged: Vec<StageReport> = Vec::new();
@@ -212,20 +223,20 @@ pub(crate) fn write_with(
         }
     }
 
-    let work = target.work();
-    let written: Mutex<Vec<OutputFile>> = Mutex::new(Vec::new());
+    // a staged root: its URL (the provenance), its bytes, the digest of what was listed
+    for r in &staged {
+        target.add_input(InputDigest {
+            uri: r.url.clone(),
+            bytes: r.bytes,
+            blake3: r.listing_blake3.clone(),
+        });
+    }
     let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), String> {
         let rel = signals_path(&t.episode_id);
         let bytes = write_signals(t, &rel).map_err(|e| e.to_string())?;
-        let entry = OutputFile::of(&rel, &bytes).table(SIGNALS_TABLE, t.len() as u64);
-        work.join(&rel)
-            .and_then(|l| l.write(bytes))
-            .map_err(|e| e.to_string())?;
-        written
-            .lock()
-            .map_err(|_| "a worker panicked".to_string())?
-            .push(entry);
-        Ok(())
+        target
+            .put_table(&rel, bytes, SIGNALS_TABLE, t.len() as u64)
+            .map_err(|e| e.to_string())
     };
     let result = ingest(&sources, &bar, &sink)?;
 
@@ -234,41 +245,21 @@ pub(crate) fn write_with(
     let rejects_bytes = write_rejects(&result.rejects, REJECTS_FILE)?;
     let mut summary = result.summary(skipped);
     summary.staged_roots = staged.clone();
-    let mut outputs = written
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a worker panicked"))?;
-    outputs.push(
-        OutputFile::of(EPISODES_FILE, &episodes_bytes)
-            .table(EPISODES_TABLE, result.episodes.len() as u64),
-    );
-    outputs.push(
-        OutputFile::of(REJECTS_FILE, &rejects_bytes)
-            .table(REJECTS_TABLE, result.rejects.len() as u64),
-    );
-    let maps_bytes = result.index_maps.to_json_bytes();
-    outputs.push(OutputFile::of(INDEX_MAPS_FILE, &maps_bytes));
-    outputs.sort_by(|a, b| a.path.cmp(&b.path));
-    let mut manifest = ArtifactManifest::new(
-        ArtifactKind::Episodes,
-        "ingest",
-        env!("CARGO_PKG_VERSION"),
-        serde_json::to_value(&file)?,
-    );
-    manifest.inputs = vec![InputDigest {
-        uri: config
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into()),
-        bytes: text.len() as u64,
-        blake3: digest(text.as_bytes()),
-    }];
-    // a staged root: its URL (the provenance), its bytes, the digest of what was listed
-    manifest.inputs.extend(staged.iter().map(|r| InputDigest {
-        uri: r.url.clone(),
-        bytes: r.bytes,
-        blake3: r.listing_blake3.clone(),
-    }));
-    manifest.outputs = outputs;
-    let counts = [
+    target.put_table(
+        EPISODES_FILE,
+        episodes_bytes,
+        EPISODES_TABLE,
+        result.episodes.len() as u64,
+    )?;
+    target.put_table(
+        REJECTS_FILE,
+        rejects_bytes,
+        REJECTS_TABLE,
+        result.rejects.len() as u64,
+    )?;
+    target.put(INDEX_MAPS_FILE, result.index_maps.to_json_bytes())?;
+    target.sort_outputs()?;
+    target.finish([
         ("episodes", summary.episodes),
         ("rejects", summary.rejects),
         ("frames", summary.frames),
@@ -278,167 +269,8 @@ pub(crate) fn write_with(
             "sub_tasks",
             result.sub_tasks.values().map(|v| v.len() as u64).sum(),
         ),
-    ];
-    for (k, v) in counts {
-        manifest.counts.insert(k.into(), v);
-    }
-    work.join(EPISODES_FILE)?.write(episodes_bytes)?;
-    work.join(REJECTS_FILE)?.write(rejects_bytes)?;
-    work.join(INDEX_MAPS_FILE)?.write(maps_bytes)?;
-    work.join(ARTIFACT_FILE)?.write(manifest.to_json_bytes())?;
-    target.commit()?;
+    ])?;
     Ok((summary, final_out.uri().to_string()))
-}
-
-/// Where the output is built and how it is put in place (see the module docs).
-enum OutputTarget {
-    /// A local directory: built in `work`, a sibling of `dir`, renamed into place by `commit`.
-    Local {
-        dir: PathBuf,
-        work: Location,
-        work_dir: PathBuf,
-        committed: bool,
-    },
-    /// An object-store prefix, written in place.
-    Remote(Location),
-}
-
-/// Whether `wamdata.json` bytes say the directory is a `wamdata ingest` output.
-fn is_ingest_output(bytes: &[u8]) -> bool {
-    ArtifactManifest::from_json_bytes(bytes, ARTIFACT_FILE)
-        .is_ok_and(|m| m.kind == ArtifactKind::Episodes && m.producer.command == "ingest")
-}
-
-fn refuse(uri: &str) -> anyhow::Error {
-    anyhow::anyhow!(
-        "--out {uri} is not empty and is not an earlier `wamdata ingest` output (no ingest \
-         wamdata.json in it); pass --force to replace it, or choose another directory"
-    )
-}
-
-impl OutputTarget {
-    fn prepare(out: &Location, force: bool) -> anyhow::Result<OutputTarget> {
-        let Some(dir) = out.as_local() else {
-            let names = out.list().unwrap_or_default();
-            if !names.is_empty() && !force {
-                let ours = out
-                    .join(ARTIFACT_FILE)
-                    .and_then(|l| l.read())
-                    .is_ok_and(|b| is_ingest_output(&b));
-                if !ours {
-                    return Err(refuse(out.uri()));
-                }
-            }
-            return Ok(OutputTarget::Remote(out.clone()));
-        };
-        match std::fs::metadata(dir) {
-            Ok(m) if !m.is_dir() => {
-                anyhow::bail!("--out {} exists and is not a directory", dir.display())
-            }
-            Ok(_) => {
-                let empty = std::fs::read_dir(dir)
-                    .with_context(|| format!("cannot list --out {}", dir.display()))?
-                    .next()
-                    .is_none();
-                let ours =
-                    std::fs::read(dir.join(ARTIFACT_FILE)).is_ok_and(|b| is_ingest_output(&b));
-                if !empty && !ours && !force {
-                    return Err(refuse(&dir.display().to_string()));
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => {
-                return Err(e).with_context(|| format!("cannot read --out {}", dir.display()));
-            }
-        }
-        let (parent, name) = match (dir.parent(), dir.file_name()) {
-            (Some(p), Some(n)) => (p.to_path_buf(), n.to_string_lossy().into_owned()),
-            _ => anyhow::bail!(
-                "--out {} has no parent directory to build it in",
-                dir.display()
-            ),
-        };
-        std::fs::create_dir_all(&parent)
-            .with_context(|| format!("cannot create {}", parent.display()))?;
-        let work_dir = parent.join(format!(".{name}.ingest-{}", std::process::id()));
-        if work_dir.exists() {
-            // left by a killed run that had this process id
-            std::fs::remove_dir_all(&work_dir)
-                .with_context(|| format!("cannot remove the stale {}", work_dir.display()))?;
-        }
-        std::fs::create_dir(&work_dir)
-            .with_context(|| format!("cannot create {}", work_dir.display()))?;
-        let work = Location::parse(&work_dir.display().to_string())?;
-        Ok(OutputTarget::Local {
-            dir: dir.to_path_buf(),
-            work,
-            work_dir,
-            committed: false,
-        })
-    }
-
-    /// Where the files are written.
-    fn work(&self) -> Location {
-        match self {
-            OutputTarget::Local { work, .. } => work.clone(),
-            OutputTarget::Remote(l) => l.clone(),
-        }
-    }
-
-    /// Puts the complete output in place.
-    fn commit(mut self) -> anyhow::Result<()> {
-        let OutputTarget::Local {
-            dir,
-            work_dir,
-            committed,
-            ..
-        } = &mut self
-        else {
-            return Ok(());
-        };
-        let old = work_dir.with_file_name(
-            work_dir
-                .file_name()
-                .map(|n| n.to_string_lossy().replace(".ingest-", ".replaced-"))
-                .unwrap_or_default(),
-        );
-        let had_old = match std::fs::rename(&*dir, &old) {
-            Ok(()) => true,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => false,
-            Err(e) => {
-                return Err(e)
-                    .with_context(|| format!("cannot move the earlier {} aside", dir.display()));
-            }
-        };
-        if let Err(e) = std::fs::rename(&*work_dir, &*dir) {
-            if had_old {
-                let _ = std::fs::rename(&old, &*dir);
-            }
-            return Err(e).with_context(|| {
-                format!("cannot rename {} to {}", work_dir.display(), dir.display())
-            });
-        }
-        *committed = true;
-        if had_old {
-            std::fs::remove_dir_all(&old)
-                .with_context(|| format!("cannot remove the replaced {}", old.display()))?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for OutputTarget {
-    fn drop(&mut self) {
-        if let OutputTarget::Local {
-            work_dir,
-            committed: false,
-            ..
-        } = self
-        {
-            // a failed run leaves nothing behind (the earlier output is untouched)
-            let _ = std::fs::remove_dir_all(&*work_dir);
-        }
-    }
 }
 
 fn render(s: &IngestSummary, out: &str) -> String {

@@ -7,9 +7,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use wamdata_manifests::artifact::{
-    ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
-};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
 use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PLAN_TABLE, PlanSummary, write_plan};
 use wamdata_manifests::store::Location;
@@ -39,8 +38,13 @@ pub(crate) struct MixArgs {
 }
 
 pub(crate) fn run(args: MixArgs, global: &GlobalArgs) -> anyhow::Result<()> {
-    super::refuse_foreign_output(&args.out, ArtifactKind::Plan, args.force)?;
-    let (summary, out) = write(&args.input, args.recipe.as_deref(), args.seed, &args.out)?;
+    let (summary, out) = write(
+        &args.input,
+        args.recipe.as_deref(),
+        args.seed,
+        &args.out,
+        args.force,
+    )?;
     if global.json {
         return output::print_json(&summary);
     }
@@ -49,13 +53,16 @@ pub(crate) fn run(args: MixArgs, global: &GlobalArgs) -> anyhow::Result<()> {
 }
 
 /// Plans the mixture of the curated manifest `input` into `out` (also used by `wamdata demo`);
-/// returns the plan summary and the output's URI.
+/// returns the plan summary and the output's URI. `--out` holding another artifact is refused
+/// before anything is read, unless `force`.
 pub(crate) fn write(
     input: &str,
     recipe_path: Option<&std::path::Path>,
     seed: Option<u64>,
     out: &str,
+    force: bool,
 ) -> anyhow::Result<(PlanSummary, String)> {
+    super::refuse_foreign_output(out, ArtifactKind::Plan, force)?;
     let given = input;
     let input = Location::parse(input)?.join(CURATED_FILE)?;
     let curated_bytes = input.read()?;
@@ -100,26 +107,15 @@ pub(crate) fn write(
         serde_json::to_value(&recipe)?,
     );
     manifest.inputs = inputs;
-    manifest.outputs = vec![
-        OutputFile::of(PLAN_FILE, &plan_bytes).table(PLAN_TABLE, p.records.len() as u64),
-        OutputFile::of(PLAN_SUMMARY_FILE, &summary_bytes),
-    ];
-    manifest
-        .counts
-        .insert("curated_episodes".into(), rows.len() as u64);
-    manifest
-        .counts
-        .insert("sampled_episodes".into(), p.summary.sampled_episodes);
-    manifest
-        .counts
-        .insert("sampled_frames".into(), p.summary.sampled_frames);
-    manifest
-        .counts
-        .insert("sampled_windows".into(), p.summary.sampled_windows);
-    out.join(PLAN_FILE)?.write(plan_bytes)?;
-    out.join(PLAN_SUMMARY_FILE)?.write(summary_bytes)?;
-    out.join(wamdata_manifests::artifact::ARTIFACT_FILE)?
-        .write(manifest.to_json_bytes())?;
+    let w = ArtifactWriter::create(&out, manifest, Staging::InPlace, force)?;
+    w.put_table(PLAN_FILE, plan_bytes, PLAN_TABLE, p.records.len() as u64)?;
+    w.put(PLAN_SUMMARY_FILE, summary_bytes)?;
+    w.finish([
+        ("curated_episodes", rows.len() as u64),
+        ("sampled_episodes", p.summary.sampled_episodes),
+        ("sampled_frames", p.summary.sampled_frames),
+        ("sampled_windows", p.summary.sampled_windows),
+    ])?;
     Ok((p.summary, out.uri().to_string()))
 }
 

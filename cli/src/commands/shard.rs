@@ -18,6 +18,7 @@ use serde::Serialize;
 use wamdata_manifests::artifact::{
     ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
+use wamdata_manifests::artifact_io::{Artifact, ArtifactWriter, Staging};
 use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::episode::{EPISODES_FILE, read_episodes};
 use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
@@ -146,54 +147,15 @@ fn resolve_episodes(plan_dir: &Location) -> anyhow::Result<Location> {
 
 /// The input of the artifact at `dir` (its `wamdata.json` inputs) that holds the file `want`.
 fn follow_lineage(dir: &Location, want: &str) -> anyhow::Result<Location> {
-    {
-        let m_loc = dir.join(ARTIFACT_FILE)?;
-        let bytes = m_loc.read().with_context(|| {
-            format!(
-                "cannot read {} to find the inputs (pass --episodes)",
-                m_loc.uri()
-            )
-        })?;
-        let m = ArtifactManifest::from_json_bytes(&bytes, m_loc.uri())?;
-        let local = dir.as_local().map(Path::to_path_buf);
-        for input in &m.inputs {
-            let mut candidates = vec![input.uri.clone()];
-            if let Some(local) = &local
-                && Path::new(&input.uri).is_relative()
-            {
-                candidates.push(local.join(&input.uri).display().to_string());
-                if let Some(parent) = local.parent() {
-                    candidates.push(parent.join(&input.uri).display().to_string());
-                }
-            }
-            for c in candidates {
-                let Ok(loc) = Location::parse(&c) else {
-                    continue;
-                };
-                let c = c.trim_end_matches('/');
-                let loc = if c.ends_with(want) {
-                    match c.rsplit_once('/') {
-                        Some((parent, _)) => Location::parse(parent)?,
-                        None => Location::parse(".")?,
-                    }
-                } else {
-                    loc
-                };
-                if loc.join(want).and_then(|l| l.exists()).unwrap_or(false) {
-                    return Ok(loc);
-                }
-            }
-        }
-        bail!(
-            "{}: no input holds {want} (inputs: {}); pass --episodes",
-            m_loc.uri(),
-            m.inputs
-                .iter()
-                .map(|i| i.uri.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
+    let artifact = Artifact::open(dir, None).with_context(|| {
+        format!(
+            "cannot read {}/{ARTIFACT_FILE} to find the inputs (pass --episodes)",
+            dir.uri().trim_end_matches('/')
         )
-    }
+    })?;
+    artifact
+        .input_holding(want)
+        .map_err(|e| anyhow::anyhow!("{e}; pass --episodes"))
 }
 
 /// Writes the shard set of the plan at `plan` into `out` (also the entry point for `wamdata
@@ -289,31 +251,32 @@ pub(crate) fn write(
             blake3: digest(&ep_bytes),
         },
     ];
+    // the shard writer publishes its own files (an earlier set stays whole until then); the
+    // refusal of a foreign --out was made before any work
+    let w = ArtifactWriter::create(&out_loc, manifest, Staging::InPlace, true)?;
     let index_json = std::fs::read(out_dir.join(INDEX_JSON))
         .with_context(|| format!("cannot read back {INDEX_JSON}"))?;
-    manifest.outputs = vec![
-        OutputFile::of(INDEX_JSON, &index_json),
-        OutputFile {
-            path: INDEX_PARQUET.into(),
-            table: Some(format!(
-                "{}/{}",
-                SEGMENTS_TABLE.name, SEGMENTS_TABLE.version
-            )),
-            rows: Some(index.segments.rows),
-            bytes: index.segments.bytes,
-            blake3: index.segments.blake3.clone(),
-        },
-    ];
-    manifest
-        .outputs
-        .extend(index.shards.iter().map(|sh| OutputFile {
+    w.record(OutputFile::of(INDEX_JSON, &index_json))?;
+    w.record(OutputFile {
+        path: INDEX_PARQUET.into(),
+        table: Some(format!(
+            "{}/{}",
+            SEGMENTS_TABLE.name, SEGMENTS_TABLE.version
+        )),
+        rows: Some(index.segments.rows),
+        bytes: index.segments.bytes,
+        blake3: index.segments.blake3.clone(),
+    })?;
+    for sh in &index.shards {
+        w.record(OutputFile {
             path: sh.file.clone(),
             table: None,
             rows: None,
             bytes: sh.bytes,
             blake3: sh.blake3.clone(),
-        }));
-    for (k, v) in [
+        })?;
+    }
+    w.finish([
         ("episodes", s.n_episodes),
         ("shards", index.shards.len() as u64),
         ("segments", index.n_segments),
@@ -321,12 +284,7 @@ pub(crate) fn write(
         ("windows", index.n_windows),
         ("shard_bytes", index.shard_bytes),
         ("skipped_segments", s.n_skipped_segments),
-    ] {
-        manifest.counts.insert(k.into(), v);
-    }
-    out_loc
-        .join(ARTIFACT_FILE)?
-        .write(manifest.to_json_bytes())?;
+    ])?;
     let seconds = t0.elapsed().as_secs_f64();
     Ok(summarise(&s, index, out_loc.uri(), seconds))
 }

@@ -76,8 +76,9 @@ use bytes::Bytes;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::artifact::{
-    ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
+    ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
+use wamdata_manifests::artifact_io::{ArtifactIoError, ArtifactWriter, Staging};
 use wamdata_manifests::curated::{
     CURATED_FILE, CURATED_TABLE, CuratedRecord, read_curated, write_curated,
 };
@@ -778,8 +779,8 @@ fn merge(
 
     let mut records = Vec::with_capacity(rows.len());
     let mut unreadable = Vec::new();
-    let mut outputs = Vec::new();
-    for (row, note, metrics) in rows {
+    let mut metrics = Vec::new();
+    for (row, note, measured) in rows {
         if let Some(message) = note {
             let rec = by_id[&row.episode_id];
             unreadable.push(UnreadableEpisode {
@@ -789,7 +790,7 @@ fn merge(
                 message,
             });
         }
-        outputs.extend(metrics);
+        metrics.extend(measured);
         records.push(row);
     }
     let report = CurationReport::build(&records, unreadable);
@@ -802,17 +803,6 @@ fn merge(
 
     let curated_bytes =
         write_curated(&records, CURATED_FILE).map_err(|e| fail(layout.out.uri(), e.to_string()))?;
-    let cal_bytes = to_json(calibration);
-    let report_json = report.to_json_bytes();
-    let report_md = report.to_markdown().into_bytes();
-    outputs.push(
-        OutputFile::of(CURATED_FILE, &curated_bytes).table(CURATED_TABLE, records.len() as u64),
-    );
-    outputs.push(OutputFile::of(CALIBRATION_FILE, &cal_bytes));
-    outputs.push(OutputFile::of(REPORT_JSON_FILE, &report_json));
-    outputs.push(OutputFile::of(REPORT_MD_FILE, &report_md));
-    outputs.sort_by(|a, b| a.path.cmp(&b.path));
-
     let mut manifest = ArtifactManifest::new(
         ArtifactKind::Curated,
         "curate",
@@ -827,9 +817,30 @@ fn merge(
     if let Some(c) = &cfg.config_file {
         manifest.inputs.push(c.clone());
     }
-    manifest.outputs = outputs;
+    // written in place beside `_job/` (resumable); the CLI refused a foreign --out before the job
+    let artifact_err = |e: ArtifactIoError| fail(layout.out.uri(), e.to_string());
+    let w = ArtifactWriter::create(&layout.out, manifest, Staging::InPlace, true)
+        .map_err(artifact_err)?;
+    for m in metrics {
+        w.record(m).map_err(artifact_err)?;
+    }
+    // calibration.json was written when the calibration was made
+    w.record(OutputFile::of(CALIBRATION_FILE, &to_json(calibration)))
+        .map_err(artifact_err)?;
+    w.put_table(
+        CURATED_FILE,
+        curated_bytes,
+        CURATED_TABLE,
+        records.len() as u64,
+    )
+    .map_err(artifact_err)?;
+    w.put(REPORT_JSON_FILE, report.to_json_bytes())
+        .map_err(artifact_err)?;
+    w.put(REPORT_MD_FILE, report.to_markdown().into_bytes())
+        .map_err(artifact_err)?;
+    w.sort_outputs().map_err(artifact_err)?;
     let t = &report.total;
-    for (k, v) in [
+    w.finish([
         ("episodes", t.input_episodes),
         ("frames", t.input_frames),
         ("kept", t.kept),
@@ -837,13 +848,8 @@ fn merge(
         ("dropped", t.dropped),
         ("kept_frames", t.kept_frames),
         ("unreadable", report.unreadable.len() as u64),
-    ] {
-        manifest.counts.insert(k.into(), v);
-    }
-    write_final(&layout.out.join(CURATED_FILE)?, curated_bytes)?;
-    write_final(&layout.out.join(REPORT_JSON_FILE)?, report_json)?;
-    write_final(&layout.out.join(REPORT_MD_FILE)?, report_md)?;
-    write_final(&layout.out.join(ARTIFACT_FILE)?, manifest.to_json_bytes())?;
+    ])
+    .map_err(artifact_err)?;
     Ok(report)
 }
 
