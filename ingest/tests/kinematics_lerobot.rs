@@ -160,10 +160,10 @@ fn read_one(
 
 #[test]
 fn so101_joints_fill_the_right_arm_pose_through_the_urdf() {
-    if !VideoCodec::H264.available() {
-        eprintln!("skipped: no H.264 encoder");
-        return;
-    }
+    assert!(
+        VideoCodec::H264.available(),
+        "no H.264 encoder (scripts/setup.sh installs FFmpeg with it)"
+    );
     let dir = tempfile::tempdir().unwrap();
     write(dir.path());
     let src = build(dir.path(), &sources(|k| k)).unwrap_or_else(|e| panic!("{e}"));
@@ -286,10 +286,10 @@ fn config_errors_name_the_urdf_and_the_joint_or_link_before_any_episode_is_read(
 
 #[test]
 fn degrees_declared_as_radians_and_swapped_names_are_rejects() {
-    if !VideoCodec::H264.available() {
-        eprintln!("skipped: no H.264 encoder");
-        return;
-    }
+    assert!(
+        VideoCodec::H264.available(),
+        "no H.264 encoder (scripts/setup.sh installs FFmpeg with it)"
+    );
     let dir = tempfile::tempdir().unwrap();
     write(dir.path());
     let src = build(

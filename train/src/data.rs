@@ -351,12 +351,74 @@ impl Batcher<'_> {
 mod tests {
     use super::*;
 
+    fn segment(source: &str, sub: &str, episode: &str) -> wamdata_shards::index::SegmentRecord {
+        wamdata_shards::index::SegmentRecord {
+            shard: 0,
+            segment_in_shard: 0,
+            first_window: 0,
+            n_windows: 1,
+            n_frames: 33,
+            episode_id: episode.into(),
+            source: source.into(),
+            source_type: "robot".into(),
+            sub_dataset: sub.into(),
+            embodiment: "arm".into(),
+            language: String::new(),
+            target_fps: 30.0,
+            start: 0,
+            end: 33,
+            layout: "default".into(),
+            block_offset: 0,
+            block_bytes: 0,
+            signals_offset: 0,
+        }
+    }
+
     #[test]
     fn holdout_is_a_stable_fraction_and_keeps_every_dataset_in_training() {
         let n = (0..4000)
             .filter(|i| holdout_key(&format!("ep{i}")) < 0.1)
             .count();
         assert!((300..500).contains(&n), "{n}");
-        assert_eq!(holdout_key("ep7"), holdout_key("ep7"));
+
+        // a large dataset (two segments per episode), a one-episode dataset and a dataset whose
+        // every episode is below the fraction
+        let mut segs = Vec::new();
+        for i in 0..400 {
+            let e = format!("big-{i}");
+            segs.push(segment("a", "big", &e));
+            segs.push(segment("a", "big", &e));
+        }
+        segs.push(segment("a", "lone", "lone-0"));
+        let low: Vec<String> = (0..4000)
+            .map(|i| format!("low-{i}"))
+            .filter(|e| holdout_key(e) < 0.1)
+            .take(3)
+            .collect();
+        for e in &low {
+            segs.push(segment("b", "low", e));
+        }
+        let held = held_out(&segs, 0.1);
+        let big: Vec<_> = held.iter().filter(|e| e.starts_with("big-")).collect();
+        let want = (0..400)
+            .filter(|i| holdout_key(&format!("big-{i}")) < 0.1)
+            .count();
+        assert_eq!(big.len(), want, "exactly the episodes below the fraction");
+        assert!((20..70).contains(&want), "{want}");
+        assert!(
+            !held.contains("lone-0"),
+            "a one-episode dataset stays in training"
+        );
+        let low_held = low.iter().filter(|e| held.contains(*e)).count();
+        assert_eq!(low_held, low.len() - 1, "the largest-key episode stays in");
+        let kept = low
+            .iter()
+            .max_by(|a, b| holdout_key(a).total_cmp(&holdout_key(b)))
+            .unwrap();
+        assert!(!held.contains(kept), "{kept}");
+        // a pure function of the table: the same set whatever the segment order
+        segs.reverse();
+        assert_eq!(held_out(&segs, 0.1), held);
+        assert!(held_out(&segs, 0.0).is_empty());
     }
 }
