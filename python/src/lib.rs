@@ -45,8 +45,10 @@ use wamdata_train::config::NormConfig;
 use wamdata_train::data::Normalization;
 use wamdata_train::native::{IndexMaps, to_native};
 
+// Named `wamdata.ShardError` (the package re-exports it), so it pickles across `DataLoader`
+// worker processes by reference.
 pyo3::create_exception!(
-    _wamdata,
+    wamdata,
     ShardError,
     pyo3::exceptions::PyException,
     "A shard set that cannot be opened or read: the message names the file (a shard, \
@@ -651,6 +653,9 @@ pub struct PyStream {
     rx: Mutex<Vec<Receiver<Result<Item, String>>>>,
     stop: Arc<AtomicBool>,
     workers: Vec<JoinHandle<()>>,
+    /// The process that started the threads: a copy inherited by a forked `DataLoader` worker
+    /// has no threads to join.
+    pid: u32,
 }
 
 #[pymethods]
@@ -737,6 +742,7 @@ impl PyStream {
             rx: Mutex::new(rx),
             stop,
             workers,
+            pid: std::process::id(),
         })
     }
 
@@ -783,6 +789,14 @@ impl PyStream {
 impl Drop for PyStream {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
+        if std::process::id() != self.pid {
+            // inherited through fork: the threads (and their channels) live in the parent only
+            std::mem::forget(std::mem::take(
+                self.rx.get_mut().unwrap_or_else(|e| e.into_inner()),
+            ));
+            std::mem::forget(std::mem::take(&mut self.workers));
+            return;
+        }
         self.rx.get_mut().unwrap_or_else(|e| e.into_inner()).clear();
         for w in self.workers.drain(..) {
             let _ = w.join();

@@ -12,6 +12,7 @@ Rust threads with the GIL released. See docs/python.md.
 from __future__ import annotations
 
 import os
+import weakref
 from typing import Any, Dict, Optional
 
 import numpy as np
@@ -137,7 +138,7 @@ class WindowDataset(IterableDataset):
         self.threads, self.prefetch = int(threads), int(prefetch)
         self._handle: Optional[_Handle] = None
         self._resume: Optional[Dict[str, Any]] = None
-        self._iter: Optional[_Iter] = None
+        self._iter = None  # weakref to the live _Iter
         s = self._set_inner().set
         self.set_digest, self.order_digest = s.set_digest, s.order_digest
         self.geometry = s.geometry
@@ -222,8 +223,13 @@ class WindowDataset(IterableDataset):
         return plan
 
     def __iter__(self):
-        self._iter = _Iter(self)
-        return self._iter
+        it = _Iter(self)
+        # a weak reference: the loader owns the iterator, and dropping it stops its threads
+        self._iter = weakref.ref(it)
+        return it
+
+    def _live_iter(self) -> Optional[_Iter]:
+        return None if self._iter is None else self._iter()
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -264,7 +270,8 @@ class WindowDataset(IterableDataset):
         batch (or window) the loop received, and the state is the position after it.
         """
         if last is None:
-            return self._state(self._iter._plan if self._iter is not None else None)
+            it = self._live_iter()
+            return self._state(it._plan if it is not None else None)
         idx = last["index"]
         nxt = int(torch.as_tensor(idx).max().item()) + 1
         st = self._state(None)
