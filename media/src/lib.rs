@@ -9,6 +9,8 @@
 pub mod bag;
 mod error;
 pub mod example;
+pub mod frames;
+pub mod h264;
 pub mod jpeg;
 pub mod tfrecord;
 pub mod video;

@@ -35,7 +35,7 @@ pub const AV1_MIN_DIMENSION: u32 = 64;
 static INIT: Once = Once::new();
 
 /// Initialises FFmpeg once per process and sets its log level to quiet.
-fn init() {
+pub(crate) fn init() {
     INIT.call_once(|| {
         if let Err(e) = ff::init() {
             tracing::warn!("ffmpeg initialisation reported: {e}");
@@ -44,7 +44,7 @@ fn init() {
     });
 }
 
-fn is_eagain(e: &ff::Error) -> bool {
+pub(crate) fn is_eagain(e: &ff::Error) -> bool {
     matches!(e, ff::Error::Other { errno } if *errno == ff::util::error::EAGAIN)
 }
 
@@ -232,7 +232,7 @@ fn temp_path_for(path: &Path) -> PathBuf {
 
 /// A frame whose whole buffer (stride padding included) is zero, so nothing uninitialised can
 /// reach the encoder.
-fn zeroed_frame(format: Pixel, width: u32, height: u32) -> frame::Video {
+pub(crate) fn zeroed_frame(format: Pixel, width: u32, height: u32) -> frame::Video {
     let mut f = frame::Video::new(format, width, height);
     for plane in 0..f.planes() {
         f.data_mut(plane).fill(0);
@@ -633,6 +633,7 @@ struct Opened {
     time_base: Rational,
     declared_frames: u64,
     stream_duration: i64,
+    start_time: i64,
     info: VideoInfo,
     parameters: codec::Parameters,
 }
@@ -663,6 +664,7 @@ fn open_input(path: &Path) -> Result<Opened, MediaError> {
     }
     let declared_frames = u64::try_from(stream.frames()).unwrap_or(0);
     let stream_duration = stream.duration();
+    let start_time = stream.start_time();
     let mut duration_s = if stream_duration > 0 {
         stream_duration as f64 * rational_f64(time_base)
     } else {
@@ -697,6 +699,7 @@ fn open_input(path: &Path) -> Result<Opened, MediaError> {
         time_base,
         declared_frames,
         stream_duration,
+        start_time,
         info,
         parameters,
     })
@@ -996,16 +999,109 @@ pub struct VideoReader {
     input: format::context::Input,
     stream_index: usize,
     time_base: f64,
+    /// The stream's first presentation time in seconds (0 when the container does not say).
+    start_time_s: f64,
     decoder: ff::decoder::Video,
-    scaler: Option<(scaling::Context, Pixel, u32, u32)>,
+    converter: Converter,
     decoded: frame::Video,
-    converted: frame::Video,
+    /// Whether `decoded` holds the frame [`VideoReader::next_meta`] returned last.
+    has_decoded: bool,
     info: VideoInfo,
     format: PixelFormat,
     out_size: (u32, u32),
     next_index: u64,
+    /// Frames the decoder produced since the file was opened, delivered or skipped.
+    n_decoded: u64,
+    /// Set by a seek: the next frame's index is derived from its presentation time.
+    reindex: bool,
+    /// After a seek: `Some(None)` until the first packet is read, then `Some(its pts)` while
+    /// the packets that follow it present before it (leading pictures of an open GOP, which
+    /// reference frames before the seek point) and are dropped unsent.
+    leading: Option<Option<i64>>,
     eof_sent: bool,
     done: bool,
+}
+
+/// Converts decoded frames to a packed layout and size with swscale (bilinear), keeping the
+/// scaler while the source format and size stay the same.
+pub(crate) struct Converter {
+    scaler: Option<(scaling::Context, Pixel, u32, u32)>,
+    converted: frame::Video,
+    format: Pixel,
+    bytes_per_pixel: usize,
+}
+
+impl Converter {
+    pub(crate) fn new(format: Pixel, bytes_per_pixel: usize) -> Converter {
+        Converter {
+            scaler: None,
+            converted: frame::Video::empty(),
+            format,
+            bytes_per_pixel,
+        }
+    }
+
+    /// Converts `src` to `out_size` and appends its rows, packed, to `buf`. The error says
+    /// what failed (the caller adds where).
+    pub(crate) fn append(
+        &mut self,
+        src: &frame::Video,
+        out_size: (u32, u32),
+        buf: &mut Vec<u8>,
+    ) -> Result<(), String> {
+        let (src_fmt, src_w, src_h) = (src.format(), src.width(), src.height());
+        let stale = !matches!(&self.scaler, Some((_, f, w, h)) if *f == src_fmt && *w == src_w && *h == src_h);
+        if stale {
+            let scaler = scaling::Context::get(
+                src_fmt,
+                src_w,
+                src_h,
+                self.format,
+                out_size.0,
+                out_size.1,
+                scaling::Flags::BILINEAR,
+            )
+            .map_err(|e| {
+                format!(
+                    "{src_fmt:?} {src_w}x{src_h} to {:?} {}x{}: {e}",
+                    self.format, out_size.0, out_size.1
+                )
+            })?;
+            self.scaler = Some((scaler, src_fmt, src_w, src_h));
+        }
+        let Some((scaler, ..)) = self.scaler.as_mut() else {
+            return Err("no scaler".to_string());
+        };
+        scaler
+            .run(src, &mut self.converted)
+            .map_err(|e| e.to_string())?;
+        let (w, h) = out_size;
+        let row = w as usize * self.bytes_per_pixel;
+        let stride = self.converted.stride(0);
+        let data = self.converted.data(0);
+        buf.reserve(row * h as usize);
+        for y in 0..h as usize {
+            buf.extend_from_slice(&data[y * stride..y * stride + row]);
+        }
+        Ok(())
+    }
+}
+
+fn check_target_size(path: &Path, out_size: (u32, u32)) -> Result<(), MediaError> {
+    if out_size.0 == 0
+        || out_size.1 == 0
+        || out_size.0 > MAX_DIMENSION
+        || out_size.1 > MAX_DIMENSION
+    {
+        return Err(MediaError::at(
+            path,
+            MediaErrorKind::Scale(format!(
+                "target size {}x{} is outside 1..={MAX_DIMENSION} on a side",
+                out_size.0, out_size.1
+            )),
+        ));
+    }
+    Ok(())
 }
 
 impl VideoReader {
@@ -1029,32 +1125,30 @@ impl VideoReader {
             MediaError::at(path, MediaErrorKind::NoDecoder(opened.info.codec.clone()))
         })?;
         let out_size = opts.size.unwrap_or((opened.info.width, opened.info.height));
-        if out_size.0 == 0
-            || out_size.1 == 0
-            || out_size.0 > MAX_DIMENSION
-            || out_size.1 > MAX_DIMENSION
-        {
-            return Err(MediaError::at(
-                path,
-                MediaErrorKind::Scale(format!(
-                    "target size {}x{} is outside 1..={MAX_DIMENSION} on a side",
-                    out_size.0, out_size.1
-                )),
-            ));
-        }
+        check_target_size(path, out_size)?;
+        let start_time_s = if opened.start_time == i64::MIN {
+            // AV_NOPTS_VALUE
+            0.0
+        } else {
+            opened.start_time as f64 * rational_f64(opened.time_base)
+        };
         Ok(VideoReader {
             path: path.to_path_buf(),
             input: opened.input,
             stream_index: opened.stream_index,
             time_base: rational_f64(opened.time_base),
+            start_time_s,
             decoder,
-            scaler: None,
+            converter: Converter::new(opts.format.ffmpeg(), opts.format.bytes_per_pixel()),
             decoded: frame::Video::empty(),
-            converted: frame::Video::empty(),
+            has_decoded: false,
             info: opened.info,
             format: opts.format,
             out_size,
             next_index: 0,
+            n_decoded: 0,
+            reindex: false,
+            leading: None,
             eof_sent: false,
             done: false,
         })
@@ -1071,6 +1165,17 @@ impl VideoReader {
         self.out_size
     }
 
+    /// Delivers frames at `size` from now on (a size chosen from [`info`](VideoReader::info)
+    /// after opening); a zero or oversized side is an error, as at [`open`](VideoReader::open).
+    pub fn set_output_size(&mut self, size: (u32, u32)) -> Result<(), MediaError> {
+        check_target_size(&self.path, size)?;
+        if size != self.out_size {
+            self.out_size = size;
+            self.converter = Converter::new(self.format.ffmpeg(), self.format.bytes_per_pixel());
+        }
+        Ok(())
+    }
+
     /// The delivered pixel layout.
     pub fn pixel_format(&self) -> PixelFormat {
         self.format
@@ -1081,9 +1186,17 @@ impl VideoReader {
         &self.path
     }
 
-    /// Frames delivered so far.
+    /// The index of the next frame: frames delivered or skipped so far in this file (after a
+    /// [`seek_before`](VideoReader::seek_before), counted from the frame it lands on, whose
+    /// index is its presentation time × fps).
     pub fn frames_read(&self) -> u64 {
         self.next_index
+    }
+
+    /// Frames the decoder produced since the file was opened, whether delivered or skipped:
+    /// the work done, which a seek keeps small.
+    pub fn frames_decoded(&self) -> u64 {
+        self.n_decoded
     }
 
     fn decode_err(&self, message: String) -> MediaError {
@@ -1096,15 +1209,45 @@ impl VideoReader {
         )
     }
 
-    /// Decodes the next frame into `buf` (cleared and refilled, so one buffer serves a whole
-    /// video without reallocating). `Ok(None)` at the end of the stream.
-    pub fn read_into(&mut self, buf: &mut Vec<u8>) -> Result<Option<FrameMeta>, MediaError> {
+    /// Moves to the key frame at or before presentation time `t_s` (seconds, the time
+    /// [`FrameMeta::pts_s`] reports): the container seeks there and the decoder is flushed, so
+    /// the next frame decoded is that key frame. A container that cannot seek is an error; a
+    /// time before the first key frame lands on the first. Whether the frames from there on
+    /// equal those of a decode from the start depends on the stream's key frames being
+    /// closed-GOP or, for an open GOP, on the key frame being an exact recovery point (the
+    /// packets right after it that present before it — its leading pictures, which reference
+    /// frames before it — are dropped unsent: they show times before the key frame and could
+    /// not decode); the caller checks that the landing frame is not later than it asked
+    /// ([`crate::frames`] does, and backs off).
+    pub fn seek_before(&mut self, t_s: f64) -> Result<(), MediaError> {
+        let ts = if t_s.is_finite() {
+            (t_s * 1e6).floor() as i64
+        } else {
+            i64::MIN
+        };
+        self.input
+            .seek(ts, ..ts)
+            .map_err(|e| self.decode_err(format!("seeking to {t_s:.6} s: {e}")))?;
+        self.decoder.flush();
+        self.leading = Some(None);
+        self.has_decoded = false;
+        self.eof_sent = false;
+        self.done = false;
+        self.reindex = true;
+        Ok(())
+    }
+
+    /// Decodes the next frame without converting it: its place in the video. Its pixels can
+    /// then be had with [`pixels_into`](VideoReader::pixels_into) (until the next call);
+    /// frames that are not wanted cost no conversion. `Ok(None)` at the end of the stream.
+    pub fn next_meta(&mut self) -> Result<Option<FrameMeta>, MediaError> {
+        self.has_decoded = false;
         if self.done {
             return Ok(None);
         }
         loop {
             match self.decoder.receive_frame(&mut self.decoded) {
-                Ok(()) => return self.deliver(buf).map(Some),
+                Ok(()) => break,
                 Err(ff::Error::Eof) => {
                     self.done = true;
                     return Ok(None);
@@ -1122,6 +1265,71 @@ impl VideoReader {
                     return Err(self.decode_err(e.to_string()));
                 }
             }
+        }
+        self.n_decoded += 1;
+        let stamp = self.decoded.timestamp().or(self.decoded.pts());
+        if self.reindex {
+            self.reindex = false;
+            if let Some(ts) = stamp
+                && self.info.fps > 0.0
+            {
+                let t = ts as f64 * self.time_base - self.start_time_s;
+                self.next_index = (t * self.info.fps).round().max(0.0) as u64;
+            }
+        }
+        let index = self.next_index;
+        let pts_s = match stamp {
+            Some(ts) => ts as f64 * self.time_base,
+            None if self.info.fps > 0.0 => index as f64 / self.info.fps,
+            None => 0.0,
+        };
+        self.next_index += 1;
+        self.has_decoded = true;
+        let (width, height) = self.out_size;
+        Ok(Some(FrameMeta {
+            index,
+            pts_s,
+            width,
+            height,
+        }))
+    }
+
+    /// The pixels of the frame [`next_meta`](VideoReader::next_meta) returned last, converted
+    /// and copied row by row into `buf` (cleared and refilled).
+    pub fn pixels_into(&mut self, buf: &mut Vec<u8>) -> Result<(), MediaError> {
+        let frame = self.next_index.saturating_sub(1);
+        if !self.has_decoded {
+            return Err(MediaError::at(
+                &self.path,
+                MediaErrorKind::Decode {
+                    frame,
+                    message: "no decoded frame to convert".to_string(),
+                },
+            ));
+        }
+        buf.clear();
+        self.converter
+            .append(&self.decoded, self.out_size, buf)
+            .map_err(|m| {
+                MediaError::at(
+                    &self.path,
+                    MediaErrorKind::Scale(format!("at frame {frame}: {m}")),
+                )
+            })
+    }
+
+    /// Decodes the next frame into `buf` (cleared and refilled, so one buffer serves a whole
+    /// video without reallocating). `Ok(None)` at the end of the stream.
+    pub fn read_into(&mut self, buf: &mut Vec<u8>) -> Result<Option<FrameMeta>, MediaError> {
+        match self.next_meta() {
+            Ok(Some(meta)) => match self.pixels_into(buf) {
+                Ok(()) => Ok(Some(meta)),
+                Err(e) => {
+                    self.done = true;
+                    Err(e)
+                }
+            },
+            other => other,
         }
     }
 
@@ -1146,6 +1354,12 @@ impl VideoReader {
                     if packet.stream() != self.stream_index {
                         continue;
                     }
+                    match (self.leading, packet.pts()) {
+                        (Some(None), pts) => self.leading = pts.map(Some),
+                        (Some(Some(key)), Some(pts)) if pts < key => continue,
+                        (Some(_), _) => self.leading = None,
+                        (None, _) => {}
+                    }
                     return match self.decoder.send_packet(&packet) {
                         Ok(()) => Ok(()),
                         Err(e) => {
@@ -1167,68 +1381,6 @@ impl VideoReader {
                 }
             }
         }
-    }
-
-    /// Converts the decoded frame and copies it, row by row, into `buf`.
-    fn deliver(&mut self, buf: &mut Vec<u8>) -> Result<FrameMeta, MediaError> {
-        let (src_fmt, src_w, src_h) = (
-            self.decoded.format(),
-            self.decoded.width(),
-            self.decoded.height(),
-        );
-        let stale = !matches!(&self.scaler, Some((_, f, w, h)) if *f == src_fmt && *w == src_w && *h == src_h);
-        if stale {
-            let scaler = scaling::Context::get(
-                src_fmt,
-                src_w,
-                src_h,
-                self.format.ffmpeg(),
-                self.out_size.0,
-                self.out_size.1,
-                scaling::Flags::BILINEAR,
-            )
-            .map_err(|e| {
-                MediaError::at(
-                    &self.path,
-                    MediaErrorKind::Scale(format!(
-                        "{src_fmt:?} {src_w}x{src_h} to {:?} {}x{} at frame {}: {e}",
-                        self.format, self.out_size.0, self.out_size.1, self.next_index
-                    )),
-                )
-            })?;
-            self.scaler = Some((scaler, src_fmt, src_w, src_h));
-        }
-        let Some((scaler, ..)) = self.scaler.as_mut() else {
-            return Err(self.decode_err("no scaler".to_string()));
-        };
-        if let Err(e) = scaler.run(&self.decoded, &mut self.converted) {
-            return Err(MediaError::at(
-                &self.path,
-                MediaErrorKind::Scale(format!("at frame {}: {e}", self.next_index)),
-            ));
-        }
-        let (w, h) = self.out_size;
-        let row = w as usize * self.format.bytes_per_pixel();
-        let stride = self.converted.stride(0);
-        let data = self.converted.data(0);
-        buf.clear();
-        buf.reserve(row * h as usize);
-        for y in 0..h as usize {
-            buf.extend_from_slice(&data[y * stride..y * stride + row]);
-        }
-        let index = self.next_index;
-        let pts_s = match self.decoded.timestamp().or(self.decoded.pts()) {
-            Some(ts) => ts as f64 * self.time_base,
-            None if self.info.fps > 0.0 => index as f64 / self.info.fps,
-            None => 0.0,
-        };
-        self.next_index += 1;
-        Ok(FrameMeta {
-            index,
-            pts_s,
-            width: w,
-            height: h,
-        })
     }
 }
 

@@ -1,8 +1,9 @@
 //! The shard writer: mixture plan + episode manifest → shard set (docs/shard-format.md).
 //!
-//! For every selected episode, each camera the canvas uses is decoded once, front to back
-//! (`wamdata_media::video::VideoReader` resizing to the view's cover size on the way, or the
-//! JPEGs of a DROID-style TFRecord image sequence), and for every target frame `k` of every
+//! For every selected episode, each camera the canvas uses is decoded once, front to back,
+//! through `wamdata_media::frames` (a video range — reached by seeking when it starts inside a
+//! shared file —, the JPEGs of a DROID-style TFRecord record, or a bag's image topic), resized
+//! to the view's cover size on the way, and for every target frame `k` of every
 //! kept segment the image of each camera that frame shows is composed into the canvas
 //! ([`crate::canvas`]) and stored as one JPEG, next to the frame's 80-D action, state and masks.
 //! The image is the native frame `native_index[k]`, or, for a camera that keeps its own images
@@ -34,7 +35,7 @@ use wamdata_manifests::progress::Progress;
 use wamdata_manifests::signals::{CameraFrames, read_signals};
 use wamdata_manifests::stats::{StatsAccumulator, StatsConfig};
 use wamdata_manifests::store::Location;
-use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
+use wamdata_media::frames::{FrameOptions, FrameSize, FrameSource, StillFilter, StreamDesc};
 
 use crate::block::{SegmentSignals, encode_block};
 use crate::canvas::{Placement, blit, place};
@@ -240,39 +241,21 @@ pub fn write_shard_set(
 
 // ---- decoding and composing one episode ----------------------------------------------------
 
-/// One camera's frames, advanced forward to the native frame a target frame takes.
-enum ViewFrames {
-    Video {
-        reader: Box<VideoReader>,
-        start_s: f64,
-        end_s: f64,
-        in_range: u64,
-    },
-    Images {
-        jpegs: Vec<Vec<u8>>,
-    },
-    /// A ROS bag image topic, decoded forward one message at a time; `next` is the index of
-    /// the frame the iterator yields next.
-    Bag {
-        frames: Box<wamdata_media::bag::ImageFrames>,
-        next: u64,
-    },
-}
-
 struct View<'a> {
     camera: &'a CameraRef,
     /// Which image each target frame shows.
     map: CameraFrames,
-    frames: ViewFrames,
+    /// The camera's frames, at the size its placement asks for, moved forward to the image a
+    /// target frame takes.
+    frames: FrameSource,
     rect: crate::canvas::Rect,
     fit: crate::canvas::Fit,
+    /// Where the frame in `buf` goes (a video's is fixed; a still image's follows its size).
     placement: Option<Placement>,
+    still: bool,
     cur: Option<u64>,
     buf: Vec<u8>,
 }
-
-// Half a microsecond of slack: container time bases round presentation times.
-const EPS: f64 = 5e-7;
 
 impl View<'_> {
     /// Makes `buf` hold frame `n` of the camera's episode (placed-size RGB). Frames only move
@@ -292,138 +275,36 @@ impl View<'_> {
                 "{frame} {n} asked after frame {c} ({map} decreases)"
             ));
         }
-        match &mut self.frames {
-            ViewFrames::Video {
-                reader,
-                start_s,
-                end_s,
-                in_range,
-            } => loop {
-                let meta = reader.read_into(&mut self.buf).map_err(|e| e.to_string())?;
-                let Some(meta) = meta.filter(|m| m.pts_s < *end_s - EPS) else {
-                    return Err(format!(
-                        "the stream ends after {in_range} frames of the episode, frame {n} is needed"
-                    ));
-                };
-                if meta.pts_s < *start_s - EPS {
-                    continue;
+        match self.frames.frame_into(n, &mut self.buf) {
+            Ok(Some(m)) => {
+                if self.still {
+                    self.placement =
+                        Some(place(self.fit, m.source_width, m.source_height, self.rect));
                 }
-                let idx = *in_range;
-                *in_range += 1;
-                if idx == n {
-                    self.cur = Some(n);
-                    return Ok(());
-                }
-            },
-            ViewFrames::Images { jpegs } => {
-                let bytes = jpegs.get(n as usize).ok_or_else(|| {
-                    format!(
-                        "the image sequence holds {} frames, frame {n} is needed",
-                        jpegs.len()
-                    )
-                })?;
-                let (w, h, rgb) = wamdata_media::jpeg::decode_jpeg(bytes)
-                    .map_err(|e| format!("frame {n}: {e}"))?;
-                let p = place(self.fit, w, h, self.rect);
-                let img = image::RgbImage::from_raw(w, h, rgb)
-                    .ok_or_else(|| format!("frame {n}: bad image size"))?;
-                let resized = image::imageops::resize(
-                    &img,
-                    p.resize.0,
-                    p.resize.1,
-                    image::imageops::FilterType::Triangle,
-                );
-                self.buf = resized.into_raw();
-                self.placement = Some(p);
                 self.cur = Some(n);
                 Ok(())
             }
-            ViewFrames::Bag { frames, next } => loop {
-                let f = match frames.next() {
-                    Some(Ok(f)) => f,
-                    Some(Err(e)) => return Err(format!("frame {}: {e}", *next)),
-                    None => {
-                        return Err(format!(
-                            "the image topic ends after {} frames of the episode, frame {n} is needed",
-                            *next
-                        ));
-                    }
-                };
-                let idx = *next;
-                *next += 1;
-                if idx < n {
-                    continue;
-                }
-                let p = place(self.fit, f.width, f.height, self.rect);
-                let img = image::RgbImage::from_raw(f.width, f.height, f.rgb)
-                    .ok_or_else(|| format!("frame {n}: bad image size"))?;
-                let resized = image::imageops::resize(
-                    &img,
-                    p.resize.0,
-                    p.resize.1,
-                    image::imageops::FilterType::Triangle,
-                );
-                self.buf = resized.into_raw();
-                self.placement = Some(p);
-                self.cur = Some(n);
-                return Ok(());
-            },
+            Ok(None) => Err(format!(
+                "the stream ends after {} frames of the episode, frame {n} is needed",
+                self.frames.position()
+            )),
+            Err(e) => Err(e.to_string()),
         }
     }
 }
 
-/// Opens the frames of `camera` for the rectangle `rect`; `map` says which image each target
-/// frame shows.
-fn open_view<'a>(
-    camera: &'a CameraRef,
-    map: CameraFrames,
-    rect: crate::canvas::Rect,
-    cfg: &ShardConfig,
-) -> Result<(View<'a>, f64), String> {
-    let path = Path::new(&camera.uri);
+/// Where the frames of `camera` are, for `wamdata_media::frames`: the manifest's stream
+/// reference in media's terms (the TFRecord framing and the bag clock are worked out there).
+/// A video camera whose `end_s` is not after its `start_s` is read to the end of the file.
+fn stream_desc(camera: &CameraRef) -> Result<StreamDesc, String> {
     match &camera.stream {
         StreamRef::Video { .. } => {
-            let p = place(cfg.canvas.fit, camera.width, camera.height, rect);
-            let reader = VideoReader::open(
-                path,
-                &DecodeOptions {
-                    threads: cfg.decoder_threads.max(1),
-                    format: PixelFormat::Rgb24,
-                    size: Some(p.resize),
-                    strict: false,
-                },
-            )
-            .map_err(|e| e.to_string())?;
-            // The source bytes this episode's part of the file accounts for.
-            let file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0) as f64;
-            let dur = reader.info().duration_s;
-            let part = if dur > 0.0 {
-                ((camera.end_s - camera.start_s) / dur).clamp(0.0, 1.0)
+            let end_s = if camera.end_s > camera.start_s {
+                camera.end_s
             } else {
-                1.0
+                f64::INFINITY
             };
-            Ok((
-                View {
-                    camera,
-                    map,
-                    frames: ViewFrames::Video {
-                        reader: Box::new(reader),
-                        start_s: camera.start_s,
-                        end_s: if camera.end_s > camera.start_s {
-                            camera.end_s
-                        } else {
-                            f64::INFINITY
-                        },
-                        in_range: 0,
-                    },
-                    rect,
-                    fit: cfg.canvas.fit,
-                    placement: Some(p),
-                    cur: None,
-                    buf: Vec::new(),
-                },
-                file_bytes * part,
-            ))
+            Ok(StreamDesc::video(&camera.uri, camera.start_s, end_s))
         }
         StreamRef::ImageSequence {
             container,
@@ -431,84 +312,76 @@ fn open_view<'a>(
             byte_len,
             feature,
             ..
-        } if container == "tfrecord" => {
-            use wamdata_media::example::{Example, feature::Kind};
-            use wamdata_media::tfrecord::{FOOTER_LEN, HEADER_LEN, RecordSpan, read_record_at};
-            if *byte_len < HEADER_LEN + FOOTER_LEN {
-                return Err(format!("record of {byte_len} bytes is too short"));
-            }
-            let span = RecordSpan {
-                offset: byte_offset + HEADER_LEN,
-                len: byte_len - HEADER_LEN - FOOTER_LEN,
-            };
-            let mut f = File::open(path).map_err(|e| e.to_string())?;
-            let payload = read_record_at(&mut f, span).map_err(|e| e.to_string())?;
-            let ex = Example::parse(&payload).map_err(|e| e.to_string())?;
-            let jpegs = match ex.feature(feature).and_then(|f| f.kind.as_ref()) {
-                Some(Kind::BytesList(b)) => b.value.clone(),
-                _ => return Err(format!("feature '{feature}' is not a bytes list")),
-            };
-            let bytes: f64 = jpegs.iter().map(|j| j.len() as f64).sum();
-            Ok((
-                View {
-                    camera,
-                    map,
-                    frames: ViewFrames::Images { jpegs },
-                    rect,
-                    fit: cfg.canvas.fit,
-                    placement: None,
-                    cur: None,
-                    buf: Vec::new(),
-                },
-                bytes,
-            ))
-        }
-        StreamRef::ImageSequence {
-            container, feature, ..
-        } if wamdata_media::bag::Container::from_code(container).is_some() => {
-            // A bag camera's frames are its topic's messages with log time in [start_s, end_s).
-            let frames = wamdata_media::bag::image_frames(
-                path,
-                feature,
-                Some((bag_ns(camera.start_s), bag_ns(camera.end_s))),
-            )
-            .map_err(|e| e.to_string())?;
-            // The source bytes: the frames' decoded RGB size (a bag holds many topics, so its
-            // file size says little, and the compressed sizes are not known before reading).
-            let bytes =
-                f64::from(camera.width) * f64::from(camera.height) * 3.0 * camera.num_frames as f64;
-            Ok((
-                View {
-                    camera,
-                    map,
-                    frames: ViewFrames::Bag {
-                        frames: Box::new(frames),
-                        next: 0,
-                    },
-                    rect,
-                    fit: cfg.canvas.fit,
-                    placement: None,
-                    cur: None,
-                    buf: Vec::new(),
-                },
-                bytes,
-            ))
-        }
-        StreamRef::ImageSequence { container, .. } => Err(format!(
-            "image sequences in '{container}' containers are not supported by the shard writer yet"
-        )),
+        } => StreamDesc::image_sequence(
+            &camera.uri,
+            container,
+            *byte_offset,
+            *byte_len,
+            feature,
+            camera.start_s,
+            camera.end_s,
+        ),
     }
 }
 
-/// A bag camera's `start_s` / `end_s` (log time, seconds) as nanoseconds.
-fn bag_ns(t: f64) -> u64 {
-    if !(t.is_finite() && t > 0.0) {
-        return 0;
-    }
-    let whole = t.floor();
-    (whole as u64)
-        .saturating_mul(1_000_000_000)
-        .saturating_add(((t - whole) * 1e9).round() as u64)
+/// Opens the frames of `camera` for the rectangle `rect`; `map` says which image each target
+/// frame shows. Also returns the source bytes the camera's episode accounts for: a video's
+/// file size × the episode's share of its duration; a TFRecord record's JPEG bytes; a bag
+/// topic's decoded RGB size (a bag holds many topics, so its file size says little, and the
+/// compressed sizes are not known before reading).
+fn open_view<'a>(
+    camera: &'a CameraRef,
+    map: CameraFrames,
+    rect: crate::canvas::Rect,
+    cfg: &ShardConfig,
+) -> Result<(View<'a>, f64), String> {
+    let desc = stream_desc(camera)?;
+    let fit = cfg.canvas.fit;
+    let still = desc.is_image_sequence();
+    let (size, placement) = if still {
+        let size = FrameSize::Fit(std::sync::Arc::new(move |w, h| {
+            place(fit, w, h, rect).resize
+        }));
+        (size, None)
+    } else {
+        let p = place(fit, camera.width, camera.height, rect);
+        (FrameSize::Exact(p.resize.0, p.resize.1), Some(p))
+    };
+    let opts = FrameOptions {
+        threads: cfg.decoder_threads.max(1),
+        strict: false,
+        size,
+        filter: StillFilter::Triangle,
+    };
+    let frames = FrameSource::open(&desc, &opts).map_err(|e| e.to_string())?;
+    let bytes = if let Some(info) = frames.video_info() {
+        let file_bytes = std::fs::metadata(desc.path()).map(|m| m.len()).unwrap_or(0) as f64;
+        let dur = info.duration_s;
+        let part = if dur > 0.0 {
+            ((camera.end_s - camera.start_s) / dur).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        file_bytes * part
+    } else if let Some(b) = frames.encoded_image_bytes() {
+        b as f64
+    } else {
+        f64::from(camera.width) * f64::from(camera.height) * 3.0 * camera.num_frames as f64
+    };
+    Ok((
+        View {
+            camera,
+            map,
+            frames,
+            rect,
+            fit,
+            placement,
+            still,
+            cur: None,
+            buf: Vec::new(),
+        },
+        bytes,
+    ))
 }
 
 fn encode_episode(

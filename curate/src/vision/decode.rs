@@ -1,11 +1,14 @@
 //! Decoding a camera stream into [`FrameMetrics`], one frame at a time (memory bounded by one
-//! frame and one metric plane, whatever the video's length).
+//! frame and one metric plane, whatever the video's length), through the one frame source of
+//! `wamdata_media::frames`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use wamdata_manifests::metrics::CameraMetrics;
-use wamdata_media::MediaErrorKind;
-use wamdata_media::video::{DecodeOptions, PixelFormat, VideoReader};
+use wamdata_media::frames::{
+    FrameError, FrameOptions, FrameSize, FrameSource, StillFilter, StreamDesc,
+};
 
 use super::metrics::{FrameMetrics, MetricsComputer, metric_size};
 
@@ -103,187 +106,164 @@ pub fn decode_metrics(path: &Path, cfg: &DecodeConfig) -> Result<StreamMetrics, 
 /// Like [`decode_metrics`] for the frames whose presentation time lies in `[start_s, end_s)`
 /// (one episode of a LeRobot v3.0 file holding many): rows are **episode-local** — frame 0 is
 /// the first frame in the range and `pts_s` counts from `start_s` — and decoding stops at the
-/// first frame past the range. Frames before the range are decoded (a stream is read from its
-/// start) but not measured. A failure's frame is episode-local too (0 when decoding failed
-/// before the range).
+/// first frame past the range. A range that starts after the file's start is reached by
+/// seeking to the key frame before it (`wamdata_media::frames`); the frames between it and the
+/// range are decoded but neither converted nor measured. A failure's frame is episode-local
+/// too (0 when decoding failed before the range).
 pub fn decode_metrics_range(
     path: &Path,
     cfg: &DecodeConfig,
     start_s: f64,
     end_s: f64,
 ) -> Result<StreamMetrics, OpenError> {
-    let open_err = |message: String| OpenError {
-        path: path.display().to_string(),
-        message,
-    };
-    let (width, height) = match cfg.stream_size {
-        Some(size) => size,
-        None => {
-            let probe = VideoReader::open(path, &DecodeOptions::default())
-                .map_err(|e| open_err(e.to_string()))?;
-            (probe.info().width, probe.info().height)
+    stream_metrics(&StreamDesc::video(path, start_s, end_s), cfg, 0.0)
+}
+
+/// The metrics of any camera stream (`wamdata_media::frames`): a video range as
+/// [`decode_metrics_range`] measures it, or still images (a TFRecord record's JPEGs, a bag's
+/// image topic) at `still_fps` (frame `i` at `i / still_fps`), each scaled to the metric plane
+/// by area averaging. For still images `cfg.stream_size` is the size every image must have
+/// (the camera's; `None`: the first image's); an image of another size, or one that does not
+/// decode, ends the rows with a [`DecodeFailure`] at its position.
+pub fn stream_metrics(
+    desc: &StreamDesc,
+    cfg: &DecodeConfig,
+    still_fps: f64,
+) -> Result<StreamMetrics, OpenError> {
+    let path = desc.path();
+    let size = match cfg.stream_size {
+        Some((w, h)) if !desc.is_image_sequence() => {
+            let (pw, ph) = metric_size(w, h);
+            FrameSize::Exact(pw, ph)
         }
+        _ => FrameSize::Fit(Arc::new(metric_size)),
     };
-    let plane = metric_size(width, height);
-    let mut reader = VideoReader::open(
+    let opts = FrameOptions {
+        threads: cfg.threads,
+        strict: true,
+        size,
+        filter: StillFilter::Area,
+    };
+    let source = FrameSource::open(desc, &opts).map_err(|e| OpenError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let origin = match desc {
+        StreamDesc::Video { start_s, .. } if start_s.is_finite() => Some(*start_s),
+        StreamDesc::Video { .. } => Some(0.0),
+        _ => None,
+    };
+    Ok(measure_source(
+        source,
         path,
-        &DecodeOptions {
-            threads: cfg.threads,
-            format: PixelFormat::Rgb24,
-            size: Some(plane),
-            strict: true,
+        cfg.stream_size,
+        origin,
+        still_fps,
+    ))
+}
+
+/// Measures every frame of `source`: a video when `video_origin` is set (its pts shifted by
+/// it), else still images at `still_fps` that must all be `declared` (or the first image's
+/// size).
+fn measure_source(
+    mut source: FrameSource,
+    path: &Path,
+    declared: Option<(u32, u32)>,
+    video_origin: Option<f64>,
+    still_fps: f64,
+) -> StreamMetrics {
+    let (width, height) = match (declared, source.video_info()) {
+        (Some(size), _) => size,
+        (None, Some(info)) => (info.width, info.height),
+        (None, None) => (0, 0),
+    };
+    let mut out = StreamMetrics {
+        path: path.to_path_buf(),
+        width,
+        height,
+        plane: if (width, height) == (0, 0) {
+            (0, 0)
+        } else {
+            metric_size(width, height)
         },
-    )
-    .map_err(|e| open_err(e.to_string()))?;
-    // Half a microsecond of slack: container time bases round presentation times.
-    const EPS: f64 = 5e-7;
-    let origin = if start_s.is_finite() { start_s } else { 0.0 };
-    let mut computer = MetricsComputer::new(plane.0, plane.1);
+        frames: Vec::new(),
+        failure: None,
+    };
+    let mut computer =
+        (out.plane != (0, 0)).then(|| MetricsComputer::new(out.plane.0, out.plane.1));
     let mut buf = Vec::new();
-    let mut frames = Vec::new();
-    let mut failure = None;
-    let mut first_in_range: Option<u64> = None;
     loop {
-        match reader.read_into(&mut buf) {
-            Ok(Some(meta)) => {
-                if meta.pts_s < start_s - EPS {
-                    continue;
-                }
-                if meta.pts_s >= end_s - EPS {
-                    break;
-                }
-                let first = *first_in_range.get_or_insert(meta.index);
-                frames.push(computer.push_rgb(meta.index - first, meta.pts_s - origin, &buf));
-            }
+        let meta = match source.next_into(&mut buf) {
+            Ok(Some(m)) => m,
             Ok(None) => break,
-            Err(e) => {
-                let frame = match &e.kind {
-                    MediaErrorKind::Decode { frame, .. } => *frame,
-                    _ => reader.frames_read(),
+            Err(FrameError::Frame { index, message }) => {
+                out.failure = Some(DecodeFailure {
+                    frame: index,
+                    message,
+                });
+                break;
+            }
+            Err(FrameError::Open(message)) => {
+                out.failure = Some(DecodeFailure {
+                    frame: source.position(),
+                    message,
+                });
+                break;
+            }
+        };
+        let i = meta.index;
+        let pts_s = match (video_origin, meta.pts_s) {
+            (Some(origin), Some(pts)) => pts - origin,
+            _ => i as f64 / still_fps,
+        };
+        if video_origin.is_none() {
+            let (w, h) = (meta.source_width, meta.source_height);
+            if i == 0 && declared.is_none() {
+                out.width = w;
+                out.height = h;
+                out.plane = metric_size(w, h);
+            } else if (w, h) != (out.width, out.height) {
+                let what = if declared.is_some() {
+                    "the camera is"
+                } else {
+                    "the first was"
                 };
-                let local = match first_in_range {
-                    Some(first) => frame.saturating_sub(first),
-                    None => 0,
-                };
-                failure = Some(DecodeFailure {
-                    frame: local,
-                    message: e.to_string(),
+                out.failure = Some(DecodeFailure {
+                    frame: i,
+                    message: format!("image {i} is {w}x{h}, {what} {}x{}", out.width, out.height),
                 });
                 break;
             }
         }
+        let (pw, ph) = out.plane;
+        let c = computer.get_or_insert_with(|| MetricsComputer::new(pw, ph));
+        out.frames.push(c.push_rgb(i, pts_s, &buf));
     }
-    Ok(StreamMetrics {
-        path: path.to_path_buf(),
-        width,
-        height,
-        plane,
-        frames,
-        failure,
-    })
+    out
 }
 
-/// The metrics of a JPEG image sequence (DROID RLDS stores one JPEG per step), frames at
-/// `fps`. Each image is scaled to the metric plane with a box filter; an image that does not
-/// decode, or whose size differs from the first, ends the rows with a [`DecodeFailure`] at its
-/// position.
+/// The metrics of a JPEG image sequence held in memory (DROID RLDS stores one JPEG per step),
+/// frames at `fps`. Each image is scaled to the metric plane by area averaging; an image that
+/// does not decode, or whose size differs from the first, ends the rows with a
+/// [`DecodeFailure`] at its position.
 pub fn jpeg_metrics<'a>(
     images: impl IntoIterator<Item = &'a [u8]>,
     fps: f64,
     name: &Path,
 ) -> StreamMetrics {
-    let mut out = StreamMetrics {
-        path: name.to_path_buf(),
-        width: 0,
-        height: 0,
-        plane: (0, 0),
-        frames: Vec::new(),
-        failure: None,
+    let images = images.into_iter().map(<[u8]>::to_vec).collect();
+    let opts = FrameOptions {
+        size: FrameSize::Fit(Arc::new(metric_size)),
+        filter: StillFilter::Area,
+        ..FrameOptions::default()
     };
-    let mut computer: Option<MetricsComputer> = None;
-    let mut plane = Vec::new();
-    for (i, jpeg) in images.into_iter().enumerate() {
-        let (w, h, rgb) = match wamdata_media::jpeg::decode_jpeg(jpeg) {
-            Ok(x) => x,
-            Err(e) => {
-                out.failure = Some(DecodeFailure {
-                    frame: i as u64,
-                    message: e.to_string(),
-                });
-                break;
-            }
-        };
-        if i == 0 {
-            out.width = w;
-            out.height = h;
-            out.plane = metric_size(w, h);
-        } else if (w, h) != (out.width, out.height) {
-            out.failure = Some(DecodeFailure {
-                frame: i as u64,
-                message: format!(
-                    "image {i} is {w}x{h}, the first was {}x{}",
-                    out.width, out.height
-                ),
-            });
-            break;
-        }
-        let (pw, ph) = out.plane;
-        box_resize(
-            &rgb,
-            w as usize,
-            h as usize,
-            &mut plane,
-            pw as usize,
-            ph as usize,
-        );
-        let c = computer.get_or_insert_with(|| MetricsComputer::new(pw, ph));
-        out.frames
-            .push(c.push_rgb(i as u64, i as f64 / fps, &plane));
-    }
-    out
-}
-
-/// Area-averaging resize of packed RGB24 (each output pixel averages the input pixels whose
-/// centres fall in its footprint; at least one).
-pub(crate) fn box_resize(
-    src: &[u8],
-    sw: usize,
-    sh: usize,
-    dst: &mut Vec<u8>,
-    dw: usize,
-    dh: usize,
-) {
-    dst.clear();
-    dst.resize(dw * dh * 3, 0);
-    if (sw, sh) == (dw, dh) {
-        dst.copy_from_slice(&src[..dw * dh * 3]);
-        return;
-    }
-    let span = |o: usize, d: usize, s: usize| {
-        let a = o * s / d;
-        let b = ((o + 1) * s / d).max(a + 1).min(s);
-        (a, b)
-    };
-    for oy in 0..dh {
-        let (y0, y1) = span(oy, dh, sh);
-        for ox in 0..dw {
-            let (x0, x1) = span(ox, dw, sw);
-            let mut acc = [0u32; 3];
-            for y in y0..y1 {
-                let row = &src[(y * sw + x0) * 3..(y * sw + x1) * 3];
-                for px in row.chunks_exact(3) {
-                    acc[0] += px[0] as u32;
-                    acc[1] += px[1] as u32;
-                    acc[2] += px[2] as u32;
-                }
-            }
-            let n = ((y1 - y0) * (x1 - x0)) as u32;
-            let o = (oy * dw + ox) * 3;
-            for k in 0..3 {
-                dst[o + k] = ((acc[k] + n / 2) / n) as u8;
-            }
-        }
-    }
+    measure_source(
+        FrameSource::from_images(images, &opts),
+        name,
+        None,
+        None,
+        fps,
+    )
 }
 
 #[cfg(test)]
