@@ -116,6 +116,26 @@ pub enum ArtifactIoError {
         /// The inputs it records, comma-separated.
         inputs: String,
     },
+    /// A file an artifact's `wamdata.json` records with other bytes than it has now.
+    #[error(
+        "{file}: {bytes} bytes, BLAKE3 {blake3}; {manifest} records {recorded_bytes} bytes, BLAKE3 \
+         {recorded_blake3} (the directory mixes files of two runs, or the file was changed after \
+         it was written); rerun the stage that wrote it"
+    )]
+    Mismatch {
+        /// The file.
+        file: String,
+        /// Its size now.
+        bytes: u64,
+        /// Its BLAKE3 now.
+        blake3: String,
+        /// The artifact's `wamdata.json`.
+        manifest: String,
+        /// The size recorded.
+        recorded_bytes: u64,
+        /// The BLAKE3 recorded.
+        recorded_blake3: String,
+    },
     /// A read or write of the store failed.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -516,6 +536,64 @@ impl Artifact {
     }
 }
 
+/// Reads the file `rel` of the artifact directory `dir` and checks it against the size and
+/// digest its `wamdata.json` records: a file rewritten by a later run that failed before its
+/// `wamdata.json` (a mixed directory), or changed by hand, is refused naming both. A directory
+/// without `wamdata.json`, or whose manifest does not list `rel` (written by hand or by an older
+/// version), is read as it is.
+pub fn read_checked(dir: &Location, rel: &str) -> Result<Bytes, ArtifactIoError> {
+    let m_loc = dir.join(ARTIFACT_FILE)?;
+    let manifest = if m_loc.exists()? {
+        Some(ArtifactManifest::from_json_bytes(
+            &m_loc.read()?,
+            m_loc.uri(),
+        )?)
+    } else {
+        None
+    };
+    let loc = dir.join(rel)?;
+    let bytes = loc.read()?;
+    if let Some(m) = &manifest {
+        check_recorded(m, m_loc.uri(), rel, loc.uri(), &bytes)?;
+    }
+    Ok(bytes)
+}
+
+impl Artifact {
+    /// [`read_checked`] of the file `rel` of this artifact.
+    pub fn read_checked(&self, rel: &str) -> Result<Bytes, ArtifactIoError> {
+        let loc = self.location.join(rel)?;
+        let bytes = loc.read()?;
+        let m_file = self.location.join(ARTIFACT_FILE)?;
+        check_recorded(&self.manifest, m_file.uri(), rel, loc.uri(), &bytes)?;
+        Ok(bytes)
+    }
+}
+
+/// Whether `bytes` are what `manifest` records for `rel` (a file it does not list passes).
+fn check_recorded(
+    manifest: &ArtifactManifest,
+    manifest_uri: &str,
+    rel: &str,
+    file_uri: &str,
+    bytes: &[u8],
+) -> Result<(), ArtifactIoError> {
+    let Some(rec) = manifest.outputs.iter().find(|o| o.path == rel) else {
+        return Ok(());
+    };
+    if rec.bytes == bytes.len() as u64 && rec.blake3 == crate::artifact::digest(bytes) {
+        return Ok(());
+    }
+    Err(ArtifactIoError::Mismatch {
+        file: file_uri.to_string(),
+        bytes: bytes.len() as u64,
+        blake3: crate::artifact::digest(bytes),
+        manifest: manifest_uri.to_string(),
+        recorded_bytes: rec.bytes,
+        recorded_blake3: rec.blake3.clone(),
+    })
+}
+
 /// Where an input may be: as recorded, and for a relative one beside the artifact and in its
 /// parent.
 fn candidates(input: &InputDigest, local: Option<&Path>) -> Vec<String> {
@@ -682,6 +760,45 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(e, ArtifactIoError::NotADirectory { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_file_changed_after_its_manifest_is_refused_naming_both() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("plan");
+        let w = ArtifactWriter::create(
+            &loc(&dir),
+            manifest(ArtifactKind::Plan, "mix"),
+            Staging::Swap,
+            false,
+        )
+        .unwrap();
+        w.put("plan.parquet", b"rows-v1".to_vec()).unwrap();
+        w.finish([]).unwrap();
+        assert_eq!(
+            &read_checked(&loc(&dir), "plan.parquet").unwrap()[..],
+            b"rows-v1"
+        );
+        // a later run rewrote the table and died before its wamdata.json
+        std::fs::write(dir.join("plan.parquet"), b"rows-v2!").unwrap();
+        let e = read_checked(&loc(&dir), "plan.parquet").unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, ArtifactIoError::Mismatch { .. }), "{msg}");
+        assert!(
+            msg.contains("plan.parquet: 8 bytes")
+                && msg.contains("records 7 bytes")
+                && msg.contains(ARTIFACT_FILE),
+            "{msg}"
+        );
+        let a = Artifact::open(&loc(&dir), Some(ArtifactKind::Plan)).unwrap();
+        assert!(a.read_checked("plan.parquet").is_err());
+        // a file the manifest does not list, or a directory without one, is read as it is
+        std::fs::write(dir.join("extra.txt"), b"x").unwrap();
+        assert!(read_checked(&loc(&dir), "extra.txt").is_ok());
+        std::fs::remove_file(dir.join(ARTIFACT_FILE)).unwrap();
+        assert!(read_checked(&loc(&dir), "plan.parquet").is_ok());
+        let e = read_checked(&loc(&dir), "missing.parquet").unwrap_err();
+        assert!(matches!(e, ArtifactIoError::Store(_)), "{e}");
     }
 
     #[test]

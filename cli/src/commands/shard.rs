@@ -18,7 +18,7 @@ use serde::Serialize;
 use wamdata_manifests::artifact::{
     ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
-use wamdata_manifests::artifact_io::{Artifact, ArtifactWriter, Staging};
+use wamdata_manifests::artifact_io::{Artifact, ArtifactWriter, Staging, read_checked};
 use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::episode::{EPISODES_FILE, read_episodes};
 use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
@@ -179,18 +179,21 @@ pub(crate) fn write(
         None => ShardConfig::default(),
     };
     let plan_dir = Location::parse(plan)?;
+    // every file read is checked against the wamdata.json of its directory (a mixed directory
+    // is refused naming the file)
     let plan_loc = plan_dir.join(PLAN_FILE)?;
-    let plan_bytes = plan_loc.read()?;
+    let plan_bytes = read_checked(&plan_dir, PLAN_FILE)?;
     let records = read_plan(plan_bytes.clone(), plan_loc.uri())?;
     let summary_loc = plan_dir.join(PLAN_SUMMARY_FILE)?;
-    let plan_summary: PlanSummary = serde_json::from_slice(&summary_loc.read()?)
-        .with_context(|| format!("{}: not a plan summary", summary_loc.uri()))?;
+    let plan_summary: PlanSummary =
+        serde_json::from_slice(&read_checked(&plan_dir, PLAN_SUMMARY_FILE)?)
+            .with_context(|| format!("{}: not a plan summary", summary_loc.uri()))?;
     // The plan must only name what its curated manifest kept (a plan is a file: it can be
     // edited or paired with another manifest), checked before anything is written.
     match follow_lineage(&plan_dir, CURATED_FILE) {
         Ok(curated_dir) => {
             let c_loc = curated_dir.join(CURATED_FILE)?;
-            let curated = read_curated(c_loc.read()?, c_loc.uri())?;
+            let curated = read_curated(read_checked(&curated_dir, CURATED_FILE)?, c_loc.uri())?;
             check_plan(&records, &curated).map_err(|e| {
                 anyhow::anyhow!("{}: {e} (curated manifest {})", plan_loc.uri(), c_loc.uri())
             })?;
@@ -203,13 +206,13 @@ pub(crate) fn write(
         None => resolve_episodes(&plan_dir)?,
     };
     let ep_loc = episodes_dir.join(EPISODES_FILE)?;
-    let ep_bytes = ep_loc.read()?;
+    let ep_bytes = read_checked(&episodes_dir, EPISODES_FILE)?;
     let ep_rows = read_episodes(ep_bytes.clone(), ep_loc.uri())?;
     // the declarations of the rows' index maps (a manifest written before ingest recorded them
     // has none: the shard index then carries none, and predict needs --sources)
     let maps_loc = episodes_dir.join(INDEX_MAPS_FILE)?;
     let index_maps = if maps_loc.exists()? {
-        let b = maps_loc.read()?;
+        let b = read_checked(&episodes_dir, INDEX_MAPS_FILE)?;
         Some(IndexMapCatalog::from_json_bytes(&b, maps_loc.uri()).map_err(anyhow::Error::msg)?)
     } else {
         tracing::warn!(

@@ -78,7 +78,7 @@ use serde::{Deserialize, Serialize};
 use wamdata_manifests::artifact::{
     ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
 };
-use wamdata_manifests::artifact_io::{ArtifactIoError, ArtifactWriter, Staging};
+use wamdata_manifests::artifact_io::{ArtifactIoError, ArtifactWriter, Staging, read_checked};
 use wamdata_manifests::curated::{
     CURATED_FILE, CURATED_TABLE, CuratedRecord, read_curated, write_curated,
 };
@@ -371,7 +371,11 @@ pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, Jo
         out: Location::parse(&cfg.output)?,
     };
     let episodes_loc = layout.input.join(EPISODES_FILE)?;
-    let episodes_bytes = episodes_loc.read()?;
+    // checked against the episode manifest's wamdata.json (a mixed directory is refused)
+    let episodes_bytes = read_checked(&layout.input, EPISODES_FILE).map_err(|e| match e {
+        ArtifactIoError::Store(e) => JobError::from(e),
+        e => fail(&cfg.input, e.to_string()),
+    })?;
     let mut episodes = read_episodes(episodes_bytes.clone(), episodes_loc.uri())
         .map_err(|e| fail(episodes_loc.uri(), e.to_string()))?;
     episodes.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));

@@ -271,6 +271,94 @@ fn shards_refuse_a_plan_without_lineage_and_bad_configs() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("index.json"));
 }
 
+/// Every stage checks the files it reads against the `wamdata.json` of their directory: a
+/// table rewritten by a later run that died before its `wamdata.json` (a mixed directory) is
+/// refused naming the file and what the manifest records, before anything is written.
+#[test]
+fn stages_refuse_an_input_changed_after_its_manifest() {
+    let t = wamdata_tests::tiny_plan(0);
+    let work = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let copy = |from: &Path, name: &str| {
+        let to = work.path().join(name);
+        std::fs::create_dir_all(&to).unwrap();
+        for e in std::fs::read_dir(from).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_file() {
+                std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+            }
+        }
+        to
+    };
+    // the plan: a rerun with another seed wrote plan.parquet and died before its wamdata.json
+    let other = work.path().join("other-plan");
+    wamdata_ok(&[
+        "--quiet",
+        "mix",
+        "--in",
+        &s(&t.curated),
+        "--seed",
+        "7",
+        "--out",
+        &s(&other),
+    ]);
+    let plan = copy(&t.plan, "plan");
+    let replaced = std::fs::read(other.join("plan.parquet")).unwrap();
+    assert_ne!(replaced, std::fs::read(plan.join("plan.parquet")).unwrap());
+    std::fs::write(plan.join("plan.parquet"), &replaced).unwrap();
+    // the curated and episode tables: a byte appended
+    let curated = copy(&t.curated, "curated");
+    let episodes = copy(&t.episodes, "episodes");
+    for f in [
+        curated.join("curated.parquet"),
+        episodes.join("episodes.parquet"),
+    ] {
+        let mut b = std::fs::read(&f).unwrap();
+        b.push(0);
+        std::fs::write(&f, b).unwrap();
+    }
+    let (plan, curated, episodes) = (s(&plan), s(&curated), s(&episodes));
+    let outs: Vec<String> = (1..=3)
+        .map(|k| s(&work.path().join(format!("o{k}"))))
+        .collect();
+    let cases = [
+        (
+            vec!["shard", "--plan", plan.as_str(), "--out", outs[0].as_str()],
+            "plan.parquet",
+        ),
+        (
+            vec!["mix", "--in", curated.as_str(), "--out", outs[1].as_str()],
+            "curated.parquet",
+        ),
+        (
+            vec![
+                "curate",
+                "--in",
+                episodes.as_str(),
+                "--out",
+                outs[2].as_str(),
+            ],
+            "episodes.parquet",
+        ),
+    ];
+    for (args, file) in &cases {
+        let mut a: Vec<&str> = vec!["--quiet"];
+        a.extend(args.iter().copied());
+        let r = wamdata(&a);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("{file}: "))
+                && err.contains("wamdata.json records")
+                && err.contains("mixes files of two runs"),
+            "{args:?}: {err}"
+        );
+        let out = Path::new(args[4]);
+        let wrote = out.exists() && std::fs::read_dir(out).unwrap().count() > 0;
+        assert!(!wrote, "{args:?} wrote into {}", out.display());
+    }
+}
+
 /// `curate`, `mix` and `shard` refuse an `--out` holding another stage's artifact (here an
 /// episode manifest's `wamdata.json`), leaving it as it was, unless `--force`.
 #[test]
