@@ -19,6 +19,7 @@ mod lerobot_v30;
 mod media_formats;
 mod mix;
 mod python_readers;
+mod python_torch;
 mod rotation_scipy;
 mod sample_data;
 mod sample_lerobot;
