@@ -6,19 +6,16 @@
 //! The curated manifest (its `report.json`) and the episode manifest (slot fill) are found through
 //! the lineage (the shard set's and the plan's `wamdata.json`), or given with `--curated` and
 //! `--episodes`. Same inputs → byte-identical card. The layout and every section are documented in
-//! docs/card.md; the logic is in `cli/src/card/`. [`write`] is the entry point `wamdata demo`
-//! calls.
+//! docs/card.md; the logic is `wamdata_report::card` (report/src/card/). [`write`] is the entry
+//! point `wamdata demo` calls.
 
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use serde::Serialize;
 
 use crate::GlobalArgs;
 use crate::output;
-
-#[path = "../card/mod.rs"]
-mod logic;
+use crate::progress::Bar;
 
 /// `wamdata card` arguments.
 #[derive(Debug, Args)]
@@ -48,26 +45,10 @@ pub(crate) struct CardArgs {
     base_url: Option<String>,
 }
 
-/// What `wamdata card` prints with `--json`.
-#[derive(Debug, Clone, Serialize)]
-pub(crate) struct CardSummary {
-    /// The card directory written.
-    pub(crate) out: String,
-    /// Files written, relative to `out`, sorted.
-    pub(crate) files: Vec<String>,
-    /// Sources described.
-    pub(crate) sources: Vec<String>,
-    /// Clip windows (samples per epoch) of the shard set.
-    pub(crate) n_windows: u64,
-    /// Shard files described.
-    pub(crate) n_shards: u64,
-    /// The shard set's digest.
-    pub(crate) set_digest: String,
-    /// What the card could not fill in (a source without a declared license, signals skipped).
-    pub(crate) warnings: Vec<String>,
-}
+pub(crate) use wamdata_report::card::CardSummary;
 
-/// The inputs of a card write (also what `wamdata demo` passes).
+/// A card write as `wamdata card` and `wamdata demo` ask for it: the inputs of
+/// [`wamdata_report::card::CardRequest`] and whether a progress bar is drawn.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct CardRequest<'a> {
     /// The plan directory.
@@ -109,11 +90,19 @@ pub(crate) fn run(args: CardArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes the dataset card of the shard set `req.shards` (made from the plan `req.plan`) into
-/// `req.out` and returns its summary; the entry point `wamdata demo` calls. Every file is
-/// written atomically; the same inputs give byte-identical files.
+/// Writes the dataset card of `req` through `wamdata_report::card::write`, drawing its progress
+/// unless `req.quiet`; the entry point `wamdata demo` calls.
 pub(crate) fn write(req: &CardRequest<'_>) -> anyhow::Result<CardSummary> {
-    logic::write(req)
+    let request = wamdata_report::card::CardRequest {
+        plan: req.plan,
+        shards: req.shards,
+        out: req.out,
+        licenses: req.licenses,
+        curated: req.curated,
+        episodes: req.episodes,
+        base_url: req.base_url,
+    };
+    wamdata_report::card::write(&request, &Bar::new(req.quiet))
 }
 
 fn render(s: &CardSummary) -> String {

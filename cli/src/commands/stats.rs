@@ -8,21 +8,16 @@
 //! Per-slot action and state statistics and the slot-fill matrix need the per-episode signal
 //! tables: they are read (in parallel) with `--signals`, skipped with `--no-signals`, and by
 //! default read only for manifests of at most [`stats::SIGNALS_AUTO_LIMIT`] episodes. The JSON
-//! schema (`wamdata.stats` version 1) is documented in docs/stats.md; the logic is in
-//! `cli/src/stats/`.
+//! schema (`wamdata.stats` version 1) is documented in docs/stats.md; the logic is
+//! `wamdata_report::stats` (report/src/stats/).
 
 use clap::{Args, ValueEnum};
 
+use wamdata_report::stats::{self, GroupBy};
+
 use crate::GlobalArgs;
 use crate::output;
-
-// The logic lives in cli/src/stats/ (the brief keeps cli/src/main.rs as it is, so it is declared
-// here); `wamdata card` reuses it as `commands::stats::stats`.
-#[allow(clippy::module_inception)]
-#[path = "../stats/mod.rs"]
-pub(crate) mod stats;
-
-use stats::GroupBy;
+use crate::progress::Bar;
 
 /// `wamdata stats` arguments.
 #[derive(Debug, Args)]
@@ -99,9 +94,8 @@ pub(crate) fn run(args: StatsArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         by,
         signals,
         geometry,
-        quiet: global.quiet,
     };
-    let report = stats::collect(&args.path, &options)?;
+    let report = stats::collect(&args.path, &options, &Bar::new(global.quiet))?;
     if global.json {
         return output::print_json(&report);
     }

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE};
+use wamdata_manifests::progress::Progress;
 use wamdata_manifests::projection::{
     Float64Array, Int32Array, Int64Array, ProjectedBatch, ProjectedReader, RecordBatch, StringArray,
 };
@@ -146,7 +147,11 @@ impl Batch {
 }
 
 /// The report of the episode manifest in `dir`.
-pub(super) fn collect(dir: &Location, options: &Options) -> anyhow::Result<StatsReport> {
+pub(super) fn collect(
+    dir: &Location,
+    options: &Options,
+    progress: &dyn Progress,
+) -> anyhow::Result<StatsReport> {
     let loc = dir.join(EPISODES_FILE)?;
     let bytes = loc.read()?;
     let file = loc.uri().to_string();
@@ -204,7 +209,7 @@ pub(super) fn collect(dir: &Location, options: &Options) -> anyhow::Result<Stats
                 })
             })
             .collect();
-        signals::collect(dir, &jobs, options)?
+        signals::collect(dir, &jobs, options, progress)?
     } else {
         SignalSection::empty(SignalStatus::Skipped, note)
     };

@@ -11,7 +11,7 @@ use wamdata_manifests::stats::SlotStats;
 
 use super::plots::{self, SlotDist, colour_name};
 use super::{Card, Files};
-use crate::output::thousands;
+use wamdata_curate::job::report::thousands;
 
 /// A Markdown table; columns in `right` are right-aligned.
 fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
@@ -297,7 +297,7 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
     let mut rows: Vec<Vec<String>> = plan
         .sources
         .iter()
-        .map(|r| crate::commands::mix::source_row(r, frames, hours))
+        .map(|r| crate::mix::source_row(r, frames, hours))
         .collect();
     let su = |f: fn(&wamdata_manifests::plan::SourceSummary) -> u64| {
         plan.sources.iter().map(f).sum::<u64>()

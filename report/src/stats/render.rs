@@ -7,7 +7,9 @@ use wamdata_manifests::stats::SlotStats;
 use super::report::{
     GroupBy, GroupStats, InputKind, ShardSetInfo, SignalGroupStats, SignalStatus, StatsReport,
 };
-use crate::output::{table, thousands};
+use wamdata_curate::job::report::thousands;
+
+use crate::table::table;
 
 /// `1234.5` → `1,234.50`.
 fn decimal(x: f64, places: usize) -> String {
@@ -109,7 +111,7 @@ fn group_table(
 }
 
 /// The whole human report.
-pub(crate) fn render(r: &StatsReport) -> String {
+pub fn render(r: &StatsReport) -> String {
     let t = &r.total;
     let mut out = format!("{} {}\n", r.kind.title(), r.input);
     out.push_str(&match r.kind {

@@ -146,7 +146,7 @@ fn hash_file(path: &Path) -> anyhow::Result<(u64, String, String)> {
 }
 
 /// Reads the plan, the shard set, the curated report and the lineage.
-pub(super) fn load(req: &crate::commands::card::CardRequest<'_>) -> anyhow::Result<Inputs> {
+pub(super) fn load(req: &super::CardRequest<'_>) -> anyhow::Result<Inputs> {
     let plan_dir = Location::parse(req.plan)?;
     let plan_loc = plan_dir.join(PLAN_FILE)?;
     let plan_bytes = read(&plan_loc)?;

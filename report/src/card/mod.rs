@@ -1,4 +1,4 @@
-//! The logic of `wamdata card` (docs/card.md): read the plan, the shard set, the curation
+//! `wamdata card` as a library ([`write`]; docs/card.md): read the plan, the shard set, the curation
 //! report and the lineage ([`inputs`]), compute the per-source figures with the `wamdata stats`
 //! collectors (the plan's selected episodes by source; the episode manifest's slot fill by
 //! embodiment), draw the plots ([`plots`]), write `README.md` ([`markdown`]), `croissant.json`
@@ -15,22 +15,63 @@ mod markdown;
 mod plots;
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
 use wamdata_manifests::artifact::{ARTIFACT_FILE, ArtifactKind, ArtifactManifest};
 use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
 use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::store::Location;
 
-use crate::commands::card::{CardRequest, CardSummary};
-use crate::commands::stats::stats::{self as stats_mod, GroupBy, SignalsPolicy, StatsReport};
+use serde::Serialize;
+use wamdata_manifests::progress::Progress;
+
+use crate::stats::{self as stats_mod, GroupBy, SignalsPolicy, StatsReport};
+
+/// What `wamdata card` prints with `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CardSummary {
+    /// The card directory written.
+    pub out: String,
+    /// Files written, relative to `out`, sorted.
+    pub files: Vec<String>,
+    /// Sources described.
+    pub sources: Vec<String>,
+    /// Clip windows (samples per epoch) of the shard set.
+    pub n_windows: u64,
+    /// Shard files described.
+    pub n_shards: u64,
+    /// The shard set's digest.
+    pub set_digest: String,
+    /// What the card could not fill in (a source without a declared license, signals skipped).
+    pub warnings: Vec<String>,
+}
+
+/// The inputs of a card write.
+#[derive(Debug, Clone, Default)]
+pub struct CardRequest<'a> {
+    /// The plan directory.
+    pub plan: &'a str,
+    /// The shard-set directory.
+    pub shards: &'a str,
+    /// The card directory.
+    pub out: &'a str,
+    /// A licenses TOML replacing entries of the built-in table.
+    pub licenses: Option<&'a Path>,
+    /// The curated manifest, when not found through the lineage.
+    pub curated: Option<&'a str>,
+    /// The episode manifest, when not found through the lineage.
+    pub episodes: Option<&'a str>,
+    /// The `contentUrl` prefix of croissant.json.
+    pub base_url: Option<&'a str>,
+}
 
 /// Files to write: path relative to the card, bytes.
 type Files = Vec<(String, Vec<u8>)>;
 
 /// The card's Markdown file.
-pub(crate) const README_FILE: &str = "README.md";
+pub const README_FILE: &str = "README.md";
 /// The card's Croissant file.
-pub(crate) const CROISSANT_FILE: &str = "croissant.json";
+pub const CROISSANT_FILE: &str = "croissant.json";
 
 /// What the writers share: the inputs, the reports computed from them, the license table.
 struct Card {
@@ -58,23 +99,26 @@ impl Card {
     }
 }
 
-/// Writes the card; see [`crate::commands::card::write`].
-pub(crate) fn write(req: &CardRequest<'_>) -> anyhow::Result<CardSummary> {
+/// Writes the dataset card of the shard set `req.shards` (made from the plan `req.plan`) into
+/// `req.out` and returns its summary; reading the episode manifest's signal tables reports to
+/// `progress`. Every file is written atomically; the same inputs give byte-identical files.
+pub fn write(req: &CardRequest<'_>, progress: &dyn Progress) -> anyhow::Result<CardSummary> {
     let license_table = licenses::load(req.licenses)?;
     let inputs = inputs::load(req)?;
     let options = |by, signals| stats_mod::Options {
         by,
         signals,
         geometry: ClipGeometry::default(),
-        quiet: req.quiet,
     };
     let plan_stats = stats_mod::collect(
         &inputs.plan_dir,
         &options(GroupBy::Source, SignalsPolicy::Never),
+        progress,
     )?;
     let episode_stats = stats_mod::collect(
         &inputs.episodes_dir,
         &options(GroupBy::Embodiment, SignalsPolicy::Auto),
+        progress,
     )?;
     let mut sources: Vec<String> = inputs
         .plan

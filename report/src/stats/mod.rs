@@ -1,4 +1,4 @@
-//! The logic of `wamdata stats`: input detection, the report types (the `--json` schema,
+//! `wamdata stats` as a library ([`collect`] then [`render`] or serialise): input detection, the report types (the `--json` schema,
 //! `wamdata.stats` version 1, documented in docs/stats.md), one collector per artifact kind and
 //! the human rendering.
 //!
@@ -27,19 +27,21 @@ use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::curated::CURATED_FILE;
 use wamdata_manifests::episode::EPISODES_FILE;
 use wamdata_manifests::plan::PLAN_FILE;
+use wamdata_manifests::progress::Progress;
 use wamdata_manifests::projection::ProjectedReader;
 use wamdata_manifests::store::Location;
 use wamdata_shards::index::INDEX_JSON;
 
-pub(crate) use render::render;
-pub(crate) use report::{GroupBy, InputKind, StatsReport};
+pub use render::render;
+pub(crate) use report::InputKind;
+pub use report::{GroupBy, StatsReport};
 
 /// Manifests with at most this many episodes get their signal tables read by default.
-pub(crate) const SIGNALS_AUTO_LIMIT: u64 = 1_000;
+pub const SIGNALS_AUTO_LIMIT: u64 = 1_000;
 
 /// When the per-episode signal tables are read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum SignalsPolicy {
+pub enum SignalsPolicy {
     /// For manifests of at most [`SIGNALS_AUTO_LIMIT`] episodes.
     Auto,
     /// Always (`--signals`).
@@ -50,23 +52,26 @@ pub(crate) enum SignalsPolicy {
 
 /// What the report is asked for.
 #[derive(Debug, Clone)]
-pub(crate) struct Options {
+pub struct Options {
     /// The grouping of `groups`.
-    pub(crate) by: GroupBy,
+    pub by: GroupBy,
     /// Whether the signal tables are read.
-    pub(crate) signals: SignalsPolicy,
+    pub signals: SignalsPolicy,
     /// Clip geometry of the window counts of a curated manifest (a plan records its own).
-    pub(crate) geometry: ClipGeometry,
-    /// No progress bar.
-    pub(crate) quiet: bool,
+    pub geometry: ClipGeometry,
 }
 
-/// Reads the artifact at `path` and computes its report.
-pub(crate) fn collect(path: &str, options: &Options) -> anyhow::Result<StatsReport> {
+/// Reads the artifact at `path` and computes its report; reading the signal tables reports to
+/// `progress`.
+pub fn collect(
+    path: &str,
+    options: &Options,
+    progress: &dyn Progress,
+) -> anyhow::Result<StatsReport> {
     let dir = Location::parse(path)?;
     let kind = detect(&dir)?;
     match kind {
-        InputKind::Episodes => episodes::collect(&dir, options),
+        InputKind::Episodes => episodes::collect(&dir, options, progress),
         InputKind::Curated => curated::collect(&dir, options),
         InputKind::Plan => plan::collect(&dir, options),
         InputKind::Shards => shards::collect(&dir, options),

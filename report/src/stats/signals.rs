@@ -21,7 +21,6 @@ use wamdata_manifests::store::Location;
 use super::Options;
 use super::cells::{CellKey, GroupKey, group_key};
 use super::report::{Fill, SignalGroupStats, SignalSection, SignalStatus, SlotFill};
-use crate::progress::Bar;
 
 /// Episodes read in parallel before their accumulators are merged.
 const CHUNK: usize = 256;
@@ -129,9 +128,9 @@ pub(super) fn collect(
     dir: &Location,
     jobs: &[SignalJob<'_>],
     options: &Options,
+    bar: &dyn Progress,
 ) -> anyhow::Result<SignalSection> {
     let config = StatsConfig::default();
-    let bar = Bar::new(options.quiet);
     bar.start("signals", jobs.len() as u64);
     let mut fill: BTreeMap<&str, FillAcc> = BTreeMap::new();
     let mut groups: BTreeMap<GroupKey, (VectorAcc, VectorAcc)> = BTreeMap::new();

@@ -59,7 +59,7 @@ impl InputKind {
 /// The grouping of the report's `groups`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum GroupBy {
+pub enum GroupBy {
     /// One group per source.
     Source,
     /// One group per (source, sub-dataset).
@@ -70,7 +70,7 @@ pub(crate) enum GroupBy {
 
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
-pub(crate) struct StatsReport {
+pub struct StatsReport {
     /// Always [`STATS_FORMAT`].
     pub(crate) format: &'static str,
     /// [`STATS_FORMAT_VERSION`].
