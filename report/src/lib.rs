@@ -7,4 +7,3 @@
 pub mod card;
 pub mod mix;
 pub mod stats;
-mod table;

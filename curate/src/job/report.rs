@@ -291,6 +291,7 @@ impl CurationReport {
                 })
                 .collect();
             md.push_str(&table(
+                TableStyle::Markdown,
                 &["episode", "source", "sub-dataset", "message"],
                 &rows,
                 &[],
@@ -337,6 +338,7 @@ impl CurationReport {
             })
             .collect();
         md.push_str(&table(
+            TableStyle::Markdown,
             &["source", "sub-dataset", "ran", "skipped", "why skipped"],
             &rows,
             &[2, 3],
@@ -366,7 +368,7 @@ impl CurationReport {
     /// The outcome table of `report.md`.
     pub fn outcome_table(&self) -> String {
         let (headers, rows, right) = self.outcome_rows();
-        table(&headers, &rows, &right)
+        table(TableStyle::Markdown, &headers, &rows, &right)
     }
 
     /// The outcome table's headers, rows (sub-datasets, each source's total, the run's total)
@@ -433,6 +435,7 @@ fn reason_table(
         return "none\n".into();
     }
     table(
+        TableStyle::Markdown,
         &[
             "source",
             "sub-dataset",
@@ -464,57 +467,137 @@ pub fn thousands(n: u64) -> String {
     out
 }
 
-/// A Markdown table with padded columns (`right` lists the right-aligned ones).
-fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
-    let width = |i: usize| {
-        rows.iter()
-            .map(|r| r[i].chars().count())
-            .chain(std::iter::once(headers[i].chars().count()))
-            .max()
-            .unwrap_or(0)
-            .max(3)
-    };
-    let widths: Vec<usize> = (0..headers.len()).map(width).collect();
-    let cell = |i: usize, s: &str| {
-        let pad = widths[i].saturating_sub(s.chars().count());
-        if right.contains(&i) {
-            format!("{}{s}", " ".repeat(pad))
-        } else {
-            format!("{s}{}", " ".repeat(pad))
-        }
-    };
-    let line = |cells: Vec<String>| format!("| {} |\n", cells.join(" | "));
-    let mut out = line(
-        headers
-            .iter()
-            .enumerate()
-            .map(|(i, h)| cell(i, h))
-            .collect(),
+/// How [`table`] lays out rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableStyle {
+    /// Aligned plain text for a terminal: columns two spaces apart, a `─` rule under the
+    /// header, the last column unpadded, trailing spaces trimmed (`wamdata stats`, the stages'
+    /// summaries).
+    Text,
+    /// A Markdown table with every column padded to its width (at least 3), as the curation
+    /// report prints it.
+    Markdown,
+    /// A Markdown table with unpadded cells (`|` escaped, a newline as a space), as the dataset
+    /// card prints it.
+    MarkdownCompact,
+}
+
+/// Formats rows as a table in `style`; columns listed in `right` are right-aligned (numbers).
+/// Every row has one cell per header. The one table formatter of the workspace: the CLI's
+/// summaries, `wamdata stats`, this report and the dataset card all print through it.
+pub fn table(style: TableStyle, headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
+    debug_assert!(
+        rows.iter().all(|r| r.len() == headers.len()),
+        "row width ≠ header width"
     );
-    out.push_str(&line(
-        widths
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
-                if right.contains(&i) {
-                    format!("{}:", "-".repeat(w - 1))
-                } else {
-                    "-".repeat(*w)
-                }
+    let cell = |c: &str| match style {
+        TableStyle::MarkdownCompact => c.replace('|', "\\|").replace('\n', " "),
+        TableStyle::Text | TableStyle::Markdown => c.to_string(),
+    };
+    let head: Vec<String> = headers.iter().map(|h| cell(h)).collect();
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| r.iter().map(|c| cell(c)).collect())
+        .collect();
+    // the least width of a column; the compact Markdown table pads nothing
+    let min_width = match style {
+        TableStyle::Text => Some(0),
+        TableStyle::Markdown => Some(3),
+        TableStyle::MarkdownCompact => None,
+    };
+    let widths: Vec<usize> = (0..head.len())
+        .map(|i| {
+            min_width.map_or(0, |least| {
+                body.iter()
+                    .map(|r| r[i].chars().count())
+                    .chain(std::iter::once(head[i].chars().count()))
+                    .max()
+                    .unwrap_or(0)
+                    .max(least)
             })
-            .collect(),
-    ));
-    for r in rows {
-        out.push_str(&line(
-            r.iter().enumerate().map(|(i, c)| cell(i, c)).collect(),
-        ));
+        })
+        .collect();
+    let mut out = table_line(style, &head, &widths, right);
+    out.push_str(&table_rule(style, &widths, right));
+    for r in &body {
+        out.push_str(&table_line(style, r, &widths, right));
     }
     out
+}
+
+/// One line of [`table`]: the cells padded to `widths`.
+fn table_line(style: TableStyle, cells: &[String], widths: &[usize], right: &[usize]) -> String {
+    let padded: Vec<String> = cells
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let pad = widths
+                .get(i)
+                .copied()
+                .unwrap_or(0)
+                .saturating_sub(c.chars().count());
+            if right.contains(&i) {
+                format!("{}{c}", " ".repeat(pad))
+            } else if style == TableStyle::Text && i + 1 == cells.len() {
+                c.clone()
+            } else {
+                format!("{c}{}", " ".repeat(pad))
+            }
+        })
+        .collect();
+    match style {
+        TableStyle::Text => format!("{}\n", padded.join("  ").trim_end()),
+        TableStyle::Markdown | TableStyle::MarkdownCompact => {
+            format!("| {} |\n", padded.join(" | "))
+        }
+    }
+}
+
+/// The line under the header of [`table`].
+fn table_rule(style: TableStyle, widths: &[usize], right: &[usize]) -> String {
+    let rule = |i: usize, w: usize| match style {
+        TableStyle::Text => "─".repeat(w),
+        TableStyle::Markdown if right.contains(&i) => format!("{}:", "-".repeat(w - 1)),
+        TableStyle::Markdown => "-".repeat(w),
+        TableStyle::MarkdownCompact if right.contains(&i) => "---:".to_string(),
+        TableStyle::MarkdownCompact => "---".to_string(),
+    };
+    let cells: Vec<String> = widths
+        .iter()
+        .enumerate()
+        .map(|(i, w)| rule(i, *w))
+        .collect();
+    match style {
+        TableStyle::MarkdownCompact => format!("|{}|\n", cells.join("|")),
+        TableStyle::Text | TableStyle::Markdown => table_line(style, &cells, widths, right),
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn table_styles() {
+        let rows = [
+            vec!["a|b".to_string(), "1".into(), "x".into()],
+            vec!["long name".into(), "1,234".into(), String::new()],
+        ];
+        let t = |style| table(style, &["name", "n", "note"], &rows, &[1]);
+        assert_eq!(
+            t(TableStyle::Text),
+            "name       n  note\n─────────  ─────  ────\na|b            1  x\nlong name  1,234\n"
+        );
+        assert_eq!(
+            t(TableStyle::Markdown),
+            "| name      |     n | note |\n| --------- | ----: | ---- |\n\
+             | a|b       |     1 | x    |\n| long name | 1,234 |      |\n"
+        );
+        assert_eq!(
+            t(TableStyle::MarkdownCompact),
+            "| name | n | note |\n|---|---:|---|\n| a\\|b | 1 | x |\n| long name | 1,234 |  |\n"
+        );
+    }
     use wamdata_manifests::Reason;
     use wamdata_manifests::curated::Removal;
     use wamdata_manifests::episode::SourceType;

@@ -3,43 +3,30 @@
 //! curation report per source, clip geometry and canvas, the unified action space with the slot
 //! fill per embodiment, normalisation statistics, licenses and provenance — with the plots and
 //! their keys.
+//!
+//! The text is the minijinja template `templates/README.md.j2`; one small function per section
+//! prepares its values (numbers formatted, tables rendered, plots drawn), so the template holds
+//! the prose and the layout and nothing is computed in it.
 
 use std::collections::BTreeMap;
 
+use minijinja::{AutoEscape, Environment};
+use serde::Serialize;
+use wamdata_curate::job::report::{TableStyle, thousands};
 use wamdata_manifests::action_space::{ACTION_DIM, ACTION_SPACE_VERSION};
+use wamdata_manifests::plan::SourceSummary;
 use wamdata_manifests::stats::SlotStats;
 
 use super::plots::{self, SlotDist, colour_name};
 use super::{Card, Files};
-use wamdata_curate::job::report::thousands;
 
-/// A Markdown table; columns in `right` are right-aligned.
+/// The card's template.
+const TEMPLATE: &str = include_str!("../../templates/README.md.j2");
+
+/// A Markdown table (the workspace's formatter, compact style); columns in `right` are
+/// right-aligned.
 fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
-    let cell = |s: &str| s.replace('|', "\\|").replace('\n', " ");
-    let mut out = String::new();
-    out.push_str(&format!(
-        "| {} |\n",
-        headers
-            .iter()
-            .map(|h| cell(h))
-            .collect::<Vec<_>>()
-            .join(" | ")
-    ));
-    out.push_str(&format!(
-        "|{}|\n",
-        (0..headers.len())
-            .map(|i| if right.contains(&i) { "---:" } else { "---" })
-            .collect::<Vec<_>>()
-            .join("|")
-    ));
-    for r in rows {
-        out.push_str(&format!(
-            "| {} |\n",
-            r.iter().map(|c| cell(c)).collect::<Vec<_>>().join(" | ")
-        ));
-    }
-    out.push('\n');
-    out
+    wamdata_curate::job::report::table(TableStyle::MarkdownCompact, headers, rows, right)
 }
 
 /// Hours: three decimals below 1,000 h, whole hours with separators above.
@@ -159,25 +146,87 @@ pub(super) fn description(c: &Card) -> String {
     )
 }
 
-fn front_matter(c: &Card) -> String {
-    let mut lic: Vec<String> = c
+/// The colour key of the sources: `agibot blue, droid orange`.
+fn source_key(c: &Card) -> String {
+    c.sources
+        .iter()
+        .enumerate()
+        .map(|(i, s)| format!("{s} {}", colour_name(i)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Everything the template shows, one field per section.
+#[derive(Serialize)]
+struct Readme {
+    front: Front,
+    title: String,
+    description: String,
+    source_key: String,
+    files: String,
+    mixture: Mixture,
+    shards: Shards,
+    curation: Curation,
+    canvas: Canvas,
+    action_space: ActionSpace,
+    normalisation: Normalisation,
+    licenses: String,
+    version: &'static str,
+    provenance: Provenance,
+}
+
+/// `README.md` and the plot files (paths relative to the card).
+pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
+    let mut plots: Files = Vec::new();
+    let readme = Readme {
+        front: front(c),
+        title: title(c),
+        description: description(c),
+        source_key: source_key(c),
+        files: files(c),
+        mixture: mixture(c, &mut plots)?,
+        shards: shards(c, &mut plots)?,
+        curation: curation(c, &mut plots)?,
+        canvas: canvas(c, &mut plots)?,
+        action_space: action_space(c),
+        normalisation: normalisation(c, &mut plots)?,
+        licenses: licenses(c),
+        version: env!("CARGO_PKG_VERSION"),
+        provenance: provenance(c),
+    };
+    Ok((render(&readme)?, plots))
+}
+
+/// Renders the template.
+fn render(readme: &Readme) -> anyhow::Result<String> {
+    let mut env = Environment::new();
+    env.set_trim_blocks(true);
+    env.set_lstrip_blocks(true);
+    env.set_keep_trailing_newline(true);
+    env.set_auto_escape_callback(|_| AutoEscape::None);
+    env.add_template("README.md", TEMPLATE)?;
+    Ok(env.get_template("README.md")?.render(readme)?)
+}
+
+/// The YAML front matter's values, quoted.
+#[derive(Serialize)]
+struct Front {
+    pretty_name: String,
+    licenses: Vec<String>,
+    /// Whether a source's license is `other` (then the front matter links the licenses section).
+    other_license: bool,
+    tags: Vec<String>,
+    size_category: String,
+}
+
+fn front(c: &Card) -> Front {
+    let mut licenses: Vec<String> = c
         .licenses
         .iter()
         .map(|(_, e, _)| e.license.clone())
         .collect();
-    lic.sort();
-    lic.dedup();
-    let mut y = String::from("---\n");
-    y.push_str(&format!("pretty_name: {}\n", yaml(&title(c))));
-    y.push_str("license:\n");
-    for l in &lic {
-        y.push_str(&format!("- {}\n", yaml(l)));
-    }
-    if lic.iter().any(|l| l == "other") {
-        y.push_str("license_name: \"per-source-terms\"\n");
-        y.push_str("license_link: \"README.md#licenses\"\n");
-    }
-    y.push_str("task_categories:\n- robotics\n");
+    licenses.sort();
+    licenses.dedup();
     let mut tags = vec![
         "robotics".to_string(),
         "embodied-ai".into(),
@@ -195,63 +244,43 @@ fn front_matter(c: &Card) -> String {
             tags.push(t.into());
         }
     }
-    y.push_str("tags:\n");
-    for t in &tags {
-        y.push_str(&format!("- {}\n", yaml(t)));
+    Front {
+        pretty_name: yaml(&title(c)),
+        other_license: licenses.iter().any(|l| l == "other"),
+        licenses: licenses.iter().map(|l| yaml(l)).collect(),
+        tags: tags.iter().map(|t| yaml(t)).collect(),
+        size_category: yaml(size_category(c.inputs.index.n_windows)),
     }
-    y.push_str(&format!(
-        "size_categories:\n- {}\n",
-        yaml(size_category(c.inputs.index.n_windows))
-    ));
-    y.push_str(
-        "configs:\n- config_name: segments\n  data_files:\n  - split: train\n    path: \"index.parquet\"\n",
-    );
-    y.push_str("---\n\n");
-    y
 }
 
-/// The colour key of the sources: `agibot blue, droid orange`.
-fn source_key(c: &Card) -> String {
-    c.sources
-        .iter()
-        .enumerate()
-        .map(|(i, s)| format!("{s} {}", colour_name(i)))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// `README.md` and the plot files (paths relative to the card).
-pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
-    let mut plots_out: Files = Vec::new();
-    let mut md = front_matter(c);
+/// The files table.
+fn files(c: &Card) -> String {
     let idx = &c.inputs.index;
-    let plan = &c.inputs.plan;
-    md.push_str(&format!("# {}\n\n{}\n\n", title(c), description(c)));
-    md.push_str(
-        "Everything below is computed from the plan, the shard set and the curation report by \
-         `wamdata card`; the same inputs give the same card byte for byte. Plots carry no text: \
-         each caption gives the key.\n\n",
-    );
-
-    // Files.
-    md.push_str("## Files\n\n");
     let shard_bytes: u64 = idx.shards.iter().map(|s| s.bytes).sum();
-    md.push_str(&table(
+    table(
         &["file", "what", "size"],
         &[
             vec![
                 "`index.json`".into(),
-                "the index: format, clip geometry, canvas layouts, frame codec, normalisation statistics, shards with BLAKE3".into(),
+                "the index: format, clip geometry, canvas layouts, frame codec, normalisation \
+                 statistics, shards with BLAKE3"
+                    .into(),
                 size(c.inputs.files.first().map_or(0, |f| f.bytes)),
             ],
             vec![
                 "`index.parquet`".into(),
-                format!("one row per stored segment ({} rows, table `shard_segments/1`)", thousands(idx.segments.rows)),
+                format!(
+                    "one row per stored segment ({} rows, table `shard_segments/1`)",
+                    thousands(idx.segments.rows)
+                ),
                 size(idx.segments.bytes),
             ],
             vec![
                 "`shards/*.bin`".into(),
-                format!("{} shard files, one source each", thousands(idx.shards.len() as u64)),
+                format!(
+                    "{} shard files, one source each",
+                    thousands(idx.shards.len() as u64)
+                ),
                 size(shard_bytes),
             ],
             vec![
@@ -261,21 +290,65 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ],
         ],
         &[2],
-    ));
-    md.push_str(
-        "The format is documented in wamdata's `docs/shard-format.md`; it reads with `json`, \
-         pyarrow, numpy and the ffmpeg CLI alone.\n\n",
-    );
+    )
+}
 
-    // Mixture.
-    md.push_str("## Mixture\n\n");
-    let recipe_name = plan
-        .recipe
-        .get("name")
-        .and_then(|v| v.as_str())
-        .unwrap_or("");
+/// The mixture section: the recipe's data table, the share and hour plots, water-filling.
+#[derive(Serialize)]
+struct Mixture {
+    recipe: String,
+    seed: String,
+    budget: String,
+    /// Frames in millions (a mixture of at least a million raw frames) or whole frames.
+    in_millions: bool,
+    sources: String,
+    hours_step: String,
+    /// The water-filling table, empty without sub-datasets.
+    sub_datasets: String,
+    warnings: Vec<String>,
+}
+
+fn mixture(c: &Card, plots_out: &mut Files) -> anyhow::Result<Mixture> {
+    let plan = &c.inputs.plan;
     // The recipe's unit is millions of frames; a small mixture gets whole frames instead.
     let in_millions = plan.sources.iter().map(|r| r.raw_frames).sum::<u64>() >= 1_000_000;
+    let mut frame_pct = vec![0.0; c.sources.len()];
+    let mut window_pct = vec![0.0; c.sources.len()];
+    let mut hour_rows = vec![[0.0; 3]; c.sources.len()];
+    for s in &plan.sources {
+        let i = c.source_index(&s.source);
+        frame_pct[i] = s.frame_share_pct;
+        window_pct[i] = s.window_share_pct;
+        hour_rows[i] = [s.raw_hours, s.curated_hours, s.sampled_hours];
+    }
+    plots_out.push((
+        "plots/shares.png".into(),
+        plots::shares(&frame_pct, &window_pct)?,
+    ));
+    let (png, step) = plots::hours(&hour_rows)?;
+    plots_out.push(("plots/hours.png".into(), png));
+    Ok(Mixture {
+        recipe: plan
+            .recipe
+            .get("name")
+            .and_then(|v| v.as_str())
+            .unwrap_or("")
+            .to_string(),
+        seed: plan
+            .recipe
+            .get("seed")
+            .map_or_else(String::new, |v| v.to_string()),
+        budget: thousands(plan.total_budget_frames.round() as u64),
+        in_millions,
+        sources: mixture_sources(plan.sources.as_slice(), in_millions),
+        hours_step: step.to_string(),
+        sub_datasets: sub_datasets(c),
+        warnings: plan.warnings.clone(),
+    })
+}
+
+/// The recipe's data table, a row per source and a total row.
+fn mixture_sources(sources: &[SourceSummary], in_millions: bool) -> String {
     let frames = |f: u64| {
         if in_millions {
             millions(f)
@@ -283,28 +356,12 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             thousands(f)
         }
     };
-    let unit = if in_millions { "M" } else { "frames" };
-    md.push_str(&format!(
-        "Recipe `{recipe_name}` (seed {}), total budget {} frames. Frames{} on each \
-         source's target-fps grid; `frame %` is the share of sampled frames, `sample %` the \
-         per-epoch share of clip windows.\n\n",
-        plan.recipe
-            .get("seed")
-            .map_or_else(String::new, |v| v.to_string()),
-        thousands(plan.total_budget_frames.round() as u64),
-        if in_millions { " in millions" } else { "" }
-    ));
-    let mut rows: Vec<Vec<String>> = plan
-        .sources
+    let mut rows: Vec<Vec<String>> = sources
         .iter()
         .map(|r| crate::mix::source_row(r, frames, hours))
         .collect();
-    let su = |f: fn(&wamdata_manifests::plan::SourceSummary) -> u64| {
-        plan.sources.iter().map(f).sum::<u64>()
-    };
-    let sf = |f: fn(&wamdata_manifests::plan::SourceSummary) -> f64| {
-        plan.sources.iter().map(f).sum::<f64>()
-    };
+    let su = |f: fn(&SourceSummary) -> u64| sources.iter().map(f).sum::<u64>();
+    let sf = |f: fn(&SourceSummary) -> f64| sources.iter().map(f).sum::<f64>();
     rows.push(vec![
         "**total**".into(),
         String::new(),
@@ -320,12 +377,13 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
         format!("{:.1}", sf(|r| r.frame_share_pct)),
         format!("{:.1}", sf(|r| r.window_share_pct)),
     ]);
+    let unit = if in_millions { "M" } else { "frames" };
     let (full, curated, sampled) = (
         format!("full {unit}"),
         format!("curated {unit}"),
         format!("sampled {unit}"),
     );
-    md.push_str(&table(
+    table(
         &[
             "source",
             "type",
@@ -343,76 +401,57 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
         ],
         &rows,
         &[2, 3, 5, 6, 7, 8, 9, 10, 11, 12],
-    ));
-    let order: Vec<usize> = plan
-        .sources
-        .iter()
-        .map(|s| c.source_index(&s.source))
-        .collect();
-    let mut frame_pct = vec![0.0; c.sources.len()];
-    let mut window_pct = vec![0.0; c.sources.len()];
-    let mut hour_rows = vec![[0.0; 3]; c.sources.len()];
-    for (s, &i) in plan.sources.iter().zip(&order) {
-        frame_pct[i] = s.frame_share_pct;
-        window_pct[i] = s.window_share_pct;
-        hour_rows[i] = [s.raw_hours, s.curated_hours, s.sampled_hours];
-    }
-    plots_out.push((
-        "plots/shares.png".into(),
-        plots::shares(&frame_pct, &window_pct)?,
-    ));
-    md.push_str(&format!(
-        "![source shares](plots/shares.png)\n\n*Source shares: top bar the frame share, bottom \
-         bar the per-epoch window share, left to right in source order ({}); ticks at 25 %.*\n\n",
-        source_key(c)
-    ));
-    let (png, step) = plots::hours(&hour_rows)?;
-    plots_out.push(("plots/hours.png".into(), png));
-    md.push_str(&format!(
-        "![hours per source](plots/hours.png)\n\n*Hours per source, in source order ({}): for \
-         each, raw (lightest), curated and sampled (full colour); gridlines every {} h.*\n\n",
-        source_key(c),
-        step
-    ));
-    if !plan.sub_datasets.is_empty() {
-        md.push_str("Water-filling across sub-datasets (hours):\n\n");
-        let rows: Vec<Vec<String>> = plan
-            .sub_datasets
-            .iter()
-            .map(|s| {
-                vec![
-                    s.source.clone(),
-                    s.sub_dataset.clone(),
-                    hours(s.supply_hours),
-                    hours(s.budget_hours),
-                    if s.saturated { "yes" } else { "no" }.into(),
-                    thousands(s.sampled_episodes),
-                    thousands(s.sampled_frames),
-                    hours(s.sampled_hours),
-                ]
-            })
-            .collect();
-        md.push_str(&table(
-            &[
-                "source",
-                "sub-dataset",
-                "supply h",
-                "budget h",
-                "saturated",
-                "episodes",
-                "frames",
-                "sampled h",
-            ],
-            &rows,
-            &[2, 3, 5, 6, 7],
-        ));
-    }
-    for w in &plan.warnings {
-        md.push_str(&format!("> planner: {w}\n\n"));
-    }
+    )
+}
 
-    // What the shards hold.
-    md.push_str("## What the shards hold\n\n");
+/// The water-filling table, empty when the plan has no sub-datasets.
+fn sub_datasets(c: &Card) -> String {
+    let subs = &c.inputs.plan.sub_datasets;
+    if subs.is_empty() {
+        return String::new();
+    }
+    let rows: Vec<Vec<String>> = subs
+        .iter()
+        .map(|s| {
+            vec![
+                s.source.clone(),
+                s.sub_dataset.clone(),
+                hours(s.supply_hours),
+                hours(s.budget_hours),
+                if s.saturated { "yes" } else { "no" }.into(),
+                thousands(s.sampled_episodes),
+                thousands(s.sampled_frames),
+                hours(s.sampled_hours),
+            ]
+        })
+        .collect();
+    table(
+        &[
+            "source",
+            "sub-dataset",
+            "supply h",
+            "budget h",
+            "saturated",
+            "episodes",
+            "frames",
+            "sampled h",
+        ],
+        &rows,
+        &[2, 3, 5, 6, 7],
+    )
+}
+
+/// What the shards hold: per source, the plan's selected episodes, the length histograms.
+#[derive(Serialize)]
+struct Shards {
+    sources: String,
+    episodes: String,
+    n_bins: usize,
+    bin: String,
+}
+
+fn shards(c: &Card, plots_out: &mut Files) -> anyhow::Result<Shards> {
+    let idx = &c.inputs.index;
     let mut rows: Vec<Vec<String>> = idx
         .sources
         .iter()
@@ -435,15 +474,42 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
         thousands(idx.n_windows),
         size(idx.shard_bytes),
     ]);
-    md.push_str(&table(
+    let sources = table(
         &["source", "shards", "segments", "frames", "windows", "bytes"],
         &rows,
         &[1, 2, 3, 4, 5],
-    ));
-    md.push_str(
-        "Selected episodes of the plan (`wamdata stats` of the plan, by source): kept frames \
-         per episode on the target-fps grid, in seconds.\n\n",
     );
+    let secs: Vec<(usize, f64)> = c
+        .inputs
+        .plan_records
+        .iter()
+        .map(|r| {
+            (
+                c.source_index(&r.source),
+                r.frames() as f64 / r.target_fps.max(f64::MIN_POSITIVE),
+            )
+        })
+        .collect();
+    let max_s = secs.iter().map(|s| s.1).fold(0.0f64, f64::max);
+    let bin = plots::nice_step(max_s, 20.0);
+    let n_bins = ((max_s / bin).floor() as usize + 1).max(1);
+    let mut counts = vec![vec![0u64; n_bins]; c.sources.len()];
+    for (s, x) in &secs {
+        if let Some(row) = counts.get_mut(*s) {
+            row[((x / bin).floor() as usize).min(n_bins - 1)] += 1;
+        }
+    }
+    plots_out.push(("plots/lengths.png".into(), plots::histograms(&counts)?));
+    Ok(Shards {
+        sources,
+        episodes: selected_episodes(c),
+        n_bins,
+        bin: bin.to_string(),
+    })
+}
+
+/// `wamdata stats` of the plan by source: episodes, frames, hours, windows, length statistics.
+fn selected_episodes(c: &Card) -> String {
     let rows: Vec<Vec<String>> = c
         .plan_stats
         .groups
@@ -467,50 +533,28 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ]
         })
         .collect();
-    md.push_str(&table(
+    table(
         &[
             "source", "episodes", "frames", "hours", "windows", "mean s", "median s", "p95 s",
             "min s", "max s",
         ],
         &rows,
         &[1, 2, 3, 4, 5, 6, 7, 8, 9],
-    ));
-    let secs: Vec<(usize, f64)> = c
-        .inputs
-        .plan_records
-        .iter()
-        .map(|r| {
-            (
-                c.source_index(&r.source),
-                r.frames() as f64 / r.target_fps.max(f64::MIN_POSITIVE),
-            )
-        })
-        .collect();
-    let max_s = secs.iter().map(|s| s.1).fold(0.0f64, f64::max);
-    let bin = plots::nice_step(max_s, 20.0);
-    let n_bins = ((max_s / bin).floor() as usize + 1).max(1);
-    let mut counts = vec![vec![0u64; n_bins]; c.sources.len()];
-    for (s, x) in &secs {
-        if let Some(row) = counts.get_mut(*s) {
-            row[((x / bin).floor() as usize).min(n_bins - 1)] += 1;
-        }
-    }
-    plots_out.push(("plots/lengths.png".into(), plots::histograms(&counts)?));
-    md.push_str(&format!(
-        "![episode lengths](plots/lengths.png)\n\n*Episode length histograms (kept seconds per \
-         selected episode), one row per source in source order ({}); {} bins of {} s from 0 s; \
-         each row scaled to its largest bin.*\n\n",
-        source_key(c),
-        n_bins,
-        bin
-    ));
+    )
+}
 
-    // Curation.
-    md.push_str("## Curation\n\n");
-    md.push_str(
-        "The curation report per source (`report.json` of the curated manifest): every input \
-         episode is kept, trimmed or dropped; hours at the target fps.\n\n",
-    );
+/// The curation section: the report per source, the removals per reason and their plot.
+#[derive(Serialize)]
+struct Curation {
+    sources: String,
+    /// The removals table, empty when nothing was removed.
+    removals: String,
+    removal_keys: String,
+    removal_step: String,
+    n_unreadable: usize,
+}
+
+fn curation(c: &Card, plots_out: &mut Files) -> anyhow::Result<Curation> {
     let rep = &c.inputs.report;
     let rows: Vec<Vec<String>> = rep
         .sources
@@ -535,7 +579,7 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ]
         })
         .collect();
-    md.push_str(&table(
+    let sources = table(
         &[
             "source",
             "episodes",
@@ -550,10 +594,42 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
         ],
         &rows,
         &[1, 2, 3, 4, 5, 6, 7, 8],
-    ));
-    let mut cats: BTreeMap<(&str, &str), Vec<f64>> = BTreeMap::new();
+    );
+    let mut out = Curation {
+        sources,
+        removals: String::new(),
+        removal_keys: String::new(),
+        removal_step: String::new(),
+        n_unreadable: rep.unreadable.len(),
+    };
+    let (rows, cats) = removals(c);
+    if !rows.is_empty() {
+        out.removals = table(
+            &["source", "reason", "kind", "episodes", "frames", "hours"],
+            &rows,
+            &[3, 4, 5],
+        );
+        out.removal_keys = cats
+            .keys()
+            .map(|(k, code)| format!("`{code}` ({k})"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let values: Vec<Vec<f64>> = cats.into_values().collect();
+        let (png, step) = plots::stacked(&values)?;
+        plots_out.push(("plots/removals.png".into(), png));
+        out.removal_step = step.to_string();
+    }
+    Ok(out)
+}
+
+/// Hours removed per (kind, reason code), one value per source in source order.
+type RemovalHours<'a> = BTreeMap<(&'a str, &'a str), Vec<f64>>;
+
+/// The rows of the removals table (a row per source, kind and reason) and the hours per reason.
+fn removals(c: &Card) -> (Vec<Vec<String>>, RemovalHours<'_>) {
+    let mut cats: RemovalHours<'_> = BTreeMap::new();
     let mut rows = Vec::new();
-    for g in &rep.sources {
+    for g in &c.inputs.report.sources {
         let si = c.source_index(&g.source);
         for (kind, map) in [
             ("removed", &g.removed_by_reason),
@@ -577,85 +653,21 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             }
         }
     }
-    if rows.is_empty() {
-        md.push_str("Nothing was removed.\n\n");
-    } else {
-        md.push_str(
-            "Removals per reason: `removed` counts ranges cut from trimmed episodes (a frame two \
-             rules removed counts under both), `dropped` whole episodes under their drop \
-             reason.\n\n",
-        );
-        md.push_str(&table(
-            &["source", "reason", "kind", "episodes", "frames", "hours"],
-            &rows,
-            &[3, 4, 5],
-        ));
-        let keys: Vec<String> = cats
-            .keys()
-            .map(|(k, code)| format!("`{code}` ({k})"))
-            .collect();
-        let values: Vec<Vec<f64>> = cats.into_values().collect();
-        let (png, step) = plots::stacked(&values)?;
-        plots_out.push(("plots/removals.png".into(), png));
-        md.push_str(&format!(
-            "![removal reasons](plots/removals.png)\n\n*Hours removed per reason, left to right: \
-             {}; each bar stacked by source ({}); gridlines every {} h.*\n\n",
-            keys.join(", "),
-            source_key(c),
-            step
-        ));
-    }
-    if !rep.unreadable.is_empty() {
-        md.push_str(&format!(
-            "{} episodes could not be read (`curate.unreadable_input`); the report lists them.\n\n",
-            rep.unreadable.len()
-        ));
-    }
+    (rows, cats)
+}
 
-    // Geometry and canvas.
-    md.push_str("## Clip geometry and canvas\n\n");
-    let g = &idx.geometry;
-    md.push_str(&table(
-        &["setting", "value"],
-        &[
-            vec!["frames per clip (T)".into(), g.frames.to_string()],
-            vec!["video stride".into(), g.video_stride.to_string()],
-            vec![
-                "span (frames on the target grid)".into(),
-                g.span().to_string(),
-            ],
-            vec!["window stride".into(), g.window_stride.to_string()],
-            vec!["action horizon (H)".into(), g.action_horizon.to_string()],
-            vec!["action stride".into(), g.action_stride.to_string()],
-            vec![
-                "canvas".into(),
-                format!(
-                    "{}x{}, fit `{}`",
-                    idx.canvas.width,
-                    idx.canvas.height,
-                    serde_json::to_value(idx.canvas.fit)
-                        .ok()
-                        .and_then(|v| v.as_str().map(String::from))
-                        .unwrap_or_default()
-                ),
-            ],
-            vec![
-                "frame codec".into(),
-                format!(
-                    "`{}`",
-                    serde_json::to_string(&idx.frame_codec).unwrap_or_default()
-                ),
-            ],
-        ],
-        &[],
-    ));
-    md.push_str(
-        "A sample is a clip window: window `j` of a stored segment starts at segment frame \
-         `j * window_stride`; its frames are every `video_stride`-th frame from there (T of \
-         them), its action chunk the next H steps at `action_stride` with the 80-D validity \
-         mask, its state the 80-D state at the window start, with the episode's language \
-         instruction.\n\n",
-    );
+/// Clip geometry and the canvas layouts with their plot.
+#[derive(Serialize)]
+struct Canvas {
+    settings: String,
+    layouts: String,
+    layout_names: String,
+    /// The colours of the head, left wrist and right wrist views.
+    colours: [String; 3],
+}
+
+fn canvas(c: &Card, plots_out: &mut Files) -> anyhow::Result<Canvas> {
+    let idx = &c.inputs.index;
     let mut per_layout: BTreeMap<&str, u64> = BTreeMap::new();
     for s in &c.inputs.segments {
         *per_layout.entry(s.layout.as_str()).or_default() += 1;
@@ -683,230 +695,304 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
         }
         views.push(v);
     }
-    md.push_str(&table(
-        &["layout", "view", "x,y", "size", "segments"],
-        &rows,
-        &[4],
-    ));
     plots_out.push((
         "plots/canvas.png".into(),
         plots::layouts(idx.canvas.width, idx.canvas.height, &views)?,
     ));
-    md.push_str(&format!(
-        "![canvas layouts](plots/canvas.png)\n\n*The canvas layouts at half scale, left to \
-         right: {}; head view {}, left wrist {}, right wrist {}, a missing view black.*\n\n",
-        idx.canvas
+    Ok(Canvas {
+        settings: geometry(c),
+        layouts: table(&["layout", "view", "x,y", "size", "segments"], &rows, &[4]),
+        layout_names: idx
+            .canvas
             .layouts
             .iter()
             .map(|l| format!("`{}`", l.name))
             .collect::<Vec<_>>()
             .join(", "),
-        colour_name(0),
-        colour_name(1),
-        colour_name(2)
-    ));
+        colours: [colour_name(0), colour_name(1), colour_name(2)],
+    })
+}
 
-    // Action space.
-    md.push_str("## Unified action space\n\n");
-    md.push_str(&format!(
-        "Actions and states are {ACTION_DIM}-D vectors with fixed slot semantics \
-         (`{ACTION_SPACE_VERSION}`), stored in physical units with a validity mask per frame; \
-         unmapped slots are masked and carry no value.\n\n"
-    ));
-    md.push_str(&table(
-        &["slots", "meaning"],
+/// The clip geometry, canvas and frame codec settings.
+fn geometry(c: &Card) -> String {
+    let idx = &c.inputs.index;
+    let g = &idx.geometry;
+    let fit = serde_json::to_value(idx.canvas.fit)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default();
+    let codec = serde_json::to_string(&idx.frame_codec).unwrap_or_default();
+    let row = |k: &str, v: String| vec![k.to_string(), v];
+    table(
+        &["setting", "value"],
         &[
-            vec![
-                "0-2".into(),
-                "left end-effector position x, y, z (m, the source's base frame)".into(),
-            ],
-            vec![
-                "3-8".into(),
-                "left rotation, 6D (first two columns of the rotation matrix, column-major)".into(),
-            ],
-            vec!["9".into(), "left gripper closure (0 open, 1 closed)".into()],
-            vec![
-                "10-33".into(),
-                "left dexterous hand, 24 native DoF, left-aligned".into(),
-            ],
-            vec![
-                "34-67".into(),
-                "right arm, the same layout (single-arm robots fill this block)".into(),
-            ],
-            vec![
-                "68-79".into(),
-                "12 reserved channels declared per embodiment".into(),
-            ],
+            row("frames per clip (T)", g.frames.to_string()),
+            row("video stride", g.video_stride.to_string()),
+            row("span (frames on the target grid)", g.span().to_string()),
+            row("window stride", g.window_stride.to_string()),
+            row("action horizon (H)", g.action_horizon.to_string()),
+            row("action stride", g.action_stride.to_string()),
+            row(
+                "canvas",
+                format!("{}x{}, fit `{fit}`", idx.canvas.width, idx.canvas.height),
+            ),
+            row("frame codec", format!("`{codec}`")),
         ],
         &[],
-    ));
+    )
+}
+
+/// The unified action space: the slot layout and the slot fill per embodiment.
+#[derive(Serialize)]
+struct ActionSpace {
+    dim: usize,
+    version: &'static str,
+    slots: String,
+    /// The slot-fill table, empty when it was not computed (`fill_note` says why).
+    fill: String,
+    fill_episodes: String,
+    fill_frames: String,
+    fill_note: String,
+}
+
+fn action_space(c: &Card) -> ActionSpace {
+    let row = |slots: &str, meaning: &str| vec![slots.to_string(), meaning.to_string()];
+    let slots = table(
+        &["slots", "meaning"],
+        &[
+            row(
+                "0-2",
+                "left end-effector position x, y, z (m, the source's base frame)",
+            ),
+            row(
+                "3-8",
+                "left rotation, 6D (first two columns of the rotation matrix, column-major)",
+            ),
+            row("9", "left gripper closure (0 open, 1 closed)"),
+            row("10-33", "left dexterous hand, 24 native DoF, left-aligned"),
+            row(
+                "34-67",
+                "right arm, the same layout (single-arm robots fill this block)",
+            ),
+            row("68-79", "12 reserved channels declared per embodiment"),
+        ],
+        &[],
+    );
+    let sig = &c.episode_stats.signals;
+    ActionSpace {
+        dim: ACTION_DIM,
+        version: ACTION_SPACE_VERSION,
+        slots,
+        fill: slot_fill(c),
+        fill_episodes: thousands(sig.episodes),
+        fill_frames: thousands(sig.frames),
+        fill_note: if sig.note.is_empty() {
+            "no signal tables".into()
+        } else {
+            sig.note.clone()
+        },
+    }
+}
+
+/// The slot-fill table of the episode manifest, empty when it was not computed.
+fn slot_fill(c: &Card) -> String {
     let sig = &c.episode_stats.signals;
     if sig.slot_fill.is_empty() {
-        md.push_str(&format!(
-            "Slot fill per embodiment: not computed ({}).\n\n",
-            if sig.note.is_empty() {
-                "no signal tables"
-            } else {
-                sig.note.as_str()
-            }
-        ));
-    } else {
-        md.push_str(&format!(
-            "Slot fill per embodiment (`wamdata stats` of the episode manifest, {} signal tables, \
-             {} frames): the slots valid on at least one frame; `partial` lists slots valid on \
-             some frames only.\n\n",
-            thousands(sig.episodes),
-            thousands(sig.frames)
-        ));
-        let rows: Vec<Vec<String>> = sig
-            .slot_fill
-            .iter()
-            .map(|f| {
-                vec![
-                    f.embodiment.clone(),
-                    thousands(f.episodes),
-                    f.action.count.to_string(),
-                    f.action.slots.clone(),
-                    f.action.parts.join(", "),
-                    f.state.count.to_string(),
-                    f.state.slots.clone(),
-                    [f.action.partial.as_str(), f.state.partial.as_str()]
-                        .iter()
-                        .filter(|s| !s.is_empty())
-                        .copied()
-                        .collect::<Vec<_>>()
-                        .join(" / "),
-                ]
-            })
-            .collect();
-        md.push_str(&table(
-            &[
-                "embodiment",
-                "episodes",
-                "action slots",
-                "action ranges",
-                "action parts",
-                "state slots",
-                "state ranges",
-                "partial (action / state)",
-            ],
-            &rows,
-            &[1, 2, 5],
-        ));
+        return String::new();
     }
+    let rows: Vec<Vec<String>> = sig
+        .slot_fill
+        .iter()
+        .map(|f| {
+            vec![
+                f.embodiment.clone(),
+                thousands(f.episodes),
+                f.action.count.to_string(),
+                f.action.slots.clone(),
+                f.action.parts.join(", "),
+                f.state.count.to_string(),
+                f.state.slots.clone(),
+                [f.action.partial.as_str(), f.state.partial.as_str()]
+                    .iter()
+                    .filter(|s| !s.is_empty())
+                    .copied()
+                    .collect::<Vec<_>>()
+                    .join(" / "),
+            ]
+        })
+        .collect();
+    table(
+        &[
+            "embodiment",
+            "episodes",
+            "action slots",
+            "action ranges",
+            "action parts",
+            "state slots",
+            "state ranges",
+            "partial (action / state)",
+        ],
+        &rows,
+        &[1, 2, 5],
+    )
+}
 
-    // Normalisation statistics.
-    md.push_str("## Normalisation statistics\n\n");
-    md.push_str(&format!(
-        "Per dataset (source, sub-dataset), from exactly the frames written, per slot over the \
-         frames whose mask marks it valid (physical units; population std; quantiles {} up to \
-         {} values per slot, a DDSketch of relative accuracy {} beyond). They are stored in \
-         `index.json` and in every checkpoint trained on this set.\n\n",
-        "exact",
-        thousands(idx.stats_config.exact_limit as u64),
-        idx.stats_config.relative_accuracy
-    ));
+/// The normalisation statistics: a table of the datasets, then each dataset's plot and tables.
+#[derive(Serialize)]
+struct Normalisation {
+    exact_limit: String,
+    relative_accuracy: String,
+    datasets: String,
+    per_dataset: Vec<DatasetStats>,
+}
+
+/// One dataset's action plot and statistics tables.
+#[derive(Serialize)]
+struct DatasetStats {
+    source: String,
+    sub_dataset: String,
+    /// The action distribution plot, absent when every action slot is masked.
+    plot: Option<SlotPlot>,
+    tables: Vec<SlotTable>,
+}
+
+/// The action distribution plot of a dataset and its caption's values.
+#[derive(Serialize)]
+struct SlotPlot {
+    file: String,
+    slots: String,
+    colour: String,
+    lo: String,
+    hi: String,
+    step: String,
+}
+
+/// The per-slot statistics of a dataset's actions or states.
+#[derive(Serialize)]
+struct SlotTable {
+    what: &'static str,
+    n_slots: usize,
+    table: String,
+}
+
+fn normalisation(c: &Card, plots_out: &mut Files) -> anyhow::Result<Normalisation> {
+    let idx = &c.inputs.index;
+    let slot_ranges = |v: &[SlotStats]| ranges(&v.iter().map(|s| s.slot).collect::<Vec<_>>());
     let rows: Vec<Vec<String>> = idx
         .stats
         .iter()
         .enumerate()
         .map(|(i, d)| {
-            let sl = |v: &[SlotStats]| ranges(&v.iter().map(|s| s.slot).collect::<Vec<_>>());
             vec![
                 i.to_string(),
                 d.source.clone(),
                 d.sub_dataset.clone(),
                 thousands(d.n_frames),
-                sl(&d.action),
-                sl(&d.state),
+                slot_ranges(&d.action),
+                slot_ranges(&d.state),
             ]
         })
         .collect();
-    md.push_str(&table(
+    let mut per_dataset = Vec::new();
+    for (i, d) in idx.stats.iter().enumerate() {
+        let plot = if d.action.is_empty() {
+            None
+        } else {
+            let si = c.source_index(&d.source);
+            let (png, file, (lo, hi), step) = action_plot(&d.action, si, i)?;
+            plots_out.push((file.clone(), png));
+            Some(SlotPlot {
+                file,
+                slots: slot_ranges(&d.action),
+                colour: colour_name(si),
+                lo: lo.to_string(),
+                hi: hi.to_string(),
+                step: step.to_string(),
+            })
+        };
+        let tables = [("action", &d.action), ("state", &d.state)]
+            .into_iter()
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(what, v)| SlotTable {
+                what,
+                n_slots: v.len(),
+                table: slot_stats(v),
+            })
+            .collect();
+        per_dataset.push(DatasetStats {
+            source: d.source.clone(),
+            sub_dataset: d.sub_dataset.clone(),
+            plot,
+            tables,
+        });
+    }
+    Ok(Normalisation {
+        exact_limit: thousands(idx.stats_config.exact_limit as u64),
+        relative_accuracy: idx.stats_config.relative_accuracy.to_string(),
+        datasets: table(
+            &[
+                "#",
+                "source",
+                "sub-dataset",
+                "frames",
+                "action slots",
+                "state slots",
+            ],
+            &rows,
+            &[0, 3],
+        ),
+        per_dataset,
+    })
+}
+
+/// The action distribution plot of dataset `i` in colour `si`: the PNG, its path, the y range
+/// and the gridline step.
+type ActionPlot = (Vec<u8>, String, (f64, f64), f64);
+
+fn action_plot(action: &[SlotStats], si: usize, i: usize) -> anyhow::Result<ActionPlot> {
+    let dists: Vec<SlotDist> = action
+        .iter()
+        .map(|s| SlotDist {
+            min: s.min,
+            q01: s.q01,
+            mean: s.mean,
+            q99: s.q99,
+            max: s.max,
+        })
+        .collect();
+    let (png, range, step) = plots::slots(&dists, si)?;
+    Ok((png, format!("plots/actions-{i:02}.png"), range, step))
+}
+
+/// The per-slot statistics table.
+fn slot_stats(v: &[SlotStats]) -> String {
+    let rows: Vec<Vec<String>> = v
+        .iter()
+        .map(|s| {
+            vec![
+                s.slot.to_string(),
+                format!("`{}`", s.name),
+                thousands(s.count),
+                num(s.mean),
+                num(s.std),
+                num(s.min),
+                num(s.max),
+                num(s.q01),
+                num(s.q99),
+            ]
+        })
+        .collect();
+    table(
         &[
-            "#",
-            "source",
-            "sub-dataset",
-            "frames",
-            "action slots",
-            "state slots",
+            "slot", "name", "count", "mean", "std", "min", "max", "q01", "q99",
         ],
         &rows,
-        &[0, 3],
-    ));
-    for (i, d) in idx.stats.iter().enumerate() {
-        let si = c.source_index(&d.source);
-        md.push_str(&format!("### {} / {}\n\n", d.source, d.sub_dataset));
-        if !d.action.is_empty() {
-            let dists: Vec<SlotDist> = d
-                .action
-                .iter()
-                .map(|s| SlotDist {
-                    min: s.min,
-                    q01: s.q01,
-                    mean: s.mean,
-                    q99: s.q99,
-                    max: s.max,
-                })
-                .collect();
-            let (png, (lo, hi), step) = plots::slots(&dists, si)?;
-            let name = format!("plots/actions-{i:02}.png");
-            plots_out.push((name.clone(), png));
-            md.push_str(&format!(
-                "![action distributions of {src} / {sub}]({name})\n\n*Action distributions of \
-                 {src} / {sub}, one column per valid slot left to right ({slots}): grey line min \
-                 to max, {col} box q01 to q99, black tick the mean; y from {lo} to {hi}, \
-                 gridlines every {step}, the darker line at 0.*\n\n",
-                src = d.source,
-                sub = d.sub_dataset,
-                slots = ranges(&d.action.iter().map(|s| s.slot).collect::<Vec<_>>()),
-                col = colour_name(si),
-            ));
-        } else {
-            md.push_str("No valid action slot (actions fully masked).\n\n");
-        }
-        for (what, v) in [("action", &d.action), ("state", &d.state)] {
-            if v.is_empty() {
-                continue;
-            }
-            md.push_str(&format!(
-                "<details><summary>{what} statistics ({} slots)</summary>\n\n",
-                v.len()
-            ));
-            let rows: Vec<Vec<String>> = v
-                .iter()
-                .map(|s| {
-                    vec![
-                        s.slot.to_string(),
-                        format!("`{}`", s.name),
-                        thousands(s.count),
-                        num(s.mean),
-                        num(s.std),
-                        num(s.min),
-                        num(s.max),
-                        num(s.q01),
-                        num(s.q99),
-                    ]
-                })
-                .collect();
-            md.push_str(&table(
-                &[
-                    "slot", "name", "count", "mean", "std", "min", "max", "q01", "q99",
-                ],
-                &rows,
-                &[0, 2, 3, 4, 5, 6, 7, 8],
-            ));
-            md.push_str("</details>\n\n");
-        }
-    }
+        &[0, 2, 3, 4, 5, 6, 7, 8],
+    )
+}
 
-    // Licenses.
-    md.push_str("## Licenses\n\n");
-    md.push_str(
-        "Each source keeps its own terms; the mixture is bound by all of them. The table is an \
-         input of `wamdata card` (`--licenses`, docs/card.md); `other` means the terms are the \
-         source's own — read them at the link.\n\n",
-    );
+/// The license table.
+fn licenses(c: &Card) -> String {
     let rows: Vec<Vec<String>> = c
         .licenses
         .iter()
@@ -928,20 +1014,26 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ]
         })
         .collect();
-    md.push_str(&table(
-        &["source", "name", "license", "terms", "note"],
-        &rows,
-        &[],
-    ));
+    table(&["source", "name", "license", "terms", "note"], &rows, &[])
+}
 
-    // Provenance.
-    md.push_str("## Provenance\n\n");
-    md.push_str(&format!(
-        "This card: `wamdata card`, wamdata {}. The stages that made the data, from their \
-         `wamdata.json`:\n\n",
-        env!("CARGO_PKG_VERSION")
-    ));
-    let rows: Vec<Vec<String>> = c
+/// Provenance: the stages that made the data, the card's input digests, the resolved configs.
+#[derive(Serialize)]
+struct Provenance {
+    stages: String,
+    inputs: String,
+    configs: Vec<StageConfig>,
+}
+
+/// A stage's resolved config, pretty JSON.
+#[derive(Serialize)]
+struct StageConfig {
+    stage: &'static str,
+    config: String,
+}
+
+fn provenance(c: &Card) -> Provenance {
+    let stages: Vec<Vec<String>> = c
         .inputs
         .stages
         .iter()
@@ -955,19 +1047,7 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ]
         })
         .collect();
-    md.push_str(&table(
-        &[
-            "stage",
-            "command",
-            "version",
-            "directory",
-            "wamdata.json BLAKE3",
-        ],
-        &rows,
-        &[],
-    ));
-    md.push_str("Inputs of this card (BLAKE3):\n\n");
-    let mut rows: Vec<Vec<String>> = c
+    let mut inputs: Vec<Vec<String>> = c
         .inputs
         .digests
         .iter()
@@ -980,20 +1060,35 @@ pub(super) fn build(c: &Card) -> anyhow::Result<(String, Files)> {
             ]
         })
         .collect();
-    rows.push(vec![
+    inputs.push(vec![
         "shard set digest".into(),
         "`index.json` `set_digest`".into(),
         String::new(),
-        format!("`{}`", idx.set_digest),
+        format!("`{}`", c.inputs.index.set_digest),
     ]);
-    md.push_str(&table(&["input", "file", "bytes", "BLAKE3"], &rows, &[2]));
-    for (name, s) in &c.inputs.stages {
-        let cfg = serde_json::to_string_pretty(&s.manifest.config).unwrap_or_default();
-        md.push_str(&format!(
-            "<details><summary>{name}: resolved config</summary>\n\n```json\n{cfg}\n```\n\n</details>\n\n"
-        ));
+    Provenance {
+        stages: table(
+            &[
+                "stage",
+                "command",
+                "version",
+                "directory",
+                "wamdata.json BLAKE3",
+            ],
+            &stages,
+            &[],
+        ),
+        inputs: table(&["input", "file", "bytes", "BLAKE3"], &inputs, &[2]),
+        configs: c
+            .inputs
+            .stages
+            .iter()
+            .map(|(name, s)| StageConfig {
+                stage: name,
+                config: serde_json::to_string_pretty(&s.manifest.config).unwrap_or_default(),
+            })
+            .collect(),
     }
-    Ok((md, plots_out))
 }
 
 #[cfg(test)]
@@ -1011,6 +1106,128 @@ mod tests {
         assert_eq!(size(2048), "2.0 KiB");
         assert_eq!(yaml("a \"b\""), "\"a \\\"b\\\"\"");
         let t = table(&["a", "b"], &[vec!["x|y".into(), "1".into()]], &[1]);
-        assert_eq!(t, "| a | b |\n|---|---:|\n| x\\|y | 1 |\n\n");
+        assert_eq!(t, "| a | b |\n|---|---:|\n| x\\|y | 1 |\n");
+    }
+    /// A card with every optional part present: two of each list, both plot branches.
+    fn sample() -> Readme {
+        let t = |h: &str, v: &str| table(&[h], &[vec![v.to_string()]], &[]);
+        let s = |x: &str| x.to_string();
+        Readme {
+            front: Front {
+                pretty_name: yaml("mix pretraining mixture (wamdata shard set)"),
+                licenses: vec![yaml("cc-by-4.0"), yaml("other")],
+                other_license: true,
+                tags: vec![yaml("robotics"), yaml("real-robot")],
+                size_category: yaml("n<1K"),
+            },
+            title: s("mix pretraining mixture (wamdata shard set)"),
+            description: s("A curated mixture."),
+            source_key: s("a blue, b orange"),
+            files: t("file", "index.json"),
+            mixture: Mixture {
+                recipe: s("mix"),
+                seed: s("7"),
+                budget: s("1,000"),
+                in_millions: false,
+                sources: t("source", "a"),
+                hours_step: s("0.5"),
+                sub_datasets: t("sub-dataset", "a/x"),
+                warnings: vec![s("source b is short"), s("budget not met")],
+            },
+            shards: Shards {
+                sources: t("shards", "1"),
+                episodes: t("episodes", "2"),
+                n_bins: 3,
+                bin: s("2"),
+            },
+            curation: Curation {
+                sources: t("kept", "4"),
+                removals: t("reason", "`signal.idle`"),
+                removal_keys: s("`signal.idle` (removed)"),
+                removal_step: s("0.01"),
+                n_unreadable: 1,
+            },
+            canvas: Canvas {
+                settings: t("setting", "T"),
+                layouts: t("layout", "`one`"),
+                layout_names: s("`one`"),
+                colours: [s("blue"), s("orange"), s("green")],
+            },
+            action_space: ActionSpace {
+                dim: ACTION_DIM,
+                version: ACTION_SPACE_VERSION,
+                slots: t("slots", "0-2"),
+                fill: String::new(),
+                fill_episodes: s("0"),
+                fill_frames: s("0"),
+                fill_note: s("--no-signals"),
+            },
+            normalisation: Normalisation {
+                exact_limit: s("100,000"),
+                relative_accuracy: s("0.005"),
+                datasets: t("#", "0"),
+                per_dataset: vec![
+                    DatasetStats {
+                        source: s("a"),
+                        sub_dataset: s("x"),
+                        plot: Some(SlotPlot {
+                            file: s("plots/actions-00.png"),
+                            slots: s("0-9"),
+                            colour: s("blue"),
+                            lo: s("-1"),
+                            hi: s("1"),
+                            step: s("0.5"),
+                        }),
+                        tables: vec![
+                            SlotTable {
+                                what: "action",
+                                n_slots: 10,
+                                table: t("slot", "0"),
+                            },
+                            SlotTable {
+                                what: "state",
+                                n_slots: 10,
+                                table: t("slot", "0"),
+                            },
+                        ],
+                    },
+                    DatasetStats {
+                        source: s("b"),
+                        sub_dataset: s("y"),
+                        plot: None,
+                        tables: vec![],
+                    },
+                ],
+            },
+            licenses: t("source", "a"),
+            version: "0.1.0",
+            provenance: Provenance {
+                stages: t("stage", "plan"),
+                inputs: t("input", "plan"),
+                configs: vec![StageConfig {
+                    stage: "plan",
+                    config: s("{\n  \"seed\": 7\n}"),
+                }],
+            },
+        }
+    }
+
+    #[test]
+    fn template_with_every_part() {
+        insta::assert_snapshot!(render(&sample()).unwrap());
+    }
+
+    #[test]
+    fn template_without_optional_parts() {
+        let mut r = sample();
+        r.front.other_license = false;
+        r.mixture.sub_datasets.clear();
+        r.mixture.warnings.clear();
+        r.curation.removals.clear();
+        r.curation.n_unreadable = 0;
+        r.action_space.fill = table(&["embodiment"], &[vec!["arm".into()]], &[]);
+        r.normalisation.per_dataset.clear();
+        r.provenance.configs.clear();
+        insta::assert_snapshot!(render(&r).unwrap());
     }
 }

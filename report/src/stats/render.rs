@@ -7,9 +7,12 @@ use wamdata_manifests::stats::SlotStats;
 use super::report::{
     GroupBy, GroupStats, InputKind, ShardSetInfo, SignalGroupStats, SignalStatus, StatsReport,
 };
-use wamdata_curate::job::report::thousands;
+use wamdata_curate::job::report::{TableStyle, thousands};
 
-use crate::table::table;
+/// An aligned text table (the workspace's one formatter, in its text style).
+fn table(headers: &[&str], rows: &[Vec<String>], right: &[usize]) -> String {
+    wamdata_curate::job::report::table(TableStyle::Text, headers, rows, right)
+}
 
 /// `1234.5` → `1,234.50`.
 fn decimal(x: f64, places: usize) -> String {
