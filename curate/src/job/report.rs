@@ -586,7 +586,7 @@ mod tests {
         let t = |style| table(style, &["name", "n", "note"], &rows, &[1]);
         assert_eq!(
             t(TableStyle::Text),
-            "name       n  note\n─────────  ─────  ────\na|b            1  x\nlong name  1,234\n"
+            "name           n  note\n─────────  ─────  ────\na|b            1  x\nlong name  1,234\n"
         );
         assert_eq!(
             t(TableStyle::Markdown),
