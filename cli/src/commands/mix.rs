@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
-use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
+use wamdata_manifests::artifact_io::{ArtifactWriter, Staging, read_checked};
 use wamdata_manifests::curated::{CURATED_FILE, read_curated};
 use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PLAN_TABLE, PlanSummary, write_plan};
 use wamdata_manifests::store::Location;
@@ -65,8 +65,10 @@ pub(crate) fn write(
 ) -> anyhow::Result<(PlanSummary, String)> {
     super::refuse_foreign_output(out, ArtifactKind::Plan, force)?;
     let given = input;
-    let input = Location::parse(input)?.join(CURATED_FILE)?;
-    let curated_bytes = input.read()?;
+    let input_dir = Location::parse(input)?;
+    let input = input_dir.join(CURATED_FILE)?;
+    // checked against the curated manifest's wamdata.json (a mixed directory is refused)
+    let curated_bytes = read_checked(&input_dir, CURATED_FILE)?;
     let rows = read_curated(curated_bytes.clone(), input.uri())?;
     // The curated directory as given: `wamdata shard` follows it to the episode manifest.
     let mut inputs = vec![InputDigest {
