@@ -719,11 +719,23 @@ impl SourceConfig {
                 let map = IndexMapConfig::fully_masked("egodex.fully_masked.v1", &c.frame)
                     .build()
                     .map_err(|e| SourceError::config(name, e.to_string()))?;
+                let cameras = cfg.cameras.roles(name)?;
+                // an episode is one mp4 with one stream: any other name (a typo such as
+                // "vidoe") names nothing, and was taken as a label before
+                if let Some((_, role, native)) = cameras.iter().find(|(_, _, n)| n != "video") {
+                    return Err(SourceError::config(
+                        name,
+                        format!(
+                            "cameras.{role} = \"{native}\": an EgoDex episode has one camera \
+                             stream, its mp4, named \"video\" (cameras = {{ head = \"video\" }})"
+                        ),
+                    ));
+                }
                 Ok(Box::new(EgoDexSource {
                     common: c.clone(),
                     root,
                     index_map: map,
-                    cameras: cfg.cameras.roles(name)?,
+                    cameras,
                 }))
             }
             SourceConfig::DroidRlds(cfg) => {
@@ -834,6 +846,17 @@ mod tests {
         assert!(e.contains("colour"), "{e}");
         let bad = "[[source]]\nname='a'\nkind='nope'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={head='video'}\n";
         assert!(SourcesFile::parse(bad, "s.toml").is_err());
+        let typo = "[[source]]\nname='a'\nkind='egodex'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={head='vidoe'}\n";
+        let f = SourcesFile::parse(typo, "s.toml").unwrap();
+        let e = f.sources[0]
+            .build(Path::new("."))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("cameras.head = \"vidoe\"") && e.contains("named \"video\""),
+            "{e}"
+        );
         let no_head = "[[source]]\nname='a'\nkind='egodex'\ntype='human'\nroot='.'\ntarget_fps=30\nframe='f'\nsub_dataset='task'\ncameras={wrist_left='video'}\n";
         let f = SourcesFile::parse(no_head, "s.toml").unwrap();
         let e = f.sources[0]

@@ -7,7 +7,10 @@
 //!   [`table`] holds the shared Parquet I/O (identity metadata, deterministic writer settings,
 //!   projected reads, errors naming file, row and column).
 //! - [`plan`]: the mixture plan table and its `plan.json` summary; [`clip`]: the clip geometry.
-//! - [`artifact`]: the `wamdata.json` manifest of every artifact directory.
+//! - [`artifact`]: the `wamdata.json` manifest of every artifact directory; [`artifact_io`]:
+//!   writing, committing, opening and checking artifact directories.
+//! - [`config_check`]: documented ranges and choices of config values, errors naming file,
+//!   line, key and range.
 //! - [`ground_truth`]: `ground_truth.json`, what cleaning must find in a generated sample.
 //! - [`reason`]: the one reason vocabulary with stable codes (`vision.black_frames`).
 //! - [`id`]: stable episode ids and the hash-based task split of job arrays.
@@ -25,6 +28,7 @@ pub mod action_space;
 pub mod artifact;
 pub mod artifact_io;
 pub mod clip;
+pub mod config_check;
 pub mod curated;
 pub mod episode;
 pub mod ground_truth;

@@ -324,6 +324,48 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
             window_share_pct: 0.0,
         });
     }
+    // 6. Whole-episode sampling can leave a type with far less than its share when the budget
+    // is small against its episodes (a type whose target is below half its smallest episode gets
+    // none): refused under `on_infeasible = "error"`, reported otherwise.
+    for t in SourceType::ALL {
+        if shares[t] <= 0.0 {
+            continue;
+        }
+        let target: f64 = source_rows
+            .iter()
+            .filter(|r| r.source_type == *t)
+            .map(|r| r.target_frames)
+            .sum();
+        let sampled: u64 = source_rows
+            .iter()
+            .filter(|r| r.source_type == *t)
+            .map(|r| r.sampled_frames)
+            .sum();
+        if target <= 0.0 || sampled as f64 >= 0.5 * target {
+            continue;
+        }
+        let smallest = sources
+            .values()
+            .filter(|acc| acc.source_type == Some(*t))
+            .flat_map(|acc| acc.sub_datasets.values().flatten())
+            .map(|c| c.frames)
+            .min()
+            .unwrap_or(0);
+        let msg = format!(
+            "type '{t}' has a {:.1}% share ({target:.0} frames of the {total:.0}-frame budget) but \
+             whole-episode sampling gave it {sampled} frames (its smallest usable episode has \
+             {smallest}): the budget is too small for its episodes; raise budget.value",
+            100.0 * shares[t]
+        );
+        match policy {
+            OnInfeasible::Error => return Err(PlanError::Infeasible(msg)),
+            OnInfeasible::Adjust => {
+                warnings.push(format!(
+                    "{msg}: kept as sampled, the plan's shares differ from the recipe's"
+                ));
+            }
+        }
+    }
     let all_frames: u64 = source_rows.iter().map(|s| s.sampled_frames).sum();
     let all_windows: u64 = source_rows.iter().map(|s| s.sampled_windows).sum();
     for s in &mut source_rows {

@@ -334,6 +334,59 @@ fn infeasible_recipes_are_refused_or_adjusted_with_a_report() {
     assert_eq!(plan(&[], &Recipe::default()).unwrap_err(), PlanError::Empty);
 }
 
+/// A frame budget too small for a type's whole episodes: the type would get nothing (its 40 %
+/// share met by 0 %); refused under `on_infeasible = "error"`, reported under "adjust".
+#[test]
+fn a_budget_too_small_for_a_types_episodes_is_refused_or_reported() {
+    let mut rows = Vec::new();
+    // human and sim: many short episodes; real: four long ones
+    rows.extend(synth("ego", SourceType::Human, 30.0, 1, 30_000, (150, 250)));
+    rows.extend(synth("sim", SourceType::Sim, 30.0, 1, 30_000, (150, 250)));
+    rows.extend(synth(
+        "robot",
+        SourceType::Real,
+        30.0,
+        1,
+        40_000,
+        (9_000, 11_000),
+    ));
+    let small = |on_infeasible| Recipe {
+        budget: BudgetConfig::Frames {
+            value: 4_000.0,
+            on_infeasible,
+        },
+        ..Recipe::default()
+    };
+    let e = plan(&rows, &small(OnInfeasible::Error))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("type 'real' has a 40.0% share")
+            && e.contains("gave it 0 frames")
+            && e.contains("smallest usable episode"),
+        "{e}"
+    );
+    let p = plan(&rows, &small(OnInfeasible::Adjust)).unwrap();
+    assert!(
+        p.summary
+            .warnings
+            .iter()
+            .any(|w| w.contains("'real'") && w.contains("differ")),
+        "{:?}",
+        p.summary.warnings
+    );
+    // a budget the episodes can meet passes without a warning
+    let enough = Recipe {
+        budget: BudgetConfig::Frames {
+            value: 60_000.0,
+            on_infeasible: OnInfeasible::Error,
+        },
+        ..Recipe::default()
+    };
+    let p = plan(&rows, &enough).unwrap();
+    assert!(p.summary.warnings.is_empty(), "{:?}", p.summary.warnings);
+}
+
 #[test]
 fn dropped_and_too_short_segments_are_accounted_not_sampled() {
     let mut rows = vec![

@@ -352,70 +352,8 @@ impl Default for TrainConfig {
     }
 }
 
-/// The documented range of a numeric setting.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Range {
-    /// Finite and > 0.
-    Positive,
-    /// Finite and ≥ 0.
-    NonNegative,
-    /// In [0, 1).
-    FractionBelowOne,
-    /// In [0, 1].
-    Fraction,
-    /// An integer ≥ 1.
-    AtLeastOne,
-}
-
-impl Range {
-    fn holds(self, v: f64) -> bool {
-        match self {
-            Range::Positive => v.is_finite() && v > 0.0,
-            Range::NonNegative => v.is_finite() && v >= 0.0,
-            Range::FractionBelowOne => (0.0..1.0).contains(&v),
-            Range::Fraction => (0.0..=1.0).contains(&v),
-            Range::AtLeastOne => v >= 1.0,
-        }
-    }
-
-    fn text(self) -> &'static str {
-        match self {
-            Range::Positive => "a finite number > 0",
-            Range::NonNegative => "a finite number >= 0",
-            Range::FractionBelowOne => "a fraction in [0, 1)",
-            Range::Fraction => "a fraction in [0, 1]",
-            Range::AtLeastOne => "an integer >= 1",
-        }
-    }
-}
-
-/// The line (1-based) of `key` (`optim.lr`, `batch_size`) in TOML `text`: under its `[table]`
-/// header, or as a dotted key at the top level. `None` when it is not written there (a default).
-pub fn line_of(text: &str, key: &str) -> Option<usize> {
-    let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
-    let assigns = |line: &str, k: &str| {
-        line.strip_prefix(k)
-            .is_some_and(|rest| rest.trim_start().starts_with('='))
-    };
-    let mut current = String::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if let Some(h) = line.strip_prefix('[') {
-            current = h
-                .trim_start_matches('[')
-                .split(']')
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_string();
-            continue;
-        }
-        if (current == table && assigns(line, leaf)) || (current.is_empty() && assigns(line, key)) {
-            return Some(i + 1);
-        }
-    }
-    None
-}
+use wamdata_manifests::config_check::Range;
+pub use wamdata_manifests::config_check::line_of;
 
 impl TrainConfig {
     /// Parses `train.toml` text; `file` names it in errors (with the line of a value out of
