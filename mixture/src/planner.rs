@@ -325,8 +325,11 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
         });
     }
     // 6. Whole-episode sampling can leave a type with far less than its share when the budget
-    // is small against its episodes (a type whose target is below half its smallest episode gets
-    // none): refused under `on_infeasible = "error"`, reported otherwise.
+    // is small against its episodes (a sub-dataset whose allotment is below half its smallest
+    // episode gets none). A frame or hour budget the recipe chose is then refused under
+    // `on_infeasible = "error"`; every other case (the largest total the supply allows, or
+    // "adjust") keeps the plan as sampled and reports it in the warnings.
+    let chosen_budget = !matches!(recipe.budget, BudgetConfig::Max { .. });
     for t in SourceType::ALL {
         if shares[t] <= 0.0 {
             continue;
@@ -357,14 +360,12 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
              {smallest}): the budget is too small for its episodes; raise budget.value",
             100.0 * shares[t]
         );
-        match policy {
-            OnInfeasible::Error => return Err(PlanError::Infeasible(msg)),
-            OnInfeasible::Adjust => {
-                warnings.push(format!(
-                    "{msg}: kept as sampled, the plan's shares differ from the recipe's"
-                ));
-            }
+        if chosen_budget && policy == OnInfeasible::Error {
+            return Err(PlanError::Infeasible(msg));
         }
+        warnings.push(format!(
+            "{msg}: kept as sampled, the plan's shares differ from the recipe's"
+        ));
     }
     let all_frames: u64 = source_rows.iter().map(|s| s.sampled_frames).sum();
     let all_windows: u64 = source_rows.iter().map(|s| s.sampled_windows).sum();

@@ -474,7 +474,23 @@ fn pipeline_cases() {
             let mut rows =
                 read_plan(Bytes::from(std::fs::read(&f).unwrap()), "plan.parquet").unwrap();
             rows[0].episode_id = wamdata_manifests::EpisodeId::from_stored(id);
-            std::fs::write(&f, write_plan(&rows, "plan.parquet").unwrap()).unwrap();
+            let bytes = write_plan(&rows, "plan.parquet").unwrap();
+            std::fs::write(&f, &bytes).unwrap();
+            // a plan rewritten with its manifest (not a mixed directory, which `shard` refuses
+            // before this check): re-record its size and digest
+            let m = work.join("plan/wamdata.json");
+            let mut manifest = wamdata_manifests::artifact::ArtifactManifest::from_json_bytes(
+                &std::fs::read(&m).unwrap(),
+                "wamdata.json",
+            )
+            .unwrap();
+            for o in &mut manifest.outputs {
+                if o.path == "plan.parquet" {
+                    *o = wamdata_manifests::artifact::OutputFile::of("plan.parquet", &bytes)
+                        .table(wamdata_manifests::plan::PLAN_TABLE, rows.len() as u64);
+                }
+            }
+            std::fs::write(&m, manifest.to_json_bytes()).unwrap();
         }
         let args: Vec<String> = strs(c, "command")
             .iter()
