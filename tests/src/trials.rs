@@ -453,18 +453,23 @@ pub fn inputs(sample: &Path, dir: &Path, cut: Cut) -> Inputs {
             keep.push(r);
         }
         std::fs::create_dir_all(&plan).expect("plan directory");
-        std::fs::write(
-            plan.join(PLAN_FILE),
-            write_plan(&keep, PLAN_FILE).expect("plan bytes"),
-        )
-        .expect("write plan");
+        let plan_bytes = write_plan(&keep, PLAN_FILE).expect("plan bytes");
+        std::fs::write(plan.join(PLAN_FILE), &plan_bytes).expect("write plan");
         std::fs::copy(full.join(PLAN_SUMMARY_FILE), plan.join(PLAN_SUMMARY_FILE))
             .expect("copy plan.json");
-        let m = ArtifactManifest::from_json_bytes(
+        let mut m = ArtifactManifest::from_json_bytes(
             &std::fs::read(full.join(ARTIFACT_FILE)).expect("wamdata.json"),
             ARTIFACT_FILE,
         )
         .expect("a manifest");
+        // the cut plan is another intact artifact: its manifest records the new table (a
+        // stage refuses a file whose digest differs from the one recorded)
+        for o in &mut m.outputs {
+            if o.path == PLAN_FILE {
+                *o = wamdata_manifests::artifact::OutputFile::of(PLAN_FILE, &plan_bytes)
+                    .table(wamdata_manifests::plan::PLAN_TABLE, keep.len() as u64);
+            }
+        }
         std::fs::write(plan.join(ARTIFACT_FILE), m.to_json_bytes()).expect("write");
         plan
     };
