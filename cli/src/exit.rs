@@ -15,8 +15,7 @@ pub(crate) const SUCCESS: u8 = 0;
 pub(crate) const FAILURE: u8 = 1;
 /// Usage error (clap's own code; also [`UsageError`]).
 pub(crate) const USAGE: u8 = 2;
-/// A verification found a problem.
-#[allow(dead_code)]
+/// A verification found a problem (see [`CheckFailed`]).
 pub(crate) const CHECK_FAILED: u8 = 3;
 /// The run produced nothing usable (see [`NothingProduced`]).
 pub(crate) const NOTHING_PRODUCED: u8 = 4;
@@ -27,6 +26,15 @@ pub(crate) const NOTHING_PRODUCED: u8 = 4;
 #[error("{message}")]
 pub(crate) struct NothingProduced {
     /// What was empty, why, and where the outputs are.
+    pub message: String,
+}
+
+/// The error of a check that ran and found a problem (`shard verify`); `main` maps it to
+/// [`CHECK_FAILED`]. The report of what was found has been printed before it.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub(crate) struct CheckFailed {
+    /// What failed, in one line.
     pub message: String,
 }
 

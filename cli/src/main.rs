@@ -105,6 +105,10 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::NOTHING_PRODUCED)
         }
+        Err(e) if e.downcast_ref::<exit::CheckFailed>().is_some() => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::CHECK_FAILED)
+        }
         Err(e) if e.downcast_ref::<exit::UsageError>().is_some() => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit::USAGE)

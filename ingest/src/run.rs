@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use wamdata_manifests::episode::{EpisodeRecord, SubTask, SubTasks};
 use wamdata_manifests::id::EpisodeId;
 use wamdata_manifests::index_map::{IndexMapCatalog, IndexMapConfig};
-use wamdata_manifests::progress::Progress;
+use wamdata_manifests::progress::{Phase, Progress};
 use wamdata_manifests::reason::Reason;
 use wamdata_manifests::rejects::RejectRecord;
 use wamdata_manifests::signals::SignalTable;
@@ -63,7 +63,7 @@ pub fn ingest(
         handles.extend(s.episodes()?.map(|h| (i, h)));
         *listed.entry(s.name().to_string()).or_insert(0) += (handles.len() - before) as u64;
     }
-    progress.start("ingest", handles.len() as u64);
+    progress.start(Phase::new("ingest", "episodes", handles.len() as u64));
     enum Out {
         Kept(Box<EpisodeRecord>, u64, Vec<SubTask>, Box<IndexMapConfig>),
         Rejected(RejectRecord),

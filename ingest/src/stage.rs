@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use wamdata_manifests::progress::Progress;
+use wamdata_manifests::progress::{Phase, Progress};
 use wamdata_manifests::store::{Location, StoreError, StoreErrorKind, url_scheme};
 
 /// The format tag of `stage.json`.
@@ -192,7 +192,7 @@ pub fn stage_root(
         .map(|i| i.objects)
         .unwrap_or_default();
 
-    progress.start("stage", names.len() as u64);
+    progress.start(Phase::new("stage", "objects", names.len() as u64));
     let fetched_objects = AtomicU64::new(0);
     let fetched_bytes = AtomicU64::new(0);
     let counter = AtomicU64::new(0);

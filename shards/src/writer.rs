@@ -31,7 +31,7 @@ use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::episode::{CameraRef, CameraRole, EpisodeRecord, StreamRef};
 use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog};
 use wamdata_manifests::plan::{PlanRecord, PlanSegment};
-use wamdata_manifests::progress::Progress;
+use wamdata_manifests::progress::{Phase, Progress};
 use wamdata_manifests::signals::{CameraFrames, read_signals};
 use wamdata_manifests::stats::{StatsAccumulator, StatsConfig};
 use wamdata_manifests::store::Location;
@@ -188,7 +188,7 @@ pub fn write_shard_set(
         .flat_map(|j| &j.segments)
         .map(|(s, _)| s.end - s.start)
         .sum();
-    progress.start("frames", total_frames);
+    progress.start(Phase::new("frames", "frames", total_frames));
     let batch = (rayon::current_num_threads() * 2).max(2);
     let mut source_bytes = 0.0;
     for chunk in jobs.chunks(batch) {

@@ -36,4 +36,4 @@ pub mod trainer;
 pub use config::{MaskMode, TrainConfig};
 pub use error::TrainError;
 pub use predict::{EvalReport, Prediction, Predictor};
-pub use trainer::{NoObserver, Observer, Start, StepMetrics, TrainOptions, TrainSummary, train};
+pub use trainer::{Start, StepMetrics, TrainOptions, TrainSummary, train};

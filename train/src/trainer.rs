@@ -9,13 +9,14 @@
 //! count (candle's CPU matmuls split work by `RAYON_NUM_THREADS`).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
 use candle_core::Device;
 use serde::{Deserialize, Serialize};
 use wamdata_manifests::action_space::ACTION_DIM;
+use wamdata_manifests::progress::{Phase, Progress};
 use wamdata_shards::{ReaderConfig, ShardSet, WindowReader};
 
 use crate::checkpoint::{
@@ -90,24 +91,6 @@ pub struct StepMetrics {
     /// Position in the epoch order after the batch.
     pub position: u64,
 }
-
-/// What a run reports to its caller while it trains (the CLI draws the progress bar).
-pub trait Observer {
-    /// Training starts at `first_step` of `total_steps` (stopping at `end_step`).
-    fn start(&mut self, _first_step: u64, _end_step: u64, _total_steps: u64) {}
-    /// A step finished.
-    fn step(&mut self, _m: &StepMetrics) {}
-    /// A checkpoint was written.
-    fn checkpoint(&mut self, _dir: &Path) {}
-    /// Something the user should know that does not stop the run (a `latest.json` naming a
-    /// checkpoint that is gone, so an older one is resumed).
-    fn warning(&mut self, _message: &str) {}
-}
-
-/// The quiet observer.
-#[derive(Debug, Default)]
-pub struct NoObserver;
-impl Observer for NoObserver {}
 
 /// A run's summary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -285,7 +268,7 @@ pub fn layer_init_config(
 
 /// Trains (module docs). Writes `config.toml`, `metrics.jsonl` and checkpoints under
 /// `opts.out`.
-pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSummary> {
+pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummary> {
     // Checkpoints are read onto the CPU; the run's device is chosen once its config is known.
     let host = Device::Cpu;
     let sp = opts.shards.display().to_string();
@@ -306,7 +289,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             (c.clone(), None, None)
         }
         Start::Resume(c) => {
-            let loaded = checkpoint::load_with(out, &host, &mut |w| observer.warning(&w))?;
+            let loaded = checkpoint::load_with(out, &host, &mut |w| progress.warn(&w))?;
             // A kill inside the previous invocation's last prune left its `.trash-…`.
             checkpoint::sweep_run(out);
             let r = &loaded.record;
@@ -450,7 +433,12 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         if end == step {
             // Nothing left to train (the epoch or --max-steps reached): the run directory is
             // left as it is.
-            observer.start(step, end, total);
+            progress.start(Phase {
+                name: "train",
+                unit: "steps",
+                total: end,
+                done: step,
+            });
             return Ok(TrainSummary {
                 run: ops,
                 first_step: step,
@@ -496,7 +484,12 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         .append(true)
         .open(&mp)
         .map_err(|e| TrainError::new(&mps, e.to_string()))?;
-    observer.start(step, end, total);
+    progress.start(Phase {
+                name: "train",
+                unit: "steps",
+                total: end,
+                done: step,
+            });
     let batcher = Batcher {
         visual: &visual,
         text: &text,
@@ -604,7 +597,8 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         metrics
             .write_all(&line)
             .map_err(|e| TrainError::new(&mps, e.to_string()))?;
-        observer.step(&m);
+        progress.advance(1);
+        progress.status(&format!("loss {:.4}", m.loss));
         if step.is_multiple_of(cfg.checkpoint_every) || step == end {
             let dir = checkpoint::save(
                 out,
@@ -613,7 +607,6 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
                 &opt.state(),
                 cfg.keep_checkpoints,
             )?;
-            observer.checkpoint(&dir);
             last_ckpt = Some(dir.display().to_string());
         }
     }

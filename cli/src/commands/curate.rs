@@ -8,20 +8,17 @@
 //! is `{state: "merged"}`, `{state: "waiting_for_partials", ready, needed}` or
 //! `{state: "waiting_for_results", ready, needed}` and `report` is `report.json` once merged.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 use wamdata_curate::config::CurateConfig;
-use wamdata_curate::job::{self, JobConfig, JobOutcome, JobProgress, JobState, Phase, Task};
+use wamdata_curate::job::{self, JobConfig, JobOutcome, JobState, Task};
 use wamdata_manifests::artifact::{ArtifactKind, InputDigest, digest};
 
 use crate::GlobalArgs;
 use crate::output::{self, thousands};
+use crate::progress::Bar;
 
 /// `wamdata curate` arguments.
 #[derive(Debug, Args)]
@@ -121,7 +118,7 @@ pub(crate) fn write(
         decoder_threads,
         tool_version: env!("CARGO_PKG_VERSION").to_string(),
     };
-    let bar = JobBar::new(quiet);
+    let bar = Bar::new(quiet);
     let outcome = job::run(&cfg, &bar)?;
     // each unreadable episode was warned about by the task that found it; the merge sums up
     if let Some(r) = &outcome.report
@@ -180,59 +177,4 @@ fn render(o: &JobOutcome, out: &str) -> String {
         (JobState::Merged, None) => text.push_str("merged\n"),
     }
     text
-}
-
-/// The curate progress bar: episodes with a bar and ETA, and target frames per second.
-struct JobBar {
-    bar: ProgressBar,
-    frames: Arc<AtomicU64>,
-    phase: Mutex<Option<Phase>>,
-}
-
-impl JobBar {
-    fn new(quiet: bool) -> JobBar {
-        let bar = ProgressBar::hidden();
-        if !quiet && std::io::stderr().is_terminal() {
-            bar.set_draw_target(ProgressDrawTarget::stderr());
-        }
-        let frames = Arc::new(AtomicU64::new(0));
-        let f = frames.clone();
-        let style = ProgressStyle::with_template(
-            "{msg:>8} [{bar:30}] {human_pos}/{human_len} episodes {fps} eta {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .with_key(
-            "fps",
-            move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
-                let secs = state.elapsed().as_secs_f64().max(1e-3);
-                let _ = write!(w, "{:.0} frames/s", f.load(Ordering::Relaxed) as f64 / secs);
-            },
-        )
-        .progress_chars("=> ");
-        bar.set_style(style);
-        JobBar {
-            bar,
-            frames,
-            phase: Mutex::new(None),
-        }
-    }
-}
-
-impl JobProgress for JobBar {
-    fn start(&self, phase: Phase, episodes: u64, _frames: u64) {
-        if let Ok(mut p) = self.phase.lock() {
-            *p = Some(phase);
-        }
-        self.frames.store(0, Ordering::Relaxed);
-        self.bar.reset();
-        self.bar.set_length(episodes);
-        self.bar.set_message(phase.name());
-    }
-    fn episode(&self, frames: u64) {
-        self.frames.fetch_add(frames, Ordering::Relaxed);
-        self.bar.inc(1);
-    }
-    fn finish(&self) {
-        self.bar.finish_and_clear();
-    }
 }

@@ -65,10 +65,133 @@ struct DemoJson {
     stages: Vec<StageJson>,
 }
 
+/// The demo's directories, one per stage, under `--out`.
+struct Dirs {
+    sample: PathBuf,
+    episodes: PathBuf,
+    curated: PathBuf,
+    plan: PathBuf,
+    shards: PathBuf,
+    run: PathBuf,
+    card: PathBuf,
+}
+
+impl Dirs {
+    fn under(out: &Path) -> Dirs {
+        Dirs {
+            sample: out.join("sample"),
+            episodes: out.join("episodes"),
+            curated: out.join("curated"),
+            plan: out.join("plan"),
+            shards: out.join("shards"),
+            run: out.join("run"),
+            card: out.join("card"),
+        }
+    }
+}
+
+/// The stages done so far, each with the seconds it took.
+struct Stages {
+    clock: std::time::Instant,
+    done: Vec<StageJson>,
+}
+
+impl Stages {
+    /// Records the stage that just ended (its time is the time since the previous one ended).
+    fn push(&mut self, stage: &'static str, status: String, outputs: &[&str]) {
+        self.done.push(StageJson {
+            seconds: lap(&mut self.clock),
+            stage,
+            status,
+            outputs: outputs.iter().map(|o| o.to_string()).collect(),
+        });
+    }
+}
+
+fn str_of(p: &Path) -> String {
+    p.to_string_lossy().to_string()
+}
+
 pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
-    let out_str = args.out.to_string_lossy().to_string();
+    let out_str = str_of(&args.out);
     let out = Location::parse(&out_str).with_context(|| format!("demo output '{out_str}'"))?;
-    let mut clock = std::time::Instant::now();
+    let mut stages = Stages {
+        clock: std::time::Instant::now(),
+        done: Vec::new(),
+    };
+    let written = write_contract(&out)?;
+    stages.done.push(StageJson {
+        seconds: lap(&mut stages.clock),
+        stage: "contract",
+        status: "done".into(),
+        outputs: written,
+    });
+    let dirs = Dirs::under(&args.out);
+    let status = sample_stage(&args, global, &dirs)?;
+    stages.push(
+        "sample-data",
+        status,
+        &["sample/", "sample/ground_truth.json"],
+    );
+    let status = ingest_stage(global, &dirs)?;
+    stages.push(
+        "ingest",
+        status,
+        &[
+            "episodes/episodes.parquet",
+            "episodes/rejects.parquet",
+            "episodes/signals/",
+        ],
+    );
+    let status = curate_stage(global, &dirs)?;
+    stages.push(
+        "curate",
+        status,
+        &[
+            "curated/curated.parquet",
+            "curated/report.md",
+            "curated/report.json",
+            "curated/calibration.json",
+            "curated/metrics/",
+        ],
+    );
+    let status = mix_stage(&dirs)?;
+    stages.push("mix", status, &["plan/plan.parquet", "plan/plan.json"]);
+    let status = shard_stage(global, &dirs)?;
+    stages.push(
+        "shard",
+        status,
+        &["shards/index.json", "shards/index.parquet"],
+    );
+    let status = train_stage(&args, global, &dirs)?;
+    stages.push(
+        "train",
+        status,
+        &["train.toml", "run/metrics.jsonl", "run/checkpoints/"],
+    );
+    let status = predict_stage(&args, &dirs)?;
+    stages.push("predict", status, &["run/eval.json", "run/predict.json"]);
+    let status = card_stage(global, &dirs)?;
+    stages.push(
+        "card",
+        status,
+        &["card/README.md", "card/croissant.json", "card/plots/"],
+    );
+    let doc = DemoJson {
+        out: out.uri().to_string(),
+        stages: stages.done,
+    };
+    if global.json {
+        return output::print_json(&doc);
+    }
+    output::print(&render(&doc))?;
+    Ok(())
+}
+
+/// The contract files (the action space, the reason vocabulary, the table schemas) and the
+/// demo's own `wamdata.json`, which covers them (each stage's directory has its own); the paths
+/// written.
+fn write_contract(out: &Location) -> anyhow::Result<Vec<String>> {
     let manifest = ArtifactManifest::new(
         ArtifactKind::Demo,
         "demo",
@@ -80,8 +203,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         ("reasons.json", to_json(&schema::reasons_json())?),
         ("tables.json", to_json(&schema::tables_json())?),
     ];
-    // the demo's own wamdata.json covers the contract files; each stage's directory has its own
-    let w = ArtifactWriter::create(&out, manifest, Staging::InPlace, false)?;
+    let w = ArtifactWriter::create(out, manifest, Staging::InPlace, false)?;
     let mut written = Vec::new();
     for (name, bytes) in docs {
         let path = format!("contract/{name}");
@@ -93,50 +215,40 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         ("reason_codes", wamdata_manifests::Reason::ALL.len() as u64),
     ])?;
     tracing::info!(out = %out, "demo outputs written");
+    Ok(written)
+}
 
-    let mut stages = vec![StageJson {
-        seconds: lap(&mut clock),
-        stage: "contract",
-        status: "done".into(),
-        outputs: written,
-    }];
-
-    // sample-data: the small sample, in native layouts, with its ground truth (or a copy of
-    // the one `--sample` names)
-    let sample_dir = args.out.join("sample");
-    let status = match &args.sample {
+/// sample-data: the sample, in native layouts, with its ground truth (or a copy of the one
+/// `--sample` names).
+fn sample_stage(args: &DemoArgs, global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
+    match &args.sample {
         None => {
             if !global.quiet {
                 eprintln!("writing the sample (scale {}, seed 0) …", args.scale);
             }
             let scale = Scale::parse(&args.scale).context("clap checked the scale")?;
-            let report = sample_data::write(&sample_dir, 0, scale, true)?;
+            let report = sample_data::write(&dirs.sample, 0, scale, true)?;
             let n_episodes: usize = report.sources.iter().map(|s| s.n_episodes).sum();
-            format!(
+            Ok(format!(
                 "done: {n_episodes} episodes of {} sources, {} files",
                 report.sources.len(),
                 report.n_files
-            )
+            ))
         }
         Some(from) => {
             if !global.quiet {
                 eprintln!("copying the sample {} …", from.display());
             }
-            copy_sample(from, &sample_dir)?
+            copy_sample(from, &dirs.sample)
         }
-    };
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "sample-data",
-        status,
-        outputs: vec!["sample/".into(), "sample/ground_truth.json".into()],
-    });
+    }
+}
 
-    // ingest: the sample's sources.toml → the episode manifest
-    let episodes_dir = args.out.join("episodes");
+/// ingest: the sample's sources.toml → the episode manifest.
+fn ingest_stage(global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
     let (ingested, episodes_uri) = ingest::write(
-        &sample_dir.join("sources.toml"),
-        &episodes_dir.to_string_lossy(),
+        &dirs.sample.join("sources.toml"),
+        &str_of(&dirs.episodes),
         global.quiet,
     )?;
     ingest::refuse_empty(&ingested, &episodes_uri)?;
@@ -145,37 +257,28 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         .iter()
         .map(|s| s.source.clone())
         .collect();
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "ingest",
-        status: format!(
-            "done: {} episodes, {} rejected{}",
-            ingested.episodes,
-            ingested.rejects,
-            if skipped.is_empty() {
-                String::new()
-            } else {
-                format!(" (skipped, no reader yet: {})", skipped.join(", "))
-            }
-        ),
-        outputs: vec![
-            "episodes/episodes.parquet".into(),
-            "episodes/rejects.parquet".into(),
-            "episodes/signals/".into(),
-        ],
-    });
+    Ok(format!(
+        "done: {} episodes, {} rejected{}",
+        ingested.episodes,
+        ingested.rejects,
+        if skipped.is_empty() {
+            String::new()
+        } else {
+            format!(" (skipped, no reader yet: {})", skipped.join(", "))
+        }
+    ))
+}
 
-    // curate: the episode manifest → the curated manifest and its report (one task)
-    let curated_dir = args.out.join("curated");
-    if curated_dir.is_dir() {
+/// curate: the episode manifest → the curated manifest and its report (one task).
+fn curate_stage(global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
+    if dirs.curated.is_dir() {
         // a previous demo's job state would be resumed, not replaced
-        std::fs::remove_dir_all(&curated_dir)
-            .with_context(|| format!("cannot replace {}", curated_dir.display()))?;
+        std::fs::remove_dir_all(&dirs.curated)
+            .with_context(|| format!("cannot replace {}", dirs.curated.display()))?;
     }
-    let curated_str = curated_dir.to_string_lossy().to_string();
     let outcome = curate::write(
-        &episodes_dir.to_string_lossy(),
-        &curated_str,
+        &str_of(&dirs.episodes),
+        &str_of(&dirs.curated),
         None,
         wamdata_curate::job::Task::SINGLE,
         1,
@@ -186,180 +289,132 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         .as_ref()
         .context("the curation job of the demo did not merge")?;
     let t = &report.total;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "curate",
-        status: format!(
-            "done: {} episodes, {} kept, {} trimmed, {} dropped; accounting {}",
-            t.input_episodes,
-            t.kept,
-            t.trimmed,
-            t.dropped,
-            if report.accounting_ok { "ok" } else { "FAILED" }
-        ),
-        outputs: vec![
-            "curated/curated.parquet".into(),
-            "curated/report.md".into(),
-            "curated/report.json".into(),
-            "curated/calibration.json".into(),
-            "curated/metrics/".into(),
-        ],
-    });
+    Ok(format!(
+        "done: {} episodes, {} kept, {} trimmed, {} dropped; accounting {}",
+        t.input_episodes,
+        t.kept,
+        t.trimmed,
+        t.dropped,
+        if report.accounting_ok { "ok" } else { "FAILED" }
+    ))
+}
 
-    // mix: the curated manifest and the sample's recipe → the mixture plan
+/// mix: the curated manifest and the sample's recipe → the mixture plan.
+fn mix_stage(dirs: &Dirs) -> anyhow::Result<String> {
     let (planned, _) = mix::write(
-        &curated_str,
-        Some(&sample_dir.join("recipe.toml")),
+        &str_of(&dirs.curated),
+        Some(&dirs.sample.join("recipe.toml")),
         None,
-        &args.out.join("plan").to_string_lossy(),
+        &str_of(&dirs.plan),
         false,
     )?;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "mix",
-        status: format!(
-            "done: {} episodes, {} frames, {} clip windows sampled",
-            thousands(planned.sampled_episodes),
-            thousands(planned.sampled_frames),
-            thousands(planned.sampled_windows)
-        ),
-        outputs: vec!["plan/plan.parquet".into(), "plan/plan.json".into()],
-    });
+    Ok(format!(
+        "done: {} episodes, {} frames, {} clip windows sampled",
+        thousands(planned.sampled_episodes),
+        thousands(planned.sampled_frames),
+        thousands(planned.sampled_windows)
+    ))
+}
 
-    // shard: the plan → the shard set (the episode manifest found through the lineage)
-    let shards_dir = args.out.join("shards");
-    let shards_str = shards_dir.to_string_lossy().to_string();
-    let plan_str = args.out.join("plan").to_string_lossy().to_string();
+/// shard: the plan → the shard set (the episode manifest found through the lineage).
+fn shard_stage(global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
     if !global.quiet {
         eprintln!("writing the shard set …");
     }
     let sharded = shard::write(
-        &plan_str,
-        &shards_str,
+        &str_of(&dirs.plan),
+        &str_of(&dirs.shards),
         None,
-        Some(&episodes_dir.to_string_lossy()),
+        Some(&str_of(&dirs.episodes)),
         &crate::progress::Bar::new(global.quiet),
     )?;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "shard",
-        status: format!(
-            "done: {} segments, {} frames, {} windows in {} shards, {:.0} bytes/frame",
-            thousands(sharded.n_segments),
-            thousands(sharded.n_frames),
-            thousands(sharded.n_windows),
-            sharded.n_shards,
-            sharded.bytes_per_frame
-        ),
-        outputs: vec!["shards/index.json".into(), "shards/index.parquet".into()],
-    });
+    Ok(format!(
+        "done: {} segments, {} frames, {} windows in {} shards, {:.0} bytes/frame",
+        thousands(sharded.n_segments),
+        thousands(sharded.n_frames),
+        thousands(sharded.n_windows),
+        sharded.n_shards,
+        sharded.bytes_per_frame
+    ))
+}
 
-    // train: one epoch of the small CPU model on the shard set, with the demo's settings
-    // (`wamdata_train::config::DEMO_TOML`: lr 1e-3, a quarter of the episodes held out)
-    let run_dir = args.out.join("run");
-    if run_dir.is_dir() {
+/// train: one epoch of the small CPU model on the shard set, with the demo's settings
+/// (`wamdata_train::config::DEMO_TOML`: lr 1e-3, a quarter of the episodes held out), written
+/// beside the stages as `train.toml`.
+fn train_stage(args: &DemoArgs, global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
+    if dirs.run.is_dir() {
         // a previous demo's run would be refused (a fresh run needs an empty directory)
-        std::fs::remove_dir_all(&run_dir)
-            .with_context(|| format!("cannot replace {}", run_dir.display()))?;
+        std::fs::remove_dir_all(&dirs.run)
+            .with_context(|| format!("cannot replace {}", dirs.run.display()))?;
     }
     if !global.quiet {
         eprintln!("training one epoch of the default model …");
     }
     let train_toml = args.out.join("train.toml");
-    Location::parse(&train_toml.to_string_lossy())?
+    Location::parse(&str_of(&train_toml))?
         .write(wamdata_train::config::DEMO_TOML.as_bytes().to_vec())?;
     let trained = train::write(
-        &shards_dir,
-        &run_dir,
+        &dirs.shards,
+        &dirs.run,
         Some(&train_toml),
         false,
         None,
         args.max_steps,
         global.quiet,
     )?;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "train",
-        status: format!(
-            "done: {} steps, {} parameters, loss {} → {} (first/last tenth), {:.1} windows/s",
-            trained.step,
-            thousands(trained.n_params as u64),
-            trained
-                .loss_first_tenth
-                .map_or_else(|| "-".into(), |l| format!("{l:.4}")),
-            trained
-                .loss_last_tenth
-                .map_or_else(|| "-".into(), |l| format!("{l:.4}")),
-            trained.samples_per_s
-        ),
-        outputs: vec![
-            "train.toml".into(),
-            "run/metrics.jsonl".into(),
-            "run/checkpoints/".into(),
-        ],
-    });
+    let loss = |l: Option<f32>| l.map_or_else(|| "-".into(), |l| format!("{l:.4}"));
+    Ok(format!(
+        "done: {} steps, {} parameters, loss {} → {} (first/last tenth), {:.1} windows/s",
+        trained.step,
+        thousands(trained.n_params as u64),
+        loss(trained.loss_first_tenth),
+        loss(trained.loss_last_tenth),
+        trained.samples_per_s
+    ))
+}
 
-    // predict: the held-out windows, model against the mean-action baseline
-    let mut predictor = wamdata_train::Predictor::load(&run_dir)?;
-    let set = wamdata_shards::ShardSet::open(&shards_dir)
-        .with_context(|| format!("opening the shard set {}", shards_dir.display()))?;
-    // the index maps the shard index recorded: the example chunk comes back in native units
+/// predict: the held-out windows, model against the mean-action baseline (`run/eval.json`),
+/// and one held-out window in full, as `wamdata predict --window K --sources …` prints it, in
+/// native units through the index maps the shard index recorded (`run/predict.json`).
+fn predict_stage(args: &DemoArgs, dirs: &Dirs) -> anyhow::Result<String> {
+    let mut predictor = wamdata_train::Predictor::load(&dirs.run)?;
+    let set = wamdata_shards::ShardSet::open(&dirs.shards)
+        .with_context(|| format!("opening the shard set {}", dirs.shards.display()))?;
     predictor.set_index_maps(wamdata_train::native::IndexMaps::of_shard_set(set.index())?);
     let eval = predictor.evaluate(&set, args.eval, 0, 1)?;
-    let eval_bytes = to_json(&eval)?;
-    let eval_path = run_dir.join("eval.json");
-    Location::parse(&eval_path.to_string_lossy())?.write(eval_bytes)?;
-    // one held-out window in full, as `wamdata predict --window K --sources …` prints it
+    Location::parse(&str_of(&dirs.run.join("eval.json")))?.write(to_json(&eval)?)?;
     let example = predictor
         .held_out_windows(&set)
         .first()
         .map(|r| wamdata_train::predict::flat_index(&set, r))
         .context("no held-out window for the example prediction")?;
     let doc = predict::window_output(&predictor, &set, example, 0, 1)?;
-    let example_path = run_dir.join("predict.json");
-    Location::parse(&example_path.to_string_lossy())?.write(to_json(&doc)?)?;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "predict",
-        status: format!(
-            "done: {} held-out windows of {} episodes, action MSE {:.4} vs mean-action baseline {:.4}; window {example} in native units",
-            eval.n_windows, eval.n_episodes, eval.model_mse, eval.baseline_mse
-        ),
-        outputs: vec!["run/eval.json".into(), "run/predict.json".into()],
-    });
+    Location::parse(&str_of(&dirs.run.join("predict.json")))?.write(to_json(&doc)?)?;
+    Ok(format!(
+        "done: {} held-out windows of {} episodes, action MSE {:.4} vs mean-action baseline {:.4}; window {example} in native units",
+        eval.n_windows, eval.n_episodes, eval.model_mse, eval.baseline_mse
+    ))
+}
 
-    // card: the dataset card of the plan and shard set
-    let card_dir = args.out.join("card");
+/// card: the dataset card of the plan and shard set.
+fn card_stage(global: &GlobalArgs, dirs: &Dirs) -> anyhow::Result<String> {
     let carded = card::write(&card::CardRequest {
-        plan: &plan_str,
-        shards: &shards_str,
-        out: &card_dir.to_string_lossy(),
+        plan: &str_of(&dirs.plan),
+        shards: &str_of(&dirs.shards),
+        out: &str_of(&dirs.card),
         quiet: global.quiet,
         ..Default::default()
     })?;
-    stages.push(StageJson {
-        seconds: lap(&mut clock),
-        stage: "card",
-        status: format!(
-            "done: {} files, {} sources, {} windows",
-            carded.files.len(),
-            carded.sources.len(),
-            thousands(carded.n_windows)
-        ),
-        outputs: vec![
-            "card/README.md".into(),
-            "card/croissant.json".into(),
-            "card/plots/".into(),
-        ],
-    });
+    Ok(format!(
+        "done: {} files, {} sources, {} windows",
+        carded.files.len(),
+        carded.sources.len(),
+        thousands(carded.n_windows)
+    ))
+}
 
-    let doc = DemoJson {
-        out: out.uri().to_string(),
-        stages,
-    };
-    if global.json {
-        return output::print_json(&doc);
-    }
+/// The stage table the demo prints.
+fn render(doc: &DemoJson) -> String {
     let rows: Vec<Vec<String>> = doc
         .stages
         .iter()
@@ -384,8 +439,7 @@ pub(crate) fn run(args: DemoArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         total,
         total / 60.0
     ));
-    output::print(&text)?;
-    Ok(())
+    text
 }
 
 /// Copies the sample `wamdata sample-data` wrote into `from` to `to` (replacing a previous

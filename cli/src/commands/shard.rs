@@ -379,8 +379,10 @@ fn run_verify(v: VerifyArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         Err(e) if v.dir.join(INDEX_JSON).exists() || is_shard_set(&v.dir) => {
             // The index exists but cannot be used, or the directory is a shard set whose index
             // is gone: a failed check, not a usage problem.
-            eprintln!("error: {e}");
-            std::process::exit(i32::from(exit::CHECK_FAILED));
+            return Err(exit::CheckFailed {
+                message: e.to_string(),
+            }
+            .into());
         }
         Err(e) => return Err(e.into()),
     };
@@ -390,10 +392,21 @@ fn run_verify(v: VerifyArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         output::print(&render_verify(&v.dir, &report))?;
     }
     if !report.ok() {
-        for p in &report.problems {
-            eprintln!("error: {}: {}", p.file, p.message);
-        }
-        std::process::exit(i32::from(exit::CHECK_FAILED));
+        // every problem on stderr, the last as the error `main` prints, with the exit code of a
+        // failed check
+        let message = match report.problems.split_last() {
+            Some((last, rest)) => {
+                for p in rest {
+                    eprintln!("error: {}: {}", p.file, p.message);
+                }
+                format!("{}: {}", last.file, last.message)
+            }
+            None => format!(
+                "{}: the epoch order check failed (its figures are above)",
+                v.dir.display()
+            ),
+        };
+        return Err(exit::CheckFailed { message }.into());
     }
     Ok(())
 }

@@ -3,16 +3,16 @@
 //! the steps with the latest loss; `--json` prints the `TrainSummary`. [`write`] is the entry
 //! point `wamdata demo` can call.
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use wamdata_train::{Observer, Start, StepMetrics, TrainConfig, TrainOptions, TrainSummary};
+use wamdata_manifests::progress::Progress;
+use wamdata_train::{Start, TrainConfig, TrainOptions, TrainSummary};
 
 use crate::GlobalArgs;
 use crate::output;
+use crate::progress::Bar;
 
 /// `wamdata train` arguments.
 #[derive(Debug, Args)]
@@ -35,42 +35,6 @@ pub(crate) struct TrainArgs {
     /// Stop after this many steps (the schedule still spans the epoch).
     #[arg(long, value_name = "N")]
     max_steps: Option<u64>,
-}
-
-struct BarObserver {
-    bar: ProgressBar,
-}
-
-impl BarObserver {
-    fn new(quiet: bool) -> BarObserver {
-        let bar = ProgressBar::hidden();
-        if !quiet && std::io::stderr().is_terminal() {
-            bar.set_draw_target(ProgressDrawTarget::stderr());
-        }
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{msg:>24} [{bar:30}] {human_pos}/{human_len} steps eta {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        BarObserver { bar }
-    }
-}
-
-impl Observer for BarObserver {
-    fn start(&mut self, first: u64, end: u64, _total: u64) {
-        self.bar.set_length(end);
-        self.bar.set_position(first);
-        self.bar.set_message("train");
-    }
-    fn step(&mut self, m: &StepMetrics) {
-        self.bar.set_position(m.step);
-        self.bar.set_message(format!("loss {:.4}", m.loss));
-    }
-    fn warning(&mut self, message: &str) {
-        self.bar.suspend(|| tracing::warn!("{message}"));
-    }
 }
 
 /// Trains: the entry point of `wamdata train` (and of `wamdata demo`). `config` is the TOML file
@@ -109,9 +73,9 @@ pub(crate) fn write(
         start,
         max_steps,
     };
-    let mut obs = BarObserver::new(quiet);
-    let summary = wamdata_train::train(&opts, &mut obs);
-    obs.bar.finish_and_clear();
+    let bar = Bar::new(quiet);
+    let summary = wamdata_train::train(&opts, &bar);
+    bar.finish();
     Ok(summary?)
 }
 

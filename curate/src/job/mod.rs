@@ -87,6 +87,7 @@ use wamdata_manifests::id::EpisodeId;
 use wamdata_manifests::metrics::{METRICS_TABLE, read_metrics, write_metrics};
 use wamdata_manifests::signals::{SignalTable, read_signals};
 use wamdata_manifests::store::{Location, StoreError, StoreErrorKind};
+use wamdata_manifests::progress::{Phase, Progress};
 
 use crate::config::CurateConfig;
 use crate::episode::{self, EpisodeInputs, try_curate_episode};
@@ -139,45 +140,6 @@ pub struct JobConfig {
     pub decoder_threads: usize,
     /// The tool's version, for `wamdata.json`.
     pub tool_version: String,
-}
-
-/// A phase of the job, for progress reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Phase 1.
-    Measure,
-    /// Phase 3.
-    Clean,
-}
-
-impl Phase {
-    /// The phase's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Phase::Measure => "measure",
-            Phase::Clean => "clean",
-        }
-    }
-}
-
-/// Where the job reports progress (the CLI draws it). Calls come from worker threads.
-pub trait JobProgress: Sync {
-    /// A phase starts with `episodes` episodes (`frames` target frames) to do.
-    fn start(&self, phase: Phase, episodes: u64, frames: u64);
-    /// One episode of `frames` target frames is done.
-    fn episode(&self, frames: u64);
-    /// The phase is over.
-    fn finish(&self);
-}
-
-/// A [`JobProgress`] that reports nothing.
-pub struct NoProgress;
-
-impl JobProgress for NoProgress {
-    fn start(&self, _: Phase, _: u64, _: u64) {}
-    fn episode(&self, _: u64) {}
-    fn finish(&self) {}
 }
 
 /// Where the whole job stands after an invocation.
@@ -355,7 +317,7 @@ fn write_final(loc: &Location, bytes: Vec<u8>) -> Result<(), JobError> {
 }
 
 /// Runs one invocation of the job (see the module docs).
-pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, JobError> {
+pub fn run(cfg: &JobConfig, progress: &dyn Progress) -> Result<JobOutcome, JobError> {
     let task = cfg.task;
     if task.count == 0 || task.index >= task.count {
         return Err(fail(
@@ -446,15 +408,12 @@ pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, Jo
         .filter(|e| !done.contains(&format!("{}.parquet", e.episode_id)))
         .collect();
     if !todo.is_empty() {
-        progress.start(
-            Phase::Clean,
-            todo.len() as u64,
-            todo.iter().map(|e| e.num_target_frames).sum(),
-        );
+        progress.start(Phase::new("clean", "episodes", todo.len() as u64));
         todo.par_iter()
             .map(|rec| {
                 clean_episode(&layout, rec, &calibration, &cfg.curate)?;
-                progress.episode(rec.num_target_frames);
+                progress.advance(1);
+                progress.frames(rec.num_target_frames);
                 Ok(())
             })
             .collect::<Result<Vec<()>, JobError>>()?;
@@ -544,7 +503,7 @@ fn measure_task(
     mine: &[&EpisodeRecord],
     cfg: &JobConfig,
     mcfg: &MeasureConfig,
-    progress: &dyn JobProgress,
+    progress: &dyn Progress,
 ) -> Result<(CalibrationPartial, u64), JobError> {
     let marked: BTreeSet<String> = list(&layout.out.join(&format!("{JOB_DIR}/measured"))?)?
         .into_iter()
@@ -553,11 +512,7 @@ fn measure_task(
         .iter()
         .filter(|e| !marked.contains(&format!("{}.json", e.episode_id)))
         .count() as u64;
-    progress.start(
-        Phase::Measure,
-        mine.len() as u64,
-        mine.iter().map(|e| e.num_target_frames).sum(),
-    );
+    progress.start(Phase::new("measure", "episodes", mine.len() as u64));
     let idle = &cfg.curate.signal.idle;
     let partial = mine
         .par_iter()
@@ -578,7 +533,8 @@ fn measure_task(
             {
                 p.add(&rec.embodiment, &s, idle);
             }
-            progress.episode(rec.num_target_frames);
+            progress.advance(1);
+                progress.frames(rec.num_target_frames);
             Ok(p)
         })
         .try_reduce(CalibrationPartial::default, |mut a, b| {

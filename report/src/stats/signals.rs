@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 use rayon::prelude::*;
 use wamdata_manifests::action_space::{ACTION_DIM, Block, Part, slots};
-use wamdata_manifests::progress::Progress;
+use wamdata_manifests::progress::{Phase, Progress};
 use wamdata_manifests::projection::{ProjectedBatch, ProjectedReader};
 use wamdata_manifests::signals::SIGNALS_TABLE;
 use wamdata_manifests::stats::{StatsAccumulator, StatsConfig};
@@ -131,7 +131,7 @@ pub(super) fn collect(
     bar: &dyn Progress,
 ) -> anyhow::Result<SignalSection> {
     let config = StatsConfig::default();
-    bar.start("signals", jobs.len() as u64);
+    bar.start(Phase::new("signals", "episodes", jobs.len() as u64));
     let mut fill: BTreeMap<&str, FillAcc> = BTreeMap::new();
     let mut groups: BTreeMap<GroupKey, (VectorAcc, VectorAcc)> = BTreeMap::new();
     let mut frames = 0u64;
