@@ -8,14 +8,18 @@
 //! [`check_plan`] checks a plan read back from disk against its curated manifest (every planned
 //! episode kept there, every planned segment inside a kept one) before shards are written.
 //!
-//! It does no I/O, reads no clock and takes its randomness as the recipe's explicit seed: the same
-//! curated rows (in any order) and recipe give the same plan, byte for byte once written.
+//! The planner does no I/O, reads no clock and takes its randomness as the recipe's explicit
+//! seed: the same curated rows (in any order) and recipe give the same plan, byte for byte once
+//! written. The I/O of the stage — reading the curated manifest and the recipe file, writing the
+//! plan directory — is [`run`] ([`stage`]), the entry point of `wamdata mix`.
 
 pub mod check;
 pub mod planner;
 pub mod recipe;
+pub mod stage;
 pub mod waterfill;
 
 pub use check::{PlanCheckError, check_plan};
 pub use planner::{Plan, PlanError, plan};
-pub use recipe::{BudgetConfig, OnInfeasible, Recipe};
+pub use recipe::{BudgetConfig, OnInfeasible, Recipe, RecipeError};
+pub use stage::{MixError, MixRequest, MixSummary, run};

@@ -29,7 +29,7 @@ use wamdata_manifests::plan::{
     PlanRecord, PlanSegment, PlanSummary, SourceSummary, SubDatasetSummary,
 };
 
-use crate::recipe::{BudgetConfig, OnInfeasible, Recipe};
+use crate::recipe::{BudgetConfig, OnInfeasible, Recipe, RecipeError};
 use crate::waterfill::waterfill;
 
 /// A plan: the selected episodes and the summary (`plan.parquet` and `plan.json`).
@@ -46,7 +46,7 @@ pub struct Plan {
 pub enum PlanError {
     /// The recipe itself is invalid.
     #[error("invalid recipe: {0}")]
-    Recipe(String),
+    Recipe(RecipeError),
     /// The supply cannot meet the recipe and the recipe does not allow adjusting.
     #[error(
         "infeasible recipe: {0} (set `on_infeasible = \"adjust\"` in [budget] to lower the total or drop the type, reported in plan.json)"

@@ -140,37 +140,60 @@ impl Default for Recipe {
     }
 }
 
+/// What is wrong with a recipe.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RecipeError {
+    /// Not TOML, an unknown key or a value of the wrong type.
+    #[error(transparent)]
+    Toml(#[from] toml::de::Error),
+    /// A share that is negative or not a number.
+    #[error("shares.{name} must be a number ≥ 0, got {value}")]
+    Share {
+        /// `human`, `sim` or `real`.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The shares do not sum to 1.
+    #[error("shares must sum to 1, they sum to {0}")]
+    ShareSum(f64),
+    /// A frames or hours budget that is not a positive number.
+    #[error("budget.value must be a positive number, got {0}")]
+    Budget(f64),
+    /// The clip geometry is invalid (`ClipGeometry::validate`'s message).
+    #[error("{0}")]
+    Geometry(String),
+}
+
 impl Recipe {
     /// Parses a TOML recipe (unknown keys are errors) and validates it.
-    pub fn from_toml_str(text: &str) -> Result<Recipe, String> {
-        let r: Recipe = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml_str(text: &str) -> Result<Recipe, RecipeError> {
+        let r: Recipe = toml::from_str(text)?;
         r.validate()?;
         Ok(r)
     }
 
     /// Checks shares (non-negative, summing to 1), the budget value and the geometry.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), RecipeError> {
         let s = self.shares;
         for (name, v) in [("human", s.human), ("sim", s.sim), ("real", s.real)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("shares.{name} must be a number ≥ 0, got {v}"));
+                return Err(RecipeError::Share { name, value: v });
             }
         }
         let sum = s.human + s.sim + s.real;
         if (sum - 1.0).abs() > 1e-9 {
-            return Err(format!("shares must sum to 1, they sum to {sum}"));
+            return Err(RecipeError::ShareSum(sum));
         }
         match self.budget {
             BudgetConfig::Frames { value, .. } | BudgetConfig::Hours { value, .. }
                 if !(value.is_finite() && value > 0.0) =>
             {
-                return Err(format!(
-                    "budget.value must be a positive number, got {value}"
-                ));
+                return Err(RecipeError::Budget(value));
             }
             _ => {}
         }
-        self.geometry.validate()
+        self.geometry.validate().map_err(RecipeError::Geometry)
     }
 }
 
@@ -188,6 +211,7 @@ mod tests {
         assert!(
             Recipe::from_toml_str(&bad)
                 .unwrap_err()
+                .to_string()
                 .contains("sum to 1")
         );
     }

@@ -94,18 +94,18 @@ pub const LAYOUT_HEAD_WRISTS: &str = "head_wrists";
 
 impl CanvasConfig {
     /// Checks the sizes; the message names the value.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::config::ConfigError> {
         if self.width < 2 || self.height < 2 || self.width > 8192 || self.height > 8192 {
-            return Err(format!(
+            return Err(crate::config::ConfigError::Value(format!(
                 "canvas {}x{} is outside 2..=8192 on a side",
                 self.width, self.height
-            ));
+            )));
         }
         if self.head_height == 0 || self.head_height >= self.height {
-            return Err(format!(
+            return Err(crate::config::ConfigError::Value(format!(
                 "canvas.head_height {} must be in 1..{} (the canvas height)",
                 self.head_height, self.height
-            ));
+            )));
         }
         Ok(())
     }

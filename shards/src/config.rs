@@ -85,31 +85,49 @@ impl Default for ShardConfig {
     }
 }
 
+/// What is wrong with a shard config.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// Not TOML, an unknown key or a value of the wrong type.
+    #[error(transparent)]
+    Toml(#[from] toml::de::Error),
+    /// A value outside its range: the message names the field, the value and the range.
+    #[error("{0}")]
+    Value(String),
+    /// A value of `[canvas]` outside its range.
+    #[error("canvas: {0}")]
+    Canvas(Box<ConfigError>),
+}
+
 impl ShardConfig {
     /// Parses `shard.toml` text.
-    pub fn from_toml_str(text: &str) -> Result<ShardConfig, String> {
-        let cfg: ShardConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml_str(text: &str) -> Result<ShardConfig, ConfigError> {
+        let cfg: ShardConfig = toml::from_str(text)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Checks every value; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.max_shard_bytes < 4096 {
-            return Err(format!(
+            return Err(ConfigError::Value(format!(
                 "max_shard_bytes {} is below 4096",
                 self.max_shard_bytes
-            ));
+            )));
         }
         match &self.frame_codec {
             FrameCodecConfig::Jpeg { quality } => {
                 if !(1..=100).contains(quality) {
-                    return Err(format!("frame_codec.quality {quality} is outside 1..=100"));
+                    return Err(ConfigError::Value(format!(
+                        "frame_codec.quality {quality} is outside 1..=100"
+                    )));
                 }
             }
             FrameCodecConfig::H264 { crf, preset, gop } => {
                 if *crf > 51 {
-                    return Err(format!("frame_codec.crf {crf} is above 51"));
+                    return Err(ConfigError::Value(format!(
+                        "frame_codec.crf {crf} is above 51"
+                    )));
                 }
                 const PRESETS: &[&str] = &[
                     "ultrafast",
@@ -124,29 +142,33 @@ impl ShardConfig {
                     "placebo",
                 ];
                 if !PRESETS.contains(&preset.as_str()) {
-                    return Err(format!(
+                    return Err(ConfigError::Value(format!(
                         "frame_codec.preset '{preset}' is not an x264 preset ({})",
                         PRESETS.join(", ")
-                    ));
+                    )));
                 }
                 if *gop == 0 || *gop > 1024 {
-                    return Err(format!("frame_codec.gop {gop} is outside 1..=1024"));
+                    return Err(ConfigError::Value(format!(
+                        "frame_codec.gop {gop} is outside 1..=1024"
+                    )));
                 }
                 if !self.canvas.width.is_multiple_of(2) || !self.canvas.height.is_multiple_of(2) {
-                    return Err(format!(
+                    return Err(ConfigError::Value(format!(
                         "canvas {}x{}: H.264 (yuv420p) needs an even width and height",
                         self.canvas.width, self.canvas.height
-                    ));
+                    )));
                 }
             }
         }
         if self.decoder_threads > 64 {
-            return Err(format!(
+            return Err(ConfigError::Value(format!(
                 "decoder_threads {} is above 64",
                 self.decoder_threads
-            ));
+            )));
         }
-        self.canvas.validate().map_err(|e| format!("canvas: {e}"))
+        self.canvas
+            .validate()
+            .map_err(|e| ConfigError::Canvas(Box::new(e)))
     }
 }
 
@@ -166,17 +188,17 @@ mod tests {
         assert!(ShardConfig::from_toml_str("jpeg_qualty = 80").is_err());
         let e =
             ShardConfig::from_toml_str("[frame_codec]\nkind = \"jpeg\"\nquality = 0").unwrap_err();
-        assert!(e.contains("frame_codec.quality"), "{e}");
+        assert!(e.to_string().contains("frame_codec.quality"), "{e}");
         let e = ShardConfig::from_toml_str(
             "[frame_codec]\nkind = \"h264\"\ncrf = 23\npreset = \"fastest\"\ngop = 4",
         )
         .unwrap_err();
-        assert!(e.contains("frame_codec.preset"), "{e}");
+        assert!(e.to_string().contains("frame_codec.preset"), "{e}");
         assert_eq!(
             ShardConfig::from_toml_str("").unwrap(),
             ShardConfig::default()
         );
         let e = ShardConfig::from_toml_str("[canvas]\nhead_height = 400").unwrap_err();
-        assert!(e.contains("head_height"), "{e}");
+        assert!(e.to_string().contains("head_height"), "{e}");
     }
 }

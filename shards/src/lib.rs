@@ -12,6 +12,8 @@
 //! a pure function of seed, epoch and the shard sizes whose memory does not grow with the
 //! number of windows; per-shard bijections in [`feistel`]) with prefetch threads and exact
 //! resume. [`verify`] checks every checksum and proves an epoch visits every window once.
+//! [`run`] ([`stage`]) is the stage of `wamdata shard`: it reads and checks the plan and episode
+//! manifests, calls [`write_shard_set`] and records the set's `wamdata.json`.
 //!
 //! The on-disk format is described in `docs/shard-format.md`, the order in
 //! `docs/shard-order.md`.
@@ -25,15 +27,17 @@ pub mod h264;
 pub mod index;
 pub mod order;
 pub mod reader;
+pub mod stage;
 pub mod verify;
 pub mod writer;
 
-pub use config::ShardConfig;
+pub use config::{ConfigError, ShardConfig};
 pub use error::ShardError;
 pub use order::{
     EpochCheck, EpochOrder, OrderError, OrderIter, Position, RankSlice, RemainderPolicy, ShardSpec,
     WindowRef, check_epoch, set_digest,
 };
 pub use reader::{ReaderConfig, Sample, ShardSet, Window, WindowReader};
+pub use stage::{PlanCheck, ShardRequest, ShardStageError, ShardSummary, run};
 pub use verify::{VerifyReport, verify};
 pub use writer::{WriteInputs, WriteSummary, write_shard_set};

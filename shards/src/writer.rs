@@ -111,7 +111,7 @@ pub fn write_shard_set(
 ) -> Result<WriteSummary, ShardError> {
     let out_s = out.display().to_string();
     cfg.validate()
-        .map_err(|m| ShardError::new("shard config", m))?;
+        .map_err(|m| ShardError::new("shard config", m.to_string()))?;
     inputs
         .geometry
         .validate()

@@ -18,6 +18,8 @@
 //!   mean-action baseline;
 //! - [`native`]: predicted chunks back to native units through the inverse index map.
 //!
+//! - [`stage`]: [`run`], the stage of `wamdata train` (config file → [`Start`] → [`train`]).
+//!
 //! `docs/train.md` describes the run directory, the config and the scale-out boundary.
 
 pub mod checkpoint;
@@ -31,9 +33,11 @@ pub mod objective;
 pub mod optim;
 pub mod predict;
 pub mod rng;
+pub mod stage;
 pub mod trainer;
 
 pub use config::{MaskMode, TrainConfig};
 pub use error::TrainError;
 pub use predict::{EvalReport, Prediction, Predictor};
+pub use stage::{TrainRequest, run};
 pub use trainer::{NoObserver, Observer, Start, StepMetrics, TrainOptions, TrainSummary, train};

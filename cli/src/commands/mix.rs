@@ -5,14 +5,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
-use wamdata_manifests::artifact_io::{ArtifactWriter, Staging, read_checked};
-use wamdata_manifests::curated::{CURATED_FILE, read_curated};
-use wamdata_manifests::plan::{PLAN_FILE, PLAN_SUMMARY_FILE, PLAN_TABLE, PlanSummary, write_plan};
-use wamdata_manifests::store::Location;
-use wamdata_mixture::{Recipe, plan};
+use wamdata_manifests::plan::PlanSummary;
+use wamdata_manifests::progress::NoProgress;
+use wamdata_mixture::MixRequest;
 use wamdata_report::mix::source_row;
 
 use crate::GlobalArgs;
@@ -53,9 +49,10 @@ pub(crate) fn run(args: MixArgs, global: &GlobalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Plans the mixture of the curated manifest `input` into `out` (also used by `wamdata demo`);
-/// returns the plan summary and the output's URI. `--out` holding another artifact is refused
-/// before anything is read, unless `force`.
+/// Plans the mixture of the curated manifest `input` into `out` (also used by `wamdata demo`):
+/// [`wamdata_mixture::run`]; logs the plan's warnings and returns the plan summary and the
+/// output's URI. `--out` holding another artifact is refused before anything is read, unless
+/// `force`.
 pub(crate) fn write(
     input: &str,
     recipe_path: Option<&std::path::Path>,
@@ -63,63 +60,18 @@ pub(crate) fn write(
     out: &str,
     force: bool,
 ) -> anyhow::Result<(PlanSummary, String)> {
-    super::refuse_foreign_output(out, ArtifactKind::Plan, force)?;
-    let given = input;
-    let input_dir = Location::parse(input)?;
-    let input = input_dir.join(CURATED_FILE)?;
-    // checked against the curated manifest's wamdata.json (a mixed directory is refused)
-    let curated_bytes = read_checked(&input_dir, CURATED_FILE)?;
-    let rows = read_curated(curated_bytes.clone(), input.uri())?;
-    // The curated directory as given: `wamdata shard` follows it to the episode manifest.
-    let mut inputs = vec![InputDigest {
-        uri: given.to_string(),
-        bytes: curated_bytes.len() as u64,
-        blake3: digest(&curated_bytes),
-    }];
-    let mut recipe = match recipe_path {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read the recipe {}", path.display()))?;
-            inputs.push(InputDigest {
-                uri: path
-                    .file_name()
-                    .map_or_else(String::new, |n| n.to_string_lossy().into()),
-                bytes: text.len() as u64,
-                blake3: digest(text.as_bytes()),
-            });
-            Recipe::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-        }
-        None => Recipe::default(),
+    let request = MixRequest {
+        input: input.to_string(),
+        recipe: recipe_path.map(std::path::Path::to_path_buf),
+        seed,
+        out: out.to_string(),
+        force,
     };
-    if let Some(seed) = seed {
-        recipe.seed = seed;
-    }
-    let p = plan(&rows, &recipe)?;
-    for w in &p.summary.warnings {
+    let s = wamdata_mixture::run(&request, &NoProgress)?;
+    for w in &s.plan.warnings {
         tracing::warn!("{w}");
     }
-
-    let out = Location::parse(out)?;
-    let plan_bytes = write_plan(&p.records, PLAN_FILE)?;
-    let mut summary_bytes = serde_json::to_vec_pretty(&p.summary)?;
-    summary_bytes.push(b'\n');
-    let mut manifest = ArtifactManifest::new(
-        ArtifactKind::Plan,
-        "mix",
-        env!("CARGO_PKG_VERSION"),
-        serde_json::to_value(&recipe)?,
-    );
-    manifest.inputs = inputs;
-    let w = ArtifactWriter::create(&out, manifest, Staging::InPlace, force)?;
-    w.put_table(PLAN_FILE, plan_bytes, PLAN_TABLE, p.records.len() as u64)?;
-    w.put(PLAN_SUMMARY_FILE, summary_bytes)?;
-    w.finish([
-        ("curated_episodes", rows.len() as u64),
-        ("sampled_episodes", p.summary.sampled_episodes),
-        ("sampled_frames", p.summary.sampled_frames),
-        ("sampled_windows", p.summary.sampled_windows),
-    ])?;
-    Ok((p.summary, out.uri().to_string()))
+    Ok((s.plan, s.out))
 }
 
 fn render(s: &PlanSummary, out: &str) -> String {

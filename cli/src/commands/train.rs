@@ -6,10 +6,9 @@
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use wamdata_train::{Observer, Start, StepMetrics, TrainConfig, TrainOptions, TrainSummary};
+use wamdata_train::{Observer, StepMetrics, TrainRequest, TrainSummary};
 
 use crate::GlobalArgs;
 use crate::output;
@@ -73,8 +72,8 @@ impl Observer for BarObserver {
     }
 }
 
-/// Trains: the entry point of `wamdata train` (and of `wamdata demo`). `config` is the TOML file
-/// (text read here), `None` the defaults.
+/// Trains: the entry point of `wamdata train` (and of `wamdata demo`), [`wamdata_train::run`]
+/// with a progress bar. `config` is the TOML file, `None` the defaults.
 pub(crate) fn write(
     shards: &Path,
     out: &Path,
@@ -84,33 +83,16 @@ pub(crate) fn write(
     max_steps: Option<u64>,
     quiet: bool,
 ) -> anyhow::Result<TrainSummary> {
-    let text = match config {
-        Some(p) => Some((
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.display().to_string(),
-        )),
-        None => None,
-    };
-    let parsed = match &text {
-        Some((t, f)) if init.is_none() => Some(TrainConfig::from_toml(t, f)?),
-        _ => None,
-    };
-    let start = match (resume, init) {
-        (true, _) => Start::Resume(parsed),
-        (false, Some(ck)) => Start::Init {
-            checkpoint: ck.to_path_buf(),
-            config_toml: text,
-        },
-        (false, None) => Start::Fresh(parsed.unwrap_or_default()),
-    };
-    let opts = TrainOptions {
+    let request = TrainRequest {
         shards: shards.to_path_buf(),
         out: out.to_path_buf(),
-        start,
+        config: config.map(Path::to_path_buf),
+        resume,
+        init: init.map(Path::to_path_buf),
         max_steps,
     };
     let mut obs = BarObserver::new(quiet);
-    let summary = wamdata_train::train(&opts, &mut obs);
+    let summary = wamdata_train::run(&request, &mut obs);
     obs.bar.finish_and_clear();
     Ok(summary?)
 }
