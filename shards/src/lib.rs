@@ -32,7 +32,7 @@ pub mod verify;
 pub mod writer;
 
 pub use config::{ConfigError, ShardConfig};
-pub use error::ShardError;
+pub use error::{ErrorKind, ShardError};
 pub use order::{
     EpochCheck, EpochOrder, OrderError, OrderIter, Position, RankSlice, RemainderPolicy, ShardSpec,
     WindowRef, check_epoch, set_digest,

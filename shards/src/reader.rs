@@ -16,7 +16,7 @@ use wamdata_manifests::action_space::ACTION_DIM;
 
 use crate::block::{signal_range, storage_index};
 use crate::config::FrameCodecConfig;
-use crate::error::ShardError;
+use crate::error::{ErrorKind, ShardError};
 use crate::index::{
     FORMAT, FORMAT_VERSION, INDEX_JSON, INDEX_PARQUET, SHARD_HEADER_LEN, SHARD_MAGIC,
     SegmentRecord, ShardSetIndex, read_segments,
@@ -80,7 +80,9 @@ pub struct ShardSet {
 }
 
 fn read_file(p: &Path) -> Result<Vec<u8>, ShardError> {
-    std::fs::read(p).map_err(|e| ShardError::new(p.display().to_string(), e.to_string()))
+    std::fs::read(p).map_err(|e| {
+        ShardError::caused(p.display().to_string(), ErrorKind::Io, "cannot read it", e)
+    })
 }
 
 /// Checks `index.json`'s bytes against the size and BLAKE3 the set's `wamdata.json`
@@ -131,11 +133,18 @@ pub fn read_index(root: &Path) -> Result<ShardSetIndex, ShardError> {
     let manifest = match std::fs::read(&m) {
         Ok(b) => Some(b),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => return Err(ShardError::new(m.display().to_string(), e.to_string())),
+        Err(e) => {
+            return Err(ShardError::caused(
+                m.display().to_string(),
+                ErrorKind::Io,
+                "cannot read it",
+                e,
+            ));
+        }
     };
     check_index_digest(&bytes, manifest.as_deref(), &ps, &m.display().to_string())?;
     let index: ShardSetIndex = serde_json::from_slice(&bytes)
-        .map_err(|e| ShardError::new(&ps, format!("not a shard-set index: {e}")))?;
+        .map_err(|e| ShardError::caused(&ps, ErrorKind::Json, "not a shard-set index", e))?;
     if index.format != FORMAT {
         return Err(ShardError::new(
             &ps,
@@ -392,8 +401,14 @@ impl ShardSet {
 
     /// The epoch order of `(seed, epoch)` over this set.
     pub fn order(&self, seed: u64, epoch: u64) -> Result<EpochOrder, ShardError> {
-        EpochOrder::new(seed, epoch, &self.shard_specs())
-            .map_err(|e| ShardError::new(self.root.display().to_string(), e.to_string()))
+        EpochOrder::new(seed, epoch, &self.shard_specs()).map_err(|e| {
+            ShardError::caused(
+                self.root.display().to_string(),
+                ErrorKind::Order,
+                "cannot build the epoch order",
+                e,
+            )
+        })
     }
 
     /// The segment row and the window's index inside it.
@@ -689,7 +704,14 @@ impl WindowReader {
         pos: Option<&Position>,
     ) -> Result<WindowReader, ShardError> {
         let root = set.root().display().to_string();
-        let oerr = |e: crate::order::OrderError| ShardError::new(&root, e.to_string());
+        let oerr = |e: crate::order::OrderError| {
+            ShardError::caused(
+                &root,
+                ErrorKind::Order,
+                "cannot start reading the epoch order",
+                e,
+            )
+        };
         let order = Arc::new(set.order(cfg.seed, cfg.epoch)?);
         let range = match cfg.rank {
             Some((r, n, policy)) => order.rank_slice(r, n, policy).map_err(oerr)?.range(),
@@ -727,7 +749,12 @@ impl WindowReader {
                     let item = order
                         .window_at(k)
                         .map_err(|e| {
-                            ShardError::new(set.root().display().to_string(), e.to_string())
+                            ShardError::caused(
+                                set.root().display().to_string(),
+                                ErrorKind::Order,
+                                "cannot look up a window of the epoch order",
+                                e,
+                            )
                         })
                         .and_then(|w| set.read_window(w))
                         .map(|window| Sample { index: k, window });

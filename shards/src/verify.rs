@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::error::ShardError;
+use crate::error::{ErrorKind, ShardError};
 use crate::index::{INDEX_PARQUET, compute_set_digest};
 use crate::order::{EpochCheck, check_epoch};
 use crate::reader::{ShardSet, read_index};
@@ -201,8 +201,14 @@ pub fn verify(
         let set = ShardSet::open(root)?;
         let ord = set.order(seed, epoch)?;
         let specs = set.shard_specs();
-        let c = check_epoch(&ord, &specs, batch.max(1), threads.max(1))
-            .map_err(|e| ShardError::new(root.display().to_string(), e.to_string()))?;
+        let c = check_epoch(&ord, &specs, batch.max(1), threads.max(1)).map_err(|e| {
+            ShardError::caused(
+                root.display().to_string(),
+                ErrorKind::Order,
+                "cannot enumerate the epoch",
+                e,
+            )
+        })?;
         // Episode clustering: consecutive windows from the same episode.
         let mut ep_of_row: Vec<u32> = Vec::with_capacity(set.segments().len());
         let mut ids: std::collections::BTreeMap<&str, u32> = Default::default();
@@ -216,9 +222,14 @@ pub fn verify(
         }
         let mut same = 0u64;
         let mut prev: Option<u32> = None;
-        let iter = ord
-            .iter_from(0)
-            .map_err(|e| ShardError::new(root.display().to_string(), e.to_string()))?;
+        let iter = ord.iter_from(0).map_err(|e| {
+            ShardError::caused(
+                root.display().to_string(),
+                ErrorKind::Order,
+                "cannot enumerate the epoch",
+                e,
+            )
+        })?;
         for w in iter {
             let (row, _) = set.locate(w)?;
             let e = ep_of_row[row];

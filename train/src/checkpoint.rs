@@ -25,7 +25,7 @@ use wamdata_shards::Position;
 use wamdata_shards::index::DatasetStats;
 
 use crate::config::TrainConfig;
-use crate::error::{Fault, Result, TrainError};
+use crate::error::{ErrorKind, Fault, Result, TrainError};
 use crate::optim::Schedule;
 use crate::rng::Rng;
 
@@ -108,8 +108,17 @@ pub struct Latest {
     pub step: u64,
 }
 
-fn io(p: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::new(p.display().to_string(), e.to_string())
+/// A failure reading or writing `p`: an I/O, JSON or safetensors (candle) error as the source.
+fn io<E: std::error::Error + Send + Sync + 'static>(p: &Path, e: E) -> TrainError {
+    let any: &dyn std::any::Any = &e;
+    let (kind, what) = if any.is::<serde_json::Error>() {
+        (ErrorKind::Json, "invalid JSON")
+    } else if any.is::<candle_core::Error>() {
+        (ErrorKind::Tensor, "cannot read or write the tensors")
+    } else {
+        (ErrorKind::Io, "cannot read or write it")
+    };
+    TrainError::caused(p.display().to_string(), kind, what, e)
 }
 
 /// Writes `bytes` to `path` atomically and durably (a staging file, synced, renamed into place:
@@ -400,8 +409,14 @@ pub fn load_with(path: &Path, dev: &Device, warning: &mut dyn FnMut(String)) -> 
     let dir = resolve_with(path, warning)?;
     let rp = dir.join(RECORD_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| io(&rp, e))?;
-    let record: CheckpointRecord = serde_json::from_slice(&bytes)
-        .map_err(|e| io(&rp, format!("not a checkpoint record: {e}")))?;
+    let record: CheckpointRecord = serde_json::from_slice(&bytes).map_err(|e| {
+        TrainError::caused(
+            rp.display().to_string(),
+            ErrorKind::Json,
+            "not a checkpoint record",
+            e,
+        )
+    })?;
     if record.format != CHECKPOINT_FORMAT || record.format_version > CHECKPOINT_VERSION {
         return Err(TrainError::new(
             rp.display().to_string(),

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Fault, TrainError};
+use crate::error::{ErrorKind, Fault, TrainError};
 
 /// Who may see whom in the joint self-attention (SPEC §7). Inside video the clean first frame
 /// attends only to itself and the other frames attend to all video; inside actions attention is
@@ -359,8 +359,8 @@ impl TrainConfig {
     /// Parses `train.toml` text; `file` names it in errors (with the line of a value out of
     /// range).
     pub fn from_toml(text: &str, file: &str) -> Result<TrainConfig, TrainError> {
-        let c: TrainConfig =
-            toml::from_str(text).map_err(|e| TrainError::new(file, e.to_string()))?;
+        let c: TrainConfig = toml::from_str(text)
+            .map_err(|e| TrainError::new(file, e.to_string()).with_kind(ErrorKind::Toml))?;
         c.validate(file).map_err(|e| {
             // the line of a value out of range, which only the text knows
             let with_line = match e.fault() {

@@ -37,7 +37,7 @@ pub mod stage;
 pub mod trainer;
 
 pub use config::{MaskMode, TrainConfig};
-pub use error::TrainError;
+pub use error::{ErrorKind, TrainError};
 pub use predict::{EvalReport, Prediction, Predictor};
 pub use stage::{TrainRequest, run};
 pub use trainer::{NoObserver, Observer, Start, StepMetrics, TrainOptions, TrainSummary, train};

@@ -364,9 +364,13 @@ impl Predictor {
             (0f64, 0f64, 0f64, 0usize, 0usize, 0usize);
         for i in 0..k {
             let wr = cands[i * cands.len() / k];
-            let w = set
-                .read_window(wr)
-                .map_err(|e| TrainError::new(set.root().display().to_string(), e.to_string()))?;
+            let w = set.read_window(wr).map_err(|e| {
+                TrainError::shards(
+                    set.root().display().to_string(),
+                    "cannot read a held-out window",
+                    e,
+                )
+            })?;
             let pred = self.predict(&w, seed.wrapping_add(1000 * i as u64), samples)?;
             let e = self.chunk_error(&w, &pred)?;
             if e.n_values == 0 {
