@@ -23,6 +23,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use wamdata_manifests::EpisodeId;
+use wamdata_manifests::clip::ClipGeometry;
 use wamdata_manifests::curated::{CuratedRecord, Outcome};
 use wamdata_manifests::episode::SourceType;
 use wamdata_manifests::plan::{
@@ -104,6 +105,27 @@ fn type_share(recipe: &Recipe, t: SourceType) -> f64 {
     }
 }
 
+/// Per type: the recipe's share (renormalised over the types that keep one) and the usable
+/// curated frames.
+struct TypeShares {
+    shares: BTreeMap<SourceType, f64>,
+    supply: BTreeMap<SourceType, f64>,
+}
+
+impl TypeShares {
+    /// Source `acc`'s share of the total: its type's share, split among the type's sources in
+    /// proportion to their usable frames.
+    fn of_source(&self, acc: &SourceAcc<'_>) -> f64 {
+        acc.source_type.map_or(0.0, |t| {
+            if self.supply[&t] > 0.0 {
+                self.shares[&t] * acc.usable_frames as f64 / self.supply[&t]
+            } else {
+                0.0
+            }
+        })
+    }
+}
+
 /// Plans the mixture of `curated` under `recipe`.
 pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanError> {
     recipe.validate().map_err(PlanError::Recipe)?;
@@ -111,7 +133,62 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
     let policy = OnInfeasible::of(&recipe.budget);
     let mut warnings = Vec::new();
 
-    // 1. Supply per source and sub-dataset.
+    let sources = supply(curated, &geometry)?;
+    let types = type_shares(recipe, &sources, policy, &mut warnings)?;
+    let total = total_budget(recipe, &sources, &types, policy, &mut warnings)?;
+
+    // 3–5. Per source: target, hour budget, water-filling, subsampling.
+    let mut records = Vec::new();
+    let mut source_rows = Vec::new();
+    let mut sub_rows = Vec::new();
+    for (name, acc) in &sources {
+        let target_frames = types.of_source(acc) * total;
+        source_rows.push(sample_source(
+            name,
+            acc,
+            target_frames,
+            recipe,
+            &mut records,
+            &mut sub_rows,
+        ));
+    }
+    check_type_shortfalls(
+        recipe,
+        &sources,
+        &types,
+        &source_rows,
+        total,
+        policy,
+        &mut warnings,
+    )?;
+    let all_frames: u64 = source_rows.iter().map(|s| s.sampled_frames).sum();
+    let all_windows: u64 = source_rows.iter().map(|s| s.sampled_windows).sum();
+    for s in &mut source_rows {
+        s.frame_share_pct = pct(s.sampled_frames, all_frames);
+        s.window_share_pct = pct(s.sampled_windows, all_windows);
+    }
+    records.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
+    let summary = PlanSummary {
+        recipe: serde_json::to_value(recipe).unwrap_or(serde_json::Value::Null),
+        geometry,
+        total_budget_frames: total,
+        sources: source_rows,
+        sub_datasets: sub_rows,
+        sampled_episodes: records.len() as u64,
+        sampled_frames: all_frames,
+        sampled_windows: all_windows,
+        warnings,
+    };
+    Ok(Plan { records, summary })
+}
+
+/// Step 1, the supply per source and sub-dataset: the curated rows' frames, and the candidates
+/// (rows with a kept segment long enough for a clip window) with their usable segments. A
+/// source whose rows disagree on the type or the rate is an error.
+fn supply<'a>(
+    curated: &'a [CuratedRecord],
+    geometry: &ClipGeometry,
+) -> Result<BTreeMap<&'a str, SourceAcc<'a>>, PlanError> {
     let mut sources: BTreeMap<&str, SourceAcc> = BTreeMap::new();
     for row in curated {
         let acc = sources.entry(row.source.as_str()).or_default();
@@ -168,8 +245,17 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
             });
         }
     }
+    Ok(sources)
+}
 
-    // Per type supply.
+/// The per-type shares and supply: a type with a share and no usable frames is infeasible
+/// (under `adjust`, dropped and the other shares renormalised).
+fn type_shares(
+    recipe: &Recipe,
+    sources: &BTreeMap<&str, SourceAcc<'_>>,
+    policy: OnInfeasible,
+    warnings: &mut Vec<String>,
+) -> Result<TypeShares, PlanError> {
     let mut shares: BTreeMap<SourceType, f64> = BTreeMap::new();
     let mut supply: BTreeMap<SourceType, f64> = BTreeMap::new();
     for t in SourceType::ALL {
@@ -208,8 +294,19 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
     for v in shares.values_mut() {
         *v /= share_sum;
     }
+    Ok(TypeShares { shares, supply })
+}
 
-    // 2. Total budget.
+/// Step 2, the total budget in frames: the recipe's, at most the largest total the supply allows
+/// under the shares (above it: infeasible, or under `adjust` lowered to it).
+fn total_budget(
+    recipe: &Recipe,
+    sources: &BTreeMap<&str, SourceAcc<'_>>,
+    types: &TypeShares,
+    policy: OnInfeasible,
+    warnings: &mut Vec<String>,
+) -> Result<f64, PlanError> {
+    let (shares, supply) = (&types.shares, &types.supply);
     let (b_max, short_type) = shares
         .iter()
         .filter(|(_, p)| **p > 0.0)
@@ -217,118 +314,125 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
         .fold((f64::INFINITY, SourceType::Human), |a, b| {
             if b.0 < a.0 { b } else { a }
         });
-    let source_share = |acc: &SourceAcc| -> f64 {
-        acc.source_type.map_or(0.0, |t| {
-            if supply[&t] > 0.0 {
-                shares[&t] * acc.usable_frames as f64 / supply[&t]
-            } else {
-                0.0
-            }
-        })
-    };
     let requested = match recipe.budget {
         BudgetConfig::Max { .. } => b_max,
         BudgetConfig::Frames { value, .. } => value,
         BudgetConfig::Hours { value, .. } => {
             let per_frame_hours: f64 = sources
                 .values()
-                .map(|acc| source_share(acc) / acc.fps.unwrap_or(1.0))
+                .map(|acc| types.of_source(acc) / acc.fps.unwrap_or(1.0))
                 .sum();
             SECONDS_PER_HOUR * value / per_frame_hours
         }
     };
-    let total = if requested > b_max * (1.0 + 1e-12) {
-        let msg = format!(
-            "the recipe asks for {requested:.0} frames but the supply allows at most {b_max:.0} under the shares (type '{short_type}' has {:.0} usable frames for a {:.1}% share)",
-            supply[&short_type],
-            100.0 * shares[&short_type]
-        );
-        match policy {
-            OnInfeasible::Error => return Err(PlanError::Infeasible(msg)),
-            OnInfeasible::Adjust => {
-                warnings.push(format!("{msg}: total lowered to {b_max:.0} frames"));
-                b_max
-            }
-        }
-    } else {
-        requested
-    };
-
-    // 3–5. Per source: target, hour budget, water-filling, subsampling.
-    let mut records = Vec::new();
-    let mut source_rows = Vec::new();
-    let mut sub_rows = Vec::new();
-    for (name, acc) in &sources {
-        let fps = acc.fps.unwrap_or(1.0);
-        let hours = |frames: f64| frames / fps / SECONDS_PER_HOUR;
-        let target_frames = source_share(acc) * total;
-        let budget_hours = hours(target_frames);
-        let subs: Vec<(&str, &Vec<Candidate>)> =
-            acc.sub_datasets.iter().map(|(k, v)| (*k, v)).collect();
-        let supplies: Vec<f64> = subs
-            .iter()
-            .map(|(_, c)| hours(c.iter().map(|x| x.frames).sum::<u64>() as f64))
-            .collect();
-        let allot = waterfill(&supplies, budget_hours);
-        let (mut s_eps, mut s_frames, mut s_windows) = (0u64, 0u64, 0u64);
-        for ((sub, cands), (&supply_h, &alloc_h)) in subs.iter().zip(supplies.iter().zip(&allot)) {
-            let supply_frames: u64 = cands.iter().map(|c| c.frames).sum();
-            let budget_frames = alloc_h * fps * SECONDS_PER_HOUR;
-            let chosen = subsample(cands, budget_frames, supply_frames, recipe.seed);
-            let frames: u64 = chosen.iter().map(|c| c.frames).sum();
-            sub_rows.push(SubDatasetSummary {
-                source: (*name).to_string(),
-                sub_dataset: (*sub).to_string(),
-                supply_hours: supply_h,
-                budget_hours: alloc_h,
-                saturated: alloc_h >= supply_h,
-                sampled_episodes: chosen.len() as u64,
-                sampled_frames: frames,
-                sampled_hours: hours(frames as f64),
-            });
-            s_eps += chosen.len() as u64;
-            s_frames += frames;
-            for c in chosen {
-                s_windows += c.segments.iter().map(|s| s.windows).sum::<u64>();
-                records.push(PlanRecord {
-                    episode_id: c.row.episode_id.clone(),
-                    source: c.row.source.clone(),
-                    source_type: c.row.source_type,
-                    sub_dataset: c.row.sub_dataset.clone(),
-                    embodiment: c.row.embodiment.clone(),
-                    target_fps: c.row.target_fps,
-                    segments: c.segments.clone(),
-                });
-            }
-        }
-        source_rows.push(SourceSummary {
-            source: (*name).to_string(),
-            source_type: acc.source_type.unwrap_or(SourceType::Real),
-            fps,
-            coverage: recipe.coverage.get(*name).cloned().unwrap_or_default(),
-            n_embodiments: acc.embodiments.len() as u64,
-            n_sub_datasets: acc.sub_datasets.len() as u64,
-            raw_episodes: acc.raw_episodes,
-            raw_frames: acc.raw_frames,
-            raw_hours: hours(acc.raw_frames as f64),
-            curated_frames: acc.curated_frames,
-            curated_hours: hours(acc.curated_frames as f64),
-            unusable_frames: acc.curated_frames - acc.usable_frames,
-            target_frames,
-            budget_hours,
-            sampled_episodes: s_eps,
-            sampled_frames: s_frames,
-            sampled_hours: hours(s_frames as f64),
-            sampled_windows: s_windows,
-            frame_share_pct: 0.0,
-            window_share_pct: 0.0,
-        });
+    if requested <= b_max * (1.0 + 1e-12) {
+        return Ok(requested);
     }
-    // 6. Whole-episode sampling can leave a type with far less than its share when the budget
-    // is small against its episodes (a sub-dataset whose allotment is below half its smallest
-    // episode gets none). A frame or hour budget the recipe chose is then refused under
-    // `on_infeasible = "error"`; every other case (the largest total the supply allows, or
-    // "adjust") keeps the plan as sampled and reports it in the warnings.
+    let msg = format!(
+        "the recipe asks for {requested:.0} frames but the supply allows at most {b_max:.0} under the shares (type '{short_type}' has {:.0} usable frames for a {:.1}% share)",
+        supply[&short_type],
+        100.0 * shares[&short_type]
+    );
+    match policy {
+        OnInfeasible::Error => Err(PlanError::Infeasible(msg)),
+        OnInfeasible::Adjust => {
+            warnings.push(format!("{msg}: total lowered to {b_max:.0} frames"));
+            Ok(b_max)
+        }
+    }
+}
+
+/// Steps 3–5 for one source: its hour budget (`target_frames` at its rate), water-filled across its
+/// sub-datasets, each subsampled; the chosen episodes go to `records`, the sub-dataset rows to
+/// `sub_rows`, and the source's row is returned (its shares of the plan filled in later).
+fn sample_source(
+    name: &str,
+    acc: &SourceAcc<'_>,
+    target_frames: f64,
+    recipe: &Recipe,
+    records: &mut Vec<PlanRecord>,
+    sub_rows: &mut Vec<SubDatasetSummary>,
+) -> SourceSummary {
+    let fps = acc.fps.unwrap_or(1.0);
+    let hours = |frames: f64| frames / fps / SECONDS_PER_HOUR;
+    let budget_hours = hours(target_frames);
+    let subs: Vec<(&str, &Vec<Candidate>)> =
+        acc.sub_datasets.iter().map(|(k, v)| (*k, v)).collect();
+    let supplies: Vec<f64> = subs
+        .iter()
+        .map(|(_, c)| hours(c.iter().map(|x| x.frames).sum::<u64>() as f64))
+        .collect();
+    let allot = waterfill(&supplies, budget_hours);
+    let (mut s_eps, mut s_frames, mut s_windows) = (0u64, 0u64, 0u64);
+    for ((sub, cands), (&supply_h, &alloc_h)) in subs.iter().zip(supplies.iter().zip(&allot)) {
+        let supply_frames: u64 = cands.iter().map(|c| c.frames).sum();
+        let budget_frames = alloc_h * fps * SECONDS_PER_HOUR;
+        let chosen = subsample(cands, budget_frames, supply_frames, recipe.seed);
+        let frames: u64 = chosen.iter().map(|c| c.frames).sum();
+        sub_rows.push(SubDatasetSummary {
+            source: name.to_string(),
+            sub_dataset: (*sub).to_string(),
+            supply_hours: supply_h,
+            budget_hours: alloc_h,
+            saturated: alloc_h >= supply_h,
+            sampled_episodes: chosen.len() as u64,
+            sampled_frames: frames,
+            sampled_hours: hours(frames as f64),
+        });
+        s_eps += chosen.len() as u64;
+        s_frames += frames;
+        for c in chosen {
+            s_windows += c.segments.iter().map(|s| s.windows).sum::<u64>();
+            records.push(PlanRecord {
+                episode_id: c.row.episode_id.clone(),
+                source: c.row.source.clone(),
+                source_type: c.row.source_type,
+                sub_dataset: c.row.sub_dataset.clone(),
+                embodiment: c.row.embodiment.clone(),
+                target_fps: c.row.target_fps,
+                segments: c.segments.clone(),
+            });
+        }
+    }
+    SourceSummary {
+        source: name.to_string(),
+        source_type: acc.source_type.unwrap_or(SourceType::Real),
+        fps,
+        coverage: recipe.coverage.get(name).cloned().unwrap_or_default(),
+        n_embodiments: acc.embodiments.len() as u64,
+        n_sub_datasets: acc.sub_datasets.len() as u64,
+        raw_episodes: acc.raw_episodes,
+        raw_frames: acc.raw_frames,
+        raw_hours: hours(acc.raw_frames as f64),
+        curated_frames: acc.curated_frames,
+        curated_hours: hours(acc.curated_frames as f64),
+        unusable_frames: acc.curated_frames - acc.usable_frames,
+        target_frames,
+        budget_hours,
+        sampled_episodes: s_eps,
+        sampled_frames: s_frames,
+        sampled_hours: hours(s_frames as f64),
+        sampled_windows: s_windows,
+        frame_share_pct: 0.0,
+        window_share_pct: 0.0,
+    }
+}
+
+/// Step 6: whole-episode sampling can leave a type with far less than its share when the budget
+/// is small against its episodes (a sub-dataset whose allotment is below half its smallest
+/// episode gets none). A frame or hour budget the recipe chose is then refused under
+/// `on_infeasible = "error"`; every other case (the largest total the supply allows, or
+/// "adjust") keeps the plan as sampled and reports it in the warnings.
+fn check_type_shortfalls(
+    recipe: &Recipe,
+    sources: &BTreeMap<&str, SourceAcc<'_>>,
+    types: &TypeShares,
+    source_rows: &[SourceSummary],
+    total: f64,
+    policy: OnInfeasible,
+    warnings: &mut Vec<String>,
+) -> Result<(), PlanError> {
+    let shares = &types.shares;
     let chosen_budget = !matches!(recipe.budget, BudgetConfig::Max { .. });
     for t in SourceType::ALL {
         if shares[t] <= 0.0 {
@@ -367,25 +471,7 @@ pub fn plan(curated: &[CuratedRecord], recipe: &Recipe) -> Result<Plan, PlanErro
             "{msg}: kept as sampled, the plan's shares differ from the recipe's"
         ));
     }
-    let all_frames: u64 = source_rows.iter().map(|s| s.sampled_frames).sum();
-    let all_windows: u64 = source_rows.iter().map(|s| s.sampled_windows).sum();
-    for s in &mut source_rows {
-        s.frame_share_pct = pct(s.sampled_frames, all_frames);
-        s.window_share_pct = pct(s.sampled_windows, all_windows);
-    }
-    records.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
-    let summary = PlanSummary {
-        recipe: serde_json::to_value(recipe).unwrap_or(serde_json::Value::Null),
-        geometry,
-        total_budget_frames: total,
-        sources: source_rows,
-        sub_datasets: sub_rows,
-        sampled_episodes: records.len() as u64,
-        sampled_frames: all_frames,
-        sampled_windows: all_windows,
-        warnings,
-    };
-    Ok(Plan { records, summary })
+    Ok(())
 }
 
 fn pct(part: u64, whole: u64) -> f64 {

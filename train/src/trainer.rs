@@ -24,7 +24,7 @@ use crate::checkpoint::{
 use crate::config::TrainConfig;
 use crate::data::{Batcher, ChunkMeans, Normalization, held_out};
 use crate::encoder::{HashedNgramEncoder, PatchEncoder};
-use crate::error::{Fault, Result, TrainError};
+use crate::error::{ErrorKind, Fault, Result, TrainError};
 use crate::model::{ModelShape, WamModel};
 use crate::objective::losses;
 use crate::optim::{AdamW, Schedule};
@@ -248,9 +248,16 @@ pub fn layer_init_config(
     let Some((text, file)) = text else {
         return Ok(recorded.clone());
     };
-    let base = toml::Value::try_from(recorded).map_err(|e| TrainError::new(file, e.to_string()))?;
-    let over: toml::Table =
-        toml::from_str(text).map_err(|e| TrainError::new(file, e.to_string()))?;
+    let base = toml::Value::try_from(recorded).map_err(|e| {
+        TrainError::caused(
+            file,
+            ErrorKind::Toml,
+            "cannot encode the recorded config",
+            e,
+        )
+    })?;
+    let over: toml::Table = toml::from_str(text)
+        .map_err(|e| TrainError::new(file, e.to_string()).with_kind(ErrorKind::Toml))?;
     let toml::Value::Table(mut merged) = base else {
         return Err(TrainError::new(file, "the recorded config is not a table"));
     };
@@ -278,7 +285,9 @@ pub fn layer_init_config(
     }
     let c: TrainConfig = toml::Value::Table(merged)
         .try_into()
-        .map_err(|e: toml::de::Error| TrainError::new(file, e.to_string()))?;
+        .map_err(|e: toml::de::Error| {
+            TrainError::new(file, e.to_string()).with_kind(ErrorKind::Toml)
+        })?;
     c.validate(file)?;
     Ok(c)
 }
@@ -289,8 +298,10 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
     // Checkpoints are read onto the CPU; the run's device is chosen once its config is known.
     let host = Device::Cpu;
     let sp = opts.shards.display().to_string();
-    let set =
-        Arc::new(ShardSet::open(&opts.shards).map_err(|e| TrainError::new(&sp, e.to_string()))?);
+    let set = Arc::new(
+        ShardSet::open(&opts.shards)
+            .map_err(|e| TrainError::shards(&sp, "cannot open the shard set", e))?,
+    );
     let index = set.index().clone();
     let out = &opts.out;
     let ops = out.display().to_string();
@@ -309,60 +320,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             let loaded = checkpoint::load_with(out, &host, &mut |w| observer.warning(&w))?;
             // A kill inside the previous invocation's last prune left its `.trash-…`.
             checkpoint::sweep_run(out);
-            let r = &loaded.record;
-            let rp = loaded
-                .dir
-                .join(checkpoint::RECORD_FILE)
-                .display()
-                .to_string();
-            if r.shard_set.set_digest != index.set_digest {
-                return Err(TrainError::new(
-                    &sp,
-                    format!(
-                        "this shard set (digest {}) is not the one {rp} was trained on (digest \
-                         {}); resume with the original shard set, or start a new run with --init",
-                        index.set_digest, r.shard_set.set_digest
-                    ),
-                ));
-            }
-            if r.stats != index.stats {
-                return Err(TrainError::new(
-                    &sp,
-                    format!(
-                        "the normalisation statistics differ from those recorded in {rp}; \
-                         resume with the original shard set, or start a new run with --init"
-                    ),
-                ));
-            }
-            if let Some(c) = c {
-                // Not part of the run's identity: the reader yields windows in the same order
-                // whatever its thread count and read-ahead (docs/train.md, "Exact resume").
-                let skip = [
-                    "max_steps",
-                    "checkpoint_every",
-                    "keep_checkpoints",
-                    "device",
-                    "data.threads",
-                    "data.prefetch",
-                ];
-                if let Some(k) = first_difference(c, &r.config, &skip) {
-                    return Err(TrainError::new(
-                        &rp,
-                        format!(
-                            "--config changes {k}; a resumed run keeps its config (start a new run with --init to change it)"
-                        ),
-                    ));
-                }
-            }
-            let mut rc = r.config.clone();
-            if let Some(c) = c {
-                rc.max_steps = c.max_steps;
-                rc.checkpoint_every = c.checkpoint_every;
-                rc.keep_checkpoints = c.keep_checkpoints;
-                rc.device = c.device.clone();
-                rc.data.threads = c.data.threads;
-                rc.data.prefetch = c.data.prefetch;
-            }
+            let rc = resumed_config(&loaded, &index, &sp, c.as_ref())?;
             (rc, Some(loaded), None)
         }
         Start::Init {
@@ -392,7 +350,8 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         index.canvas.width as usize,
     );
     let horizon = g.action_horizon as usize;
-    let (visual, text, model) = build(&cfg, t, h, w, horizon, &dev)?;
+    let (visual, text, model) =
+        build(&cfg, t, h, w, horizon, &dev).map_err(|e| e.at(format!("{ops}: model build")))?;
     let norm = Normalization::new(&index.stats, &cfg.norm);
     // The epoch: windows not held out.
     let held = held_out(set.segments(), cfg.data.holdout_fraction);
@@ -436,7 +395,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         }
         None => WindowReader::new(set.clone(), rcfg),
     }
-    .map_err(|e| TrainError::new(&sp, e.to_string()))?;
+    .map_err(|e| TrainError::shards(&sp, "cannot start reading the shard set", e))?;
     let end = cfg.max_steps.map_or(total, |m| m.min(total));
     if let Some(l) = &resume {
         if end < step {
@@ -475,27 +434,12 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         model.params().load(&l.weights, &f)?;
         init_from = Some(l.dir.display().to_string());
     }
-    std::fs::create_dir_all(out).map_err(|e| TrainError::new(&ops, e.to_string()))?;
-    let cfg_text = toml::to_string(&cfg).map_err(|e| TrainError::new(&ops, e.to_string()))?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| TrainError::io(&ops, "cannot create the run directory", e))?;
+    let cfg_text = toml::to_string(&cfg)
+        .map_err(|e| TrainError::caused(&ops, ErrorKind::Toml, "cannot encode the config", e))?;
     checkpoint::write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
-    // Metrics: a resumed run drops the lines after its checkpoint, then appends.
-    let mp = out.join(METRICS_FILE);
-    let mps = mp.display().to_string();
-    if resume.is_some() {
-        let old = std::fs::read_to_string(&mp).unwrap_or_default();
-        let kept: String = old
-            .lines()
-            .filter(|l| serde_json::from_str::<StepMetrics>(l).is_ok_and(|m| m.step <= step))
-            .map(|l| format!("{l}\n"))
-            .collect();
-        checkpoint::write_atomic(&mp, kept.as_bytes())?;
-    } else {
-        checkpoint::write_atomic(&mp, b"")?;
-    }
-    let mut metrics = std::fs::OpenOptions::new()
-        .append(true)
-        .open(&mp)
-        .map_err(|e| TrainError::new(&mps, e.to_string()))?;
+    let (mut metrics, mps) = open_metrics(out, resume.is_some(), step)?;
     observer.start(step, end, total);
     let batcher = Batcher {
         visual: &visual,
@@ -540,44 +484,37 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
     let mut reader = reader;
     while step < end {
         let t0 = Instant::now();
-        let mut wait = 0f64;
-        let mut windows = Vec::with_capacity(cfg.batch_size);
-        while windows.len() < cfg.batch_size {
-            let tw = Instant::now();
-            let next = reader.next();
-            wait += tw.elapsed().as_secs_f64();
-            match next {
-                None => break,
-                Some(Err(e)) => return Err(TrainError::new(&sp, e.to_string())),
-                Some(Ok(s)) => {
-                    if !held.contains(&s.window.provenance.episode_id) {
-                        means.add(&s.window);
-                        windows.push(s.window);
-                    }
-                }
-            }
-        }
+        let (windows, wait) = next_batch(&mut reader, &held, &mut means, cfg.batch_size, &sp)?;
         if windows.is_empty() {
             break;
         }
         let pos = reader.position();
         let refs: Vec<&wamdata_shards::Window> = windows.iter().collect();
-        let batch = batcher.batch(&refs)?;
-        let l = losses(&model, &batch, &cfg.objective, &mut rng, &dev)?;
-        let loss = l.total.to_scalar::<f32>()?;
+        let at = |what: &str| format!("{ops}: step {}: {what}", step + 1);
+        let batch = batcher.batch(&refs).map_err(|e| e.at(at("batch")))?;
+        let l = losses(&model, &batch, &cfg.objective, &mut rng, &dev)
+            .map_err(|e| e.at(at("forward and loss")))?;
+        let loss = l
+            .total
+            .to_scalar::<f32>()
+            .map_err(|e| TrainError::from(e).at(at("loss")))?;
         if !loss.is_finite() {
             return Err(non_finite_loss(&ops, step + 1, loss, &windows, &index).into());
         }
-        let grads = l.total.backward()?;
+        let grads = l
+            .total
+            .backward()
+            .map_err(|e| TrainError::from(e).at(at("backward")))?;
         let vars = model.params().vars();
-        let gn = AdamW::grad_norm(vars, &grads)?;
+        let gn = AdamW::grad_norm(vars, &grads).map_err(|e| e.at(at("gradient norm")))?;
         let clip = if gn > cfg.optim.clip_norm && gn > 0.0 {
             cfg.optim.clip_norm / gn
         } else {
             1.0
         };
         let lr = schedule.lr_at(step);
-        opt.step(vars, &grads, lr, clip)?;
+        opt.step(vars, &grads, lr, clip)
+            .map_err(|e| e.at(at("optimizer step")))?;
         step += 1;
         let dt = t0.elapsed().as_secs_f64();
         wait_total += wait;
@@ -597,13 +534,7 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
             data_wait_frac: wait / dt.max(1e-9),
             position: pos.index,
         };
-        let mut line = serde_json::to_vec(&m).map_err(|e| TrainError::new(&mps, e.to_string()))?;
-        line.push(b'\n');
-        // one append of the whole line (O_APPEND: a kill tears at most this line, which a
-        // resume drops with every line after its checkpoint)
-        metrics
-            .write_all(&line)
-            .map_err(|e| TrainError::new(&mps, e.to_string()))?;
+        append_metrics(&mut metrics, &m, &mps)?;
         observer.step(&m);
         if step.is_multiple_of(cfg.checkpoint_every) || step == end {
             let dir = checkpoint::save(
@@ -619,21 +550,10 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
     }
     metrics
         .sync_all()
-        .map_err(|e| TrainError::new(&mps, e.to_string()))?;
+        .map_err(|e| TrainError::io(&mps, "cannot sync the metrics", e))?;
     checkpoint::sweep_run(out);
     let secs = started.elapsed().as_secs_f64();
-    let tenth = |first: bool| -> Option<f32> {
-        if losses_seen.is_empty() {
-            return None;
-        }
-        let k = (losses_seen.len() / 10).max(1);
-        let s = if first {
-            &losses_seen[..k]
-        } else {
-            &losses_seen[losses_seen.len() - k..]
-        };
-        Some(s.iter().sum::<f32>() / s.len() as f32)
-    };
+    let tenth = |first: bool| loss_tenth(&losses_seen, first);
     Ok(TrainSummary {
         run: ops,
         first_step,
@@ -651,6 +571,150 @@ pub fn train(opts: &TrainOptions, observer: &mut dyn Observer) -> Result<TrainSu
         seconds: secs,
         checkpoint: last_ckpt,
     })
+}
+
+/// The config of a resumed run: the recorded one, refused for another shard set or other
+/// normalisation statistics, with the settings that are not part of the run's identity taken
+/// from `given` (a config given that changes anything else is refused).
+fn resumed_config(
+    loaded: &checkpoint::Loaded,
+    index: &wamdata_shards::index::ShardSetIndex,
+    sp: &str,
+    given: Option<&TrainConfig>,
+) -> Result<TrainConfig> {
+    let r = &loaded.record;
+    let rp = loaded
+        .dir
+        .join(checkpoint::RECORD_FILE)
+        .display()
+        .to_string();
+    if r.shard_set.set_digest != index.set_digest {
+        return Err(TrainError::new(
+            sp,
+            format!(
+                "this shard set (digest {}) is not the one {rp} was trained on (digest \
+                 {}); resume with the original shard set, or start a new run with --init",
+                index.set_digest, r.shard_set.set_digest
+            ),
+        ));
+    }
+    if r.stats != index.stats {
+        return Err(TrainError::new(
+            sp,
+            format!(
+                "the normalisation statistics differ from those recorded in {rp}; \
+                 resume with the original shard set, or start a new run with --init"
+            ),
+        ));
+    }
+    let mut rc = r.config.clone();
+    if let Some(c) = given {
+        // Not part of the run's identity: the reader yields windows in the same order
+        // whatever its thread count and read-ahead (docs/train.md, "Exact resume").
+        let skip = [
+            "max_steps",
+            "checkpoint_every",
+            "keep_checkpoints",
+            "device",
+            "data.threads",
+            "data.prefetch",
+        ];
+        if let Some(k) = first_difference(c, &r.config, &skip) {
+            return Err(TrainError::new(
+                &rp,
+                format!(
+                    "--config changes {k}; a resumed run keeps its config (start a new run with --init to change it)"
+                ),
+            ));
+        }
+        rc.max_steps = c.max_steps;
+        rc.checkpoint_every = c.checkpoint_every;
+        rc.keep_checkpoints = c.keep_checkpoints;
+        rc.device = c.device.clone();
+        rc.data.threads = c.data.threads;
+        rc.data.prefetch = c.data.prefetch;
+    }
+    Ok(rc)
+}
+
+/// `metrics.jsonl` of the run `out`, opened for appending (with its path): a resumed run drops
+/// the lines after its checkpoint's `step`, a new one starts it empty.
+fn open_metrics(out: &Path, resumed: bool, step: u64) -> Result<(std::fs::File, String)> {
+    let mp = out.join(METRICS_FILE);
+    let mps = mp.display().to_string();
+    if resumed {
+        let old = std::fs::read_to_string(&mp).unwrap_or_default();
+        let kept: String = old
+            .lines()
+            .filter(|l| serde_json::from_str::<StepMetrics>(l).is_ok_and(|m| m.step <= step))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        checkpoint::write_atomic(&mp, kept.as_bytes())?;
+    } else {
+        checkpoint::write_atomic(&mp, b"")?;
+    }
+    let metrics = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&mp)
+        .map_err(|e| TrainError::io(&mps, "cannot open the metrics for appending", e))?;
+    Ok((metrics, mps))
+}
+
+/// The next batch of up to `batch_size` training windows (the held-out episodes' skipped, the
+/// kept ones counted into `means`) and the seconds spent waiting for the reader; empty at the
+/// end of the epoch.
+fn next_batch(
+    reader: &mut WindowReader,
+    held: &std::collections::BTreeSet<String>,
+    means: &mut ChunkMeans,
+    batch_size: usize,
+    sp: &str,
+) -> Result<(Vec<wamdata_shards::Window>, f64)> {
+    let mut wait = 0f64;
+    let mut windows = Vec::with_capacity(batch_size);
+    while windows.len() < batch_size {
+        let tw = Instant::now();
+        let next = reader.next();
+        wait += tw.elapsed().as_secs_f64();
+        match next {
+            None => break,
+            Some(Err(e)) => return Err(TrainError::shards(sp, "cannot read a window", e)),
+            Some(Ok(s)) => {
+                if !held.contains(&s.window.provenance.episode_id) {
+                    means.add(&s.window);
+                    windows.push(s.window);
+                }
+            }
+        }
+    }
+    Ok((windows, wait))
+}
+
+/// Appends the step's line to `metrics.jsonl` (`mps`), in one write (O_APPEND: a kill tears at
+/// most this line, which a resume drops with every line after its checkpoint).
+fn append_metrics(metrics: &mut std::fs::File, m: &StepMetrics, mps: &str) -> Result<()> {
+    let mut line = serde_json::to_vec(m).map_err(|e| {
+        TrainError::caused(mps, ErrorKind::Json, "cannot encode the step metrics", e)
+    })?;
+    line.push(b'\n');
+    metrics
+        .write_all(&line)
+        .map_err(|e| TrainError::io(mps, "cannot append the step metrics", e))
+}
+
+/// The mean loss of the first (or last) tenth of the steps (at least one); `None` without
+/// steps.
+fn loss_tenth(losses: &[f32], first: bool) -> Option<f32> {
+    if losses.is_empty() {
+        return None;
+    }
+    let k = (losses.len() / 10).max(1);
+    let s = if first {
+        &losses[..k]
+    } else {
+        &losses[losses.len() - k..]
+    };
+    Some(s.iter().sum::<f32>() / s.len() as f32)
 }
 
 #[cfg(test)]

@@ -145,84 +145,18 @@ fn hash_file(path: &Path) -> anyhow::Result<(u64, String, String)> {
     Ok((n, sha, b3.finalize().to_hex().to_string()))
 }
 
-/// Reads the plan, the shard set, the curated report and the lineage.
-pub(super) fn load(req: &super::CardRequest<'_>) -> anyhow::Result<Inputs> {
-    let plan_dir = Location::parse(req.plan)?;
-    let plan_loc = plan_dir.join(PLAN_FILE)?;
-    let plan_bytes = read(&plan_loc)?;
-    let plan_records = read_plan(plan_bytes.clone(), plan_loc.uri())?;
-    let summary_loc = plan_dir.join(PLAN_SUMMARY_FILE)?;
-    let summary_bytes = read(&summary_loc)?;
-    let plan: PlanSummary = serde_json::from_slice(&summary_bytes)
-        .with_context(|| format!("{}: not a plan summary", summary_loc.uri()))?;
-    let plan_stage = read_stage(&plan_dir, req.plan)?;
-
-    let shards_dir = Location::parse(req.shards)?;
-    let Some(shards_local) = shards_dir.as_local().map(Path::to_path_buf) else {
-        bail!(
-            "{}: the shard set must be a local directory in this version",
-            req.shards
-        );
-    };
-    let index_loc = shards_dir.join(INDEX_JSON)?;
-    let index_bytes = read(&index_loc)?;
-    let index: ShardSetIndex = serde_json::from_slice(&index_bytes)
-        .with_context(|| format!("{}: not a shard-set index", index_loc.uri()))?;
-    let seg_loc = shards_dir.join(INDEX_PARQUET)?;
-    let seg_bytes = read(&seg_loc)?;
-    let segments = read_segments(seg_bytes.clone(), seg_loc.uri())?;
-    let shards_stage = read_stage(&shards_dir, req.shards)?;
-    // The shards must come from this plan: the shard set records the plan table's digest.
-    let plan_digest = digest(&plan_bytes);
-    match shards_stage.manifest.inputs.first() {
-        Some(i) if i.blake3 == plan_digest => {}
-        Some(i) => bail!(
-            "{}/{ARTIFACT_FILE}: the shard set was written from a plan whose {PLAN_FILE} has BLAKE3 {}, not {} ({}); give the plan the shards were made from",
-            shards_dir.uri(),
-            i.blake3,
-            plan_digest,
-            plan_loc.uri()
-        ),
-        None => bail!(
-            "{}/{ARTIFACT_FILE}: records no input plan",
-            shards_dir.uri()
-        ),
-    }
-
-    // Lineage: curated from the plan, episodes from the shard set (or the curated manifest).
-    let curated = match req.curated {
-        Some(c) => c.to_string(),
-        None => follow(&plan_dir, &plan_stage, CURATED_FILE)
-            .context("cannot find the curated manifest (pass --curated)")?,
-    };
-    let curated_dir = Location::parse(&curated)?;
-    let curated_stage = read_stage(&curated_dir, &curated)?;
-    let report_loc = curated_dir.join(REPORT_JSON_FILE)?;
-    let report_bytes = read(&report_loc)?;
-    let report: CurationReport = serde_json::from_slice(&report_bytes)
-        .with_context(|| format!("{}: not a curation report", report_loc.uri()))?;
-    if report.format != REPORT_FORMAT {
-        bail!(
-            "{}: format '{}' is not {REPORT_FORMAT}",
-            report_loc.uri(),
-            report.format
-        );
-    }
-    let episodes = match req.episodes {
-        Some(e) => e.to_string(),
-        None => follow(&shards_dir, &shards_stage, EPISODES_FILE)
-            .or_else(|_| follow(&curated_dir, &curated_stage, EPISODES_FILE))
-            .context("cannot find the episode manifest (pass --episodes)")?,
-    };
-    let episodes_dir = Location::parse(&episodes)?;
-    let episodes_stage = read_stage(&episodes_dir, &episodes)?;
-
-    // Every file of the set, hashed in parallel; a BLAKE3 that differs from the index is refused.
+/// Every file of the set (`index.json`, `index.parquet`, the shards), hashed in parallel; a
+/// file whose size or BLAKE3 differs from the index is refused.
+fn hash_files(
+    shards_local: &Path,
+    index: &ShardSetIndex,
+    index_bytes: &[u8],
+) -> anyhow::Result<Vec<FileDigest>> {
     let mut listed: Vec<(String, u64, String)> = vec![
         (
             INDEX_JSON.to_string(),
             index_bytes.len() as u64,
-            digest(&index_bytes),
+            digest(index_bytes),
         ),
         (
             INDEX_PARQUET.to_string(),
@@ -255,6 +189,99 @@ pub(super) fn load(req: &super::CardRequest<'_>) -> anyhow::Result<Inputs> {
             })
         })
         .collect::<anyhow::Result<_>>()?;
+    Ok(files)
+}
+
+/// Refuses a shard set whose `wamdata.json` does not record `plan_digest` (the plan table at
+/// `plan_loc`) as its input plan.
+fn check_made_from(
+    shards_dir: &Location,
+    shards_stage: &Stage,
+    plan_loc: &Location,
+    plan_digest: &str,
+) -> anyhow::Result<()> {
+    match shards_stage.manifest.inputs.first() {
+        Some(i) if i.blake3 == plan_digest => Ok(()),
+        Some(i) => bail!(
+            "{}/{ARTIFACT_FILE}: the shard set was written from a plan whose {PLAN_FILE} has BLAKE3 {}, not {} ({}); give the plan the shards were made from",
+            shards_dir.uri(),
+            i.blake3,
+            plan_digest,
+            plan_loc.uri()
+        ),
+        None => bail!(
+            "{}/{ARTIFACT_FILE}: records no input plan",
+            shards_dir.uri()
+        ),
+    }
+}
+
+/// The curated manifest's `report.json` (and its bytes), of the format this build reads.
+fn read_report(report_loc: &Location) -> anyhow::Result<(CurationReport, Bytes)> {
+    let report_bytes = read(report_loc)?;
+    let report: CurationReport = serde_json::from_slice(&report_bytes)
+        .with_context(|| format!("{}: not a curation report", report_loc.uri()))?;
+    if report.format != REPORT_FORMAT {
+        bail!(
+            "{}: format '{}' is not {REPORT_FORMAT}",
+            report_loc.uri(),
+            report.format
+        );
+    }
+    Ok((report, report_bytes))
+}
+
+/// Reads the plan, the shard set, the curated report and the lineage.
+pub(super) fn load(req: &super::CardRequest<'_>) -> anyhow::Result<Inputs> {
+    let plan_dir = Location::parse(req.plan)?;
+    let plan_loc = plan_dir.join(PLAN_FILE)?;
+    let plan_bytes = read(&plan_loc)?;
+    let plan_records = read_plan(plan_bytes.clone(), plan_loc.uri())?;
+    let summary_loc = plan_dir.join(PLAN_SUMMARY_FILE)?;
+    let summary_bytes = read(&summary_loc)?;
+    let plan: PlanSummary = serde_json::from_slice(&summary_bytes)
+        .with_context(|| format!("{}: not a plan summary", summary_loc.uri()))?;
+    let plan_stage = read_stage(&plan_dir, req.plan)?;
+
+    let shards_dir = Location::parse(req.shards)?;
+    let Some(shards_local) = shards_dir.as_local().map(Path::to_path_buf) else {
+        bail!(
+            "{}: the shard set must be a local directory in this version",
+            req.shards
+        );
+    };
+    let index_loc = shards_dir.join(INDEX_JSON)?;
+    let index_bytes = read(&index_loc)?;
+    let index: ShardSetIndex = serde_json::from_slice(&index_bytes)
+        .with_context(|| format!("{}: not a shard-set index", index_loc.uri()))?;
+    let seg_loc = shards_dir.join(INDEX_PARQUET)?;
+    let seg_bytes = read(&seg_loc)?;
+    let segments = read_segments(seg_bytes.clone(), seg_loc.uri())?;
+    let shards_stage = read_stage(&shards_dir, req.shards)?;
+    // The shards must come from this plan: the shard set records the plan table's digest.
+    let plan_digest = digest(&plan_bytes);
+    check_made_from(&shards_dir, &shards_stage, &plan_loc, &plan_digest)?;
+
+    // Lineage: curated from the plan, episodes from the shard set (or the curated manifest).
+    let curated = match req.curated {
+        Some(c) => c.to_string(),
+        None => follow(&plan_dir, &plan_stage, CURATED_FILE)
+            .context("cannot find the curated manifest (pass --curated)")?,
+    };
+    let curated_dir = Location::parse(&curated)?;
+    let curated_stage = read_stage(&curated_dir, &curated)?;
+    let report_loc = curated_dir.join(REPORT_JSON_FILE)?;
+    let (report, report_bytes) = read_report(&report_loc)?;
+    let episodes = match req.episodes {
+        Some(e) => e.to_string(),
+        None => follow(&shards_dir, &shards_stage, EPISODES_FILE)
+            .or_else(|_| follow(&curated_dir, &curated_stage, EPISODES_FILE))
+            .context("cannot find the episode manifest (pass --episodes)")?,
+    };
+    let episodes_dir = Location::parse(&episodes)?;
+    let episodes_stage = read_stage(&episodes_dir, &episodes)?;
+
+    let files = hash_files(&shards_local, &index, &index_bytes)?;
 
     let digests = vec![
         (

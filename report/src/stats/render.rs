@@ -5,7 +5,8 @@ use wamdata_manifests::action_space::slots;
 use wamdata_manifests::stats::SlotStats;
 
 use super::report::{
-    GroupBy, GroupStats, InputKind, ShardSetInfo, SignalGroupStats, SignalStatus, StatsReport,
+    GroupBy, GroupStats, InputKind, PlanTotals, ShardSetInfo, SignalGroupStats, SignalStatus,
+    StatsReport,
 };
 use wamdata_curate::job::report::{TableStyle, thousands};
 
@@ -115,8 +116,30 @@ fn group_table(
 
 /// The whole human report.
 pub fn render(r: &StatsReport) -> String {
-    let t = &r.total;
     let mut out = format!("{} {}\n", r.kind.title(), r.input);
+    render_headline(r, &mut out);
+    render_group_table(r, &mut out);
+    render_lengths(r, &mut out);
+    if r.kind == InputKind::Episodes {
+        render_media(r, &mut out);
+    }
+    if r.kind == InputKind::Curated {
+        render_removals(r, &mut out);
+    }
+    if let Some(p) = &r.plan {
+        render_plan(p, &mut out);
+    }
+    if let Some(sh) = &r.shards {
+        render_shard_set(r, sh, &mut out);
+    }
+
+    render_signals(r, &mut out);
+    out
+}
+
+/// The headline: the totals of the input kind, and the clip geometry.
+fn render_headline(r: &StatsReport, out: &mut String) {
+    let t = &r.total;
     out.push_str(&match r.kind {
         InputKind::Episodes => format!(
             "{} episodes, {} frames / {} h at the target rates ({} frames / {} h native)\n",
@@ -173,7 +196,10 @@ pub fn render(r: &StatsReport) -> String {
         ));
     }
     out.push('\n');
+}
 
+/// The per-group table of the input kind.
+fn render_group_table(r: &StatsReport, out: &mut String) {
     match r.kind {
         InputKind::Episodes => out.push_str(&group_table(
             r,
@@ -294,7 +320,10 @@ pub fn render(r: &StatsReport) -> String {
             },
         )),
     }
+}
 
+/// The ingest rejects and the episode-length table.
+fn render_lengths(r: &StatsReport, out: &mut String) {
     if let Some(rej) = &r.rejects {
         let reasons: Vec<String> = rej
             .by_reason
@@ -346,105 +375,99 @@ pub fn render(r: &StatsReport) -> String {
             ]
         },
     ));
+}
 
-    if r.kind == InputKind::Episodes {
-        out.push_str(
-            "\ncameras (episodes per role, streams per resolution and codec) and language\n",
-        );
-        out.push_str(&group_table(
-            r,
-            &[
-                "streams",
-                "head",
-                "left_wrist",
-                "right_wrist",
-                "other",
-                "resolutions",
-                "codecs",
-                "unique instr",
-                "empty instr",
-            ],
-            |g| {
-                let Some(m) = &g.media else {
-                    return vec![String::new(); 9];
-                };
-                let role = |k: &str| thousands(m.cameras.get(k).copied().unwrap_or(0));
-                let join = |map: &std::collections::BTreeMap<String, u64>| {
-                    map.iter()
-                        .map(|(k, v)| format!("{k} ×{}", thousands(*v)))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                };
-                vec![
-                    thousands(m.camera_streams),
-                    role("head"),
-                    role("left_wrist"),
-                    role("right_wrist"),
-                    role("other"),
-                    join(&m.resolutions),
-                    join(&m.codecs),
-                    thousands(m.language.unique),
-                    thousands(m.language.empty),
-                ]
-            },
-        ));
-    }
+/// Episodes: the camera and language table.
+fn render_media(r: &StatsReport, out: &mut String) {
+    out.push_str("\ncameras (episodes per role, streams per resolution and codec) and language\n");
+    out.push_str(&group_table(
+        r,
+        &[
+            "streams",
+            "head",
+            "left_wrist",
+            "right_wrist",
+            "other",
+            "resolutions",
+            "codecs",
+            "unique instr",
+            "empty instr",
+        ],
+        |g| {
+            let Some(m) = &g.media else {
+                return vec![String::new(); 9];
+            };
+            let role = |k: &str| thousands(m.cameras.get(k).copied().unwrap_or(0));
+            let join = |map: &std::collections::BTreeMap<String, u64>| {
+                map.iter()
+                    .map(|(k, v)| format!("{k} ×{}", thousands(*v)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            vec![
+                thousands(m.camera_streams),
+                role("head"),
+                role("left_wrist"),
+                role("right_wrist"),
+                role("other"),
+                join(&m.resolutions),
+                join(&m.codecs),
+                thousands(m.language.unique),
+                thousands(m.language.empty),
+            ]
+        },
+    ));
+}
 
-    if r.kind == InputKind::Curated {
-        out.push_str("\nremovals by reason (frames: union of the reason's ranges per episode)\n");
-        let keys = key_headers(r.by);
-        let mut headers = keys.clone();
-        headers.extend_from_slice(&["reason", "kind", "episodes", "ranges", "frames", "hours"]);
-        let mut rows = Vec::new();
-        for g in r.groups.iter().chain(std::iter::once(&r.total)) {
-            let Some(c) = &g.curation else { continue };
-            for reason in &c.reasons {
-                let mut row = if std::ptr::eq(g, &r.total) {
-                    let mut k = vec![String::new(); keys.len()];
-                    k[0] = "total".into();
-                    k
-                } else {
-                    key_cells(r.by, &g.source, &g.sub_dataset, &g.embodiment)
-                };
-                row.extend([
-                    reason.reason.clone(),
-                    reason.kind.to_string(),
-                    thousands(reason.episodes),
-                    thousands(reason.ranges),
-                    thousands(reason.frames),
-                    hours(reason.hours),
-                ]);
-                rows.push(row);
-            }
-        }
-        if rows.is_empty() {
-            out.push_str("(none)\n");
-        } else {
-            let right: Vec<usize> = (keys.len() + 2..headers.len()).collect();
-            out.push_str(&table(&headers, &rows, &right));
+/// Curated: the removals by reason.
+fn render_removals(r: &StatsReport, out: &mut String) {
+    out.push_str("\nremovals by reason (frames: union of the reason's ranges per episode)\n");
+    let keys = key_headers(r.by);
+    let mut headers = keys.clone();
+    headers.extend_from_slice(&["reason", "kind", "episodes", "ranges", "frames", "hours"]);
+    let mut rows = Vec::new();
+    for g in r.groups.iter().chain(std::iter::once(&r.total)) {
+        let Some(c) = &g.curation else { continue };
+        for reason in &c.reasons {
+            let mut row = if std::ptr::eq(g, &r.total) {
+                let mut k = vec![String::new(); keys.len()];
+                k[0] = "total".into();
+                k
+            } else {
+                key_cells(r.by, &g.source, &g.sub_dataset, &g.embodiment)
+            };
+            row.extend([
+                reason.reason.clone(),
+                reason.kind.to_string(),
+                thousands(reason.episodes),
+                thousands(reason.ranges),
+                thousands(reason.frames),
+                hours(reason.hours),
+            ]);
+            rows.push(row);
         }
     }
-
-    if let Some(p) = &r.plan {
-        out.push_str(&format!(
-            "\nrecipe '{}': total budget {} frames; plan.json: {} episodes, {} frames, {} windows\n",
-            p.recipe,
-            thousands(p.total_budget_frames.round().max(0.0) as u64),
-            thousands(p.sampled_episodes),
-            thousands(p.sampled_frames),
-            thousands(p.sampled_windows)
-        ));
-        for w in &p.warnings {
-            out.push_str(&format!("warning: {w}\n"));
-        }
+    if rows.is_empty() {
+        out.push_str("(none)\n");
+    } else {
+        let right: Vec<usize> = (keys.len() + 2..headers.len()).collect();
+        out.push_str(&table(&headers, &rows, &right));
     }
+}
 
-    if let Some(sh) = &r.shards {
-        render_shard_set(r, sh, &mut out);
+/// Plan: the recipe and its warnings (`plan.json`).
+fn render_plan(p: &PlanTotals, out: &mut String) {
+    out.push_str(&format!(
+        "\nrecipe '{}': total budget {} frames; plan.json: {} episodes, {} frames, {} windows\n",
+        p.recipe,
+        thousands(p.total_budget_frames.round().max(0.0) as u64),
+        thousands(p.sampled_episodes),
+        thousands(p.sampled_frames),
+        thousands(p.sampled_windows)
+    ));
+    for w in &p.warnings {
+        out.push_str(&format!("warning: {w}\n"));
     }
-
-    render_signals(r, &mut out);
-    out
 }
 
 /// The canvas, its layouts (with the segments using each), the frame codec and the digests.
