@@ -44,19 +44,20 @@ pub fn storage_index(n: u64, phases: u64, f: u64) -> u64 {
     (0..p).map(|q| phase_len(n, phases, q)).sum::<u64>() + f / phases
 }
 
-/// Lays out a block (`jpegs`: the encoded frames in storage order); returns the bytes and the offset of the signal arrays inside it.
-pub fn encode_block(jpegs: &[Vec<u8>], sig: &SegmentSignals) -> (Vec<u8>, u64) {
-    let n = jpegs.len();
+/// Lays out a block (`frames`: the encoded frame payloads in storage order — H.264 packets or
+/// JPEGs, by the frame codec); returns the bytes and the offset of the signal arrays inside it.
+pub fn encode_block(frames: &[Vec<u8>], sig: &SegmentSignals) -> (Vec<u8>, u64) {
+    let n = frames.len();
     let table_len = (n + 1) * 8;
-    let jpeg_len: usize = jpegs.iter().map(Vec::len).sum();
-    let mut out = Vec::with_capacity(table_len + jpeg_len + n * SIGNAL_BYTES_PER_FRAME);
+    let payload_len: usize = frames.iter().map(Vec::len).sum();
+    let mut out = Vec::with_capacity(table_len + payload_len + n * SIGNAL_BYTES_PER_FRAME);
     let mut off = table_len as u64;
-    for j in jpegs {
+    for j in frames {
         out.extend_from_slice(&off.to_le_bytes());
         off += j.len() as u64;
     }
     out.extend_from_slice(&off.to_le_bytes());
-    for j in jpegs {
+    for j in frames {
         out.extend_from_slice(j);
     }
     for rows in [&sig.action, &sig.state] {
@@ -94,7 +95,7 @@ mod tests {
 
     #[test]
     fn block_layout() {
-        let jpegs = vec![vec![1u8, 2, 3], vec![4u8; 5]];
+        let frames = vec![vec![1u8, 2, 3], vec![4u8; 5]];
         let mut sig = SegmentSignals::default();
         for f in 0..2 {
             sig.action.push([f as f32; ACTION_DIM]);
@@ -102,7 +103,7 @@ mod tests {
             sig.action_mask.push([1; ACTION_DIM]);
             sig.state_mask.push([0; ACTION_DIM]);
         }
-        let (b, signals) = encode_block(&jpegs, &sig);
+        let (b, signals) = encode_block(&frames, &sig);
         assert_eq!(signals, 24 + 8);
         assert_eq!(&b[0..8], &24u64.to_le_bytes());
         assert_eq!(&b[8..16], &27u64.to_le_bytes());

@@ -5,7 +5,9 @@
 //! shared file —, the JPEGs of a DROID-style TFRecord record, or a bag's image topic), resized
 //! to the view's cover size on the way, and for every target frame `k` of every
 //! kept segment the image of each camera that frame shows is composed into the canvas
-//! ([`crate::canvas`]) and stored as one JPEG, next to the frame's 80-D action, state and masks.
+//! ([`crate::canvas`]) and encoded by the configured frame codec (by default H.264, one stream per
+//! phase of the video stride, [`crate::h264`]; or one JPEG per frame), next to the frame's 80-D
+//! action, state and masks.
 //! The image is the native frame `native_index[k]`, or, for a camera that keeps its own images
 //! (a ROS bag on a signal or rate clock: the signal table's `<camera>/frame_index`), image
 //! `frame_index[k]` — one [`CameraFrames`] per camera, made once per episode.
@@ -40,7 +42,7 @@ use wamdata_media::frames::{FrameOptions, FrameSize, FrameSource, StillFilter, S
 use crate::block::{SegmentSignals, encode_block};
 use crate::canvas::{Placement, blit, place};
 use crate::config::{FrameCodecConfig, ShardConfig};
-use crate::error::ShardError;
+use crate::error::{ErrorKind, ShardError};
 use crate::h264::PhaseEncoder;
 use crate::index::{
     CanvasSpec, DatasetIndexMap, DatasetStats, FORMAT, FORMAT_VERSION, INDEX_JSON, INDEX_PARQUET,
@@ -86,7 +88,8 @@ pub struct WriteSummary {
 struct EncodedSegment {
     seg: PlanSegment,
     windows: u64,
-    jpegs: Vec<Vec<u8>>,
+    /// The encoded frame payloads in storage order (H.264 packets or JPEGs, by the codec).
+    frames: Vec<Vec<u8>>,
     signals: SegmentSignals,
     layout: String,
 }
@@ -197,7 +200,7 @@ pub fn write_shard_set(
             .map(|j| {
                 let r = encode_episode(j, &g, cfg, inputs.episodes_dir);
                 if let Ok(e) = &r {
-                    progress.advance(e.segments.iter().map(|s| s.jpegs.len() as u64).sum());
+                    progress.advance(e.segments.iter().map(|s| s.frames.len() as u64).sum());
                 }
                 r
             })
@@ -474,13 +477,13 @@ fn encode_episode(
             signals.action_mask.push(sig.action_mask[k].to_bytes());
             signals.state_mask.push(sig.state_mask[k].to_bytes());
         }
-        let jpegs = sink
+        let frames = sink
             .finish(n as u64)
             .map_err(|m| ShardError::episode(&head.uri, id, m))?;
         segments.push(EncodedSegment {
             seg: *seg,
             windows: *windows,
-            jpegs,
+            frames,
             signals,
             layout: layout.name.clone(),
         });
@@ -626,7 +629,7 @@ struct SetWriter<'a> {
 }
 
 fn io_err(p: &Path, what: &str, e: std::io::Error) -> ShardError {
-    ShardError::new(p.display().to_string(), format!("{what}: {e}"))
+    ShardError::caused(p.display().to_string(), ErrorKind::Io, what, e)
 }
 
 impl<'a> SetWriter<'a> {
@@ -709,7 +712,7 @@ impl<'a> SetWriter<'a> {
 
     fn add(&mut self, job: &Job<'_>, seg: EncodedSegment) -> Result<(), ShardError> {
         let source = job.plan.source.as_str();
-        let (block, signals_rel) = encode_block(&seg.jpegs, &seg.signals);
+        let (block, signals_rel) = encode_block(&seg.frames, &seg.signals);
         let full = self.open.get(source).is_some_and(|s| {
             s.n_segments > 0 && s.bytes + block.len() as u64 > self.cfg.max_shard_bytes
         });
@@ -727,7 +730,7 @@ impl<'a> SetWriter<'a> {
             ));
         };
         let block_offset = s.bytes;
-        let n_frames = seg.jpegs.len() as u64;
+        let n_frames = seg.frames.len() as u64;
         self.rows.push(SegmentRecord {
             shard: s.idx,
             segment_in_shard: u32::try_from(s.n_segments).unwrap_or(u32::MAX),
@@ -764,7 +767,7 @@ impl<'a> SetWriter<'a> {
         acc.n_frames += n_frames;
         let sc = self.cfg.stats;
         let id = job.episode.episode_id.as_str();
-        for f in 0..seg.jpegs.len() {
+        for f in 0..seg.frames.len() {
             push_stats(
                 &mut acc.action,
                 &seg.signals.action[f],
@@ -801,8 +804,14 @@ impl<'a> SetWriter<'a> {
             ));
         }
         self.rows.sort_by_key(|r| (r.shard, r.segment_in_shard));
-        let parquet = write_segments(&self.rows, INDEX_PARQUET)
-            .map_err(|e| ShardError::new(INDEX_PARQUET, e.to_string()))?;
+        let parquet = write_segments(&self.rows, INDEX_PARQUET).map_err(|e| {
+            ShardError::caused(
+                INDEX_PARQUET,
+                ErrorKind::Io,
+                "cannot write the segment table",
+                e,
+            )
+        })?;
         let segments = IndexFile {
             file: INDEX_PARQUET.into(),
             rows: self.rows.len() as u64,
@@ -898,9 +907,14 @@ impl<'a> SetWriter<'a> {
                 .map_err(|e| io_err(path, "renaming the shard into place", e))?;
         }
         self.staged.clear();
-        loc(INDEX_PARQUET)?
-            .write(parquet)
-            .map_err(|e| ShardError::new(INDEX_PARQUET, e.to_string()))?;
+        loc(INDEX_PARQUET)?.write(parquet).map_err(|e| {
+            ShardError::caused(
+                INDEX_PARQUET,
+                ErrorKind::Io,
+                "cannot write the segment table",
+                e,
+            )
+        })?;
         loc(INDEX_JSON)?
             .write(index_json_bytes(&index))
             .map_err(|e| ShardError::new(INDEX_JSON, e.to_string()))?;

@@ -4,10 +4,12 @@
 //! source's quaternion / Euler / axis-angle / matrix convention, gripper closure → the source's
 //! direction and range, linear units back), giving values per native field.
 //!
-//! The shard set does not record the index maps; [`IndexMaps`] is the input the caller resolves
-//! them into (the CLI reads them from the `sources.toml` the data was ingested with: built-in
-//! presets by id, inline maps as declared). A map applies to one dataset (source, sub-dataset)
-//! or, as a source's default, to every sub-dataset of a source.
+//! [`IndexMaps`] is the input the caller resolves the index maps into: the declarations the
+//! shard index records per dataset ([`IndexMaps::of_shard_set`], from the episode manifest's
+//! `index_maps.json`; a set written from a manifest without one records none), or the
+//! `sources.toml` the data was ingested with (the CLI's `--sources`: built-in presets by id,
+//! inline maps as declared). A map applies to one dataset (source, sub-dataset) or, as a
+//! source's default, to every sub-dataset of a source.
 
 use std::collections::BTreeMap;
 
