@@ -76,7 +76,7 @@ pub struct ShardSet {
     index: ShardSetIndex,
     segments: Vec<SegmentRecord>,
     by_shard: Vec<Range<usize>>,
-    files: Vec<OnceLock<Result<File, String>>>,
+    files: Vec<OnceLock<Result<File, ShardError>>>,
 }
 
 fn read_file(p: &Path) -> Result<Vec<u8>, ShardError> {
@@ -247,40 +247,62 @@ fn check_index(index: &ShardSetIndex, file: &str) -> Result<(), ShardError> {
     Ok(())
 }
 
+/// Where a segment's block, as the index records it, does not fit its shard file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+enum BlockError {
+    /// The block is not inside the file.
+    #[error("block {offset}+{bytes} lies outside the shard's {shard_bytes} bytes")]
+    Outside {
+        offset: u64,
+        bytes: u64,
+        shard_bytes: u64,
+    },
+    /// The frame table is larger than the block.
+    #[error("the frame table of {n_frames} frames does not fit the block of {bytes} bytes")]
+    Table { n_frames: u64, bytes: u64 },
+    /// The signal arrays are not inside the block.
+    #[error(
+        "the signal arrays at {offset} for {n_frames} frames lie outside the block {start}..{end}"
+    )]
+    Signals {
+        offset: u64,
+        n_frames: u64,
+        start: u64,
+        end: u64,
+    },
+}
+
 /// Checks that a segment's block, frame table and signal arrays lie inside its shard file of
 /// `shard_bytes` bytes (so no length read from the index is allocated beyond the file).
-fn check_block(r: &SegmentRecord, shard_bytes: u64) -> Result<(), String> {
+fn check_block(r: &SegmentRecord, shard_bytes: u64) -> Result<(), BlockError> {
     let end = r
         .block_offset
         .checked_add(r.block_bytes)
         .filter(|&e| r.block_offset >= SHARD_HEADER_LEN && e <= shard_bytes)
-        .ok_or_else(|| {
-            format!(
-                "block {}+{} lies outside the shard's {shard_bytes} bytes",
-                r.block_offset, r.block_bytes
-            )
+        .ok_or(BlockError::Outside {
+            offset: r.block_offset,
+            bytes: r.block_bytes,
+            shard_bytes,
         })?;
     let table = r
         .n_frames
         .checked_add(1)
         .and_then(|n| n.checked_mul(8))
         .filter(|&t| t <= r.block_bytes)
-        .ok_or_else(|| {
-            format!(
-                "the frame table of {} frames does not fit the block of {} bytes",
-                r.n_frames, r.block_bytes
-            )
+        .ok_or(BlockError::Table {
+            n_frames: r.n_frames,
+            bytes: r.block_bytes,
         })?;
     let signals = r
         .n_frames
         .checked_mul(crate::block::SIGNAL_BYTES_PER_FRAME as u64)
         .and_then(|b| r.signals_offset.checked_add(b))
         .filter(|&e| r.signals_offset >= r.block_offset + table && e <= end)
-        .ok_or_else(|| {
-            format!(
-                "the signal arrays at {} for {} frames lie outside the block {}..{end}",
-                r.signals_offset, r.n_frames, r.block_offset
-            )
+        .ok_or(BlockError::Signals {
+            offset: r.signals_offset,
+            n_frames: r.n_frames,
+            start: r.block_offset,
+            end,
         })?;
     let _ = signals;
     Ok(())
@@ -442,25 +464,32 @@ impl ShardSet {
     fn file(&self, shard: usize) -> Result<&File, ShardError> {
         let path = self.root.join(&self.index.shards[shard].file);
         let f = self.files[shard].get_or_init(|| {
-            let f = File::open(&path).map_err(|e| e.to_string())?;
+            let file = path.display().to_string();
+            let io = |what: &str, e| ShardError::caused(&file, ErrorKind::Io, what, e);
+            let f = File::open(&path).map_err(|e| io("cannot open it", e))?;
             let mut header = [0u8; SHARD_HEADER_LEN as usize];
             f.read_exact_at(&mut header, 0)
-                .map_err(|e| format!("reading the header: {e}"))?;
+                .map_err(|e| io("cannot read the header", e))?;
             if &header[..8] != SHARD_MAGIC {
-                return Err("not a wamdata shard (bad magic)".into());
+                return Err(ShardError::new(&file, "not a wamdata shard (bad magic)"));
             }
-            let len = f.metadata().map_err(|e| e.to_string())?.len();
+            let len = f
+                .metadata()
+                .map_err(|e| io("cannot read its size", e))?
+                .len();
             if len != self.index.shards[shard].bytes {
-                return Err(format!(
-                    "the file holds {len} bytes, index.json records {} (truncated or replaced? \
-                     run wamdata shard verify)",
-                    self.index.shards[shard].bytes
+                return Err(ShardError::new(
+                    &file,
+                    format!(
+                        "the file holds {len} bytes, index.json records {} (truncated or \
+                         replaced? run wamdata shard verify)",
+                        self.index.shards[shard].bytes
+                    ),
                 ));
             }
             Ok(f)
         });
-        f.as_ref()
-            .map_err(|m| ShardError::new(path.display().to_string(), m.clone()))
+        f.as_ref().map_err(Clone::clone)
     }
 
     fn read_at(&self, shard: usize, off: u64, len: u64) -> Result<Vec<u8>, ShardError> {

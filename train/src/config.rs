@@ -262,14 +262,24 @@ pub enum DeviceSpec {
     Cuda(usize),
 }
 
+/// A `device` string that names no device.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{spec}' is not a device (cpu, cuda or cuda:N)")]
+pub struct DeviceError {
+    /// The string as given.
+    pub spec: String,
+}
+
 /// Parses `cpu`, `cuda` or `cuda:N`.
-pub fn parse_device(s: &str) -> Result<DeviceSpec, String> {
+pub fn parse_device(s: &str) -> Result<DeviceSpec, DeviceError> {
     match s {
         "cpu" => Ok(DeviceSpec::Cpu),
         "cuda" => Ok(DeviceSpec::Cuda(0)),
         _ => match s.strip_prefix("cuda:").map(str::parse::<usize>) {
             Some(Ok(n)) => Ok(DeviceSpec::Cuda(n)),
-            _ => Err(format!("'{s}' is not a device (cpu, cuda or cuda:N)")),
+            _ => Err(DeviceError {
+                spec: s.to_string(),
+            }),
         },
     }
 }
@@ -277,7 +287,7 @@ pub fn parse_device(s: &str) -> Result<DeviceSpec, String> {
 /// The candle device of `spec` (a `device` string). `cuda:N` needs a build with the `cuda`
 /// feature of `wamdata-train` and a CUDA device `N`; otherwise the error says which is missing.
 pub fn open_device(spec: &str) -> Result<candle_core::Device, TrainError> {
-    match parse_device(spec).map_err(|m| TrainError::new("device", m))? {
+    match parse_device(spec).map_err(|m| TrainError::new("device", m.to_string()))? {
         DeviceSpec::Cpu => Ok(candle_core::Device::Cpu),
         DeviceSpec::Cuda(n) => {
             if !candle_core::utils::cuda_is_available() {
@@ -466,7 +476,7 @@ impl TrainConfig {
             );
         }
         if let Err(m) = parse_device(&self.device) {
-            return bad("device", m);
+            return bad("device", m.to_string());
         }
         let m = &self.model;
         if !m.d_model.is_multiple_of(m.n_heads) {
