@@ -16,7 +16,7 @@ use wamdata_manifests::action_space::ACTION_DIM;
 
 use crate::block::{signal_range, storage_index};
 use crate::config::FrameCodecConfig;
-use crate::error::ShardError;
+use crate::error::{ErrorKind, ShardError};
 use crate::index::{
     FORMAT, FORMAT_VERSION, INDEX_JSON, INDEX_PARQUET, SHARD_HEADER_LEN, SHARD_MAGIC,
     SegmentRecord, ShardSetIndex, read_segments,
@@ -76,11 +76,13 @@ pub struct ShardSet {
     index: ShardSetIndex,
     segments: Vec<SegmentRecord>,
     by_shard: Vec<Range<usize>>,
-    files: Vec<OnceLock<Result<File, String>>>,
+    files: Vec<OnceLock<Result<File, ShardError>>>,
 }
 
 fn read_file(p: &Path) -> Result<Vec<u8>, ShardError> {
-    std::fs::read(p).map_err(|e| ShardError::new(p.display().to_string(), e.to_string()))
+    std::fs::read(p).map_err(|e| {
+        ShardError::caused(p.display().to_string(), ErrorKind::Io, "cannot read it", e)
+    })
 }
 
 /// Checks `index.json`'s bytes against the size and BLAKE3 the set's `wamdata.json`
@@ -131,11 +133,18 @@ pub fn read_index(root: &Path) -> Result<ShardSetIndex, ShardError> {
     let manifest = match std::fs::read(&m) {
         Ok(b) => Some(b),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => return Err(ShardError::new(m.display().to_string(), e.to_string())),
+        Err(e) => {
+            return Err(ShardError::caused(
+                m.display().to_string(),
+                ErrorKind::Io,
+                "cannot read it",
+                e,
+            ));
+        }
     };
     check_index_digest(&bytes, manifest.as_deref(), &ps, &m.display().to_string())?;
     let index: ShardSetIndex = serde_json::from_slice(&bytes)
-        .map_err(|e| ShardError::new(&ps, format!("not a shard-set index: {e}")))?;
+        .map_err(|e| ShardError::caused(&ps, ErrorKind::Json, "not a shard-set index", e))?;
     if index.format != FORMAT {
         return Err(ShardError::new(
             &ps,
@@ -238,40 +247,62 @@ fn check_index(index: &ShardSetIndex, file: &str) -> Result<(), ShardError> {
     Ok(())
 }
 
+/// Where a segment's block, as the index records it, does not fit its shard file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+enum BlockError {
+    /// The block is not inside the file.
+    #[error("block {offset}+{bytes} lies outside the shard's {shard_bytes} bytes")]
+    Outside {
+        offset: u64,
+        bytes: u64,
+        shard_bytes: u64,
+    },
+    /// The frame table is larger than the block.
+    #[error("the frame table of {n_frames} frames does not fit the block of {bytes} bytes")]
+    Table { n_frames: u64, bytes: u64 },
+    /// The signal arrays are not inside the block.
+    #[error(
+        "the signal arrays at {offset} for {n_frames} frames lie outside the block {start}..{end}"
+    )]
+    Signals {
+        offset: u64,
+        n_frames: u64,
+        start: u64,
+        end: u64,
+    },
+}
+
 /// Checks that a segment's block, frame table and signal arrays lie inside its shard file of
 /// `shard_bytes` bytes (so no length read from the index is allocated beyond the file).
-fn check_block(r: &SegmentRecord, shard_bytes: u64) -> Result<(), String> {
+fn check_block(r: &SegmentRecord, shard_bytes: u64) -> Result<(), BlockError> {
     let end = r
         .block_offset
         .checked_add(r.block_bytes)
         .filter(|&e| r.block_offset >= SHARD_HEADER_LEN && e <= shard_bytes)
-        .ok_or_else(|| {
-            format!(
-                "block {}+{} lies outside the shard's {shard_bytes} bytes",
-                r.block_offset, r.block_bytes
-            )
+        .ok_or(BlockError::Outside {
+            offset: r.block_offset,
+            bytes: r.block_bytes,
+            shard_bytes,
         })?;
     let table = r
         .n_frames
         .checked_add(1)
         .and_then(|n| n.checked_mul(8))
         .filter(|&t| t <= r.block_bytes)
-        .ok_or_else(|| {
-            format!(
-                "the frame table of {} frames does not fit the block of {} bytes",
-                r.n_frames, r.block_bytes
-            )
+        .ok_or(BlockError::Table {
+            n_frames: r.n_frames,
+            bytes: r.block_bytes,
         })?;
     let signals = r
         .n_frames
         .checked_mul(crate::block::SIGNAL_BYTES_PER_FRAME as u64)
         .and_then(|b| r.signals_offset.checked_add(b))
         .filter(|&e| r.signals_offset >= r.block_offset + table && e <= end)
-        .ok_or_else(|| {
-            format!(
-                "the signal arrays at {} for {} frames lie outside the block {}..{end}",
-                r.signals_offset, r.n_frames, r.block_offset
-            )
+        .ok_or(BlockError::Signals {
+            offset: r.signals_offset,
+            n_frames: r.n_frames,
+            start: r.block_offset,
+            end,
         })?;
     let _ = signals;
     Ok(())
@@ -392,8 +423,14 @@ impl ShardSet {
 
     /// The epoch order of `(seed, epoch)` over this set.
     pub fn order(&self, seed: u64, epoch: u64) -> Result<EpochOrder, ShardError> {
-        EpochOrder::new(seed, epoch, &self.shard_specs())
-            .map_err(|e| ShardError::new(self.root.display().to_string(), e.to_string()))
+        EpochOrder::new(seed, epoch, &self.shard_specs()).map_err(|e| {
+            ShardError::caused(
+                self.root.display().to_string(),
+                ErrorKind::Order,
+                "cannot build the epoch order",
+                e,
+            )
+        })
     }
 
     /// The segment row and the window's index inside it.
@@ -427,25 +464,32 @@ impl ShardSet {
     fn file(&self, shard: usize) -> Result<&File, ShardError> {
         let path = self.root.join(&self.index.shards[shard].file);
         let f = self.files[shard].get_or_init(|| {
-            let f = File::open(&path).map_err(|e| e.to_string())?;
+            let file = path.display().to_string();
+            let io = |what: &str, e| ShardError::caused(&file, ErrorKind::Io, what, e);
+            let f = File::open(&path).map_err(|e| io("cannot open it", e))?;
             let mut header = [0u8; SHARD_HEADER_LEN as usize];
             f.read_exact_at(&mut header, 0)
-                .map_err(|e| format!("reading the header: {e}"))?;
+                .map_err(|e| io("cannot read the header", e))?;
             if &header[..8] != SHARD_MAGIC {
-                return Err("not a wamdata shard (bad magic)".into());
+                return Err(ShardError::new(&file, "not a wamdata shard (bad magic)"));
             }
-            let len = f.metadata().map_err(|e| e.to_string())?.len();
+            let len = f
+                .metadata()
+                .map_err(|e| io("cannot read its size", e))?
+                .len();
             if len != self.index.shards[shard].bytes {
-                return Err(format!(
-                    "the file holds {len} bytes, index.json records {} (truncated or replaced? \
-                     run wamdata shard verify)",
-                    self.index.shards[shard].bytes
+                return Err(ShardError::new(
+                    &file,
+                    format!(
+                        "the file holds {len} bytes, index.json records {} (truncated or \
+                         replaced? run wamdata shard verify)",
+                        self.index.shards[shard].bytes
+                    ),
                 ));
             }
             Ok(f)
         });
-        f.as_ref()
-            .map_err(|m| ShardError::new(path.display().to_string(), m.clone()))
+        f.as_ref().map_err(Clone::clone)
     }
 
     fn read_at(&self, shard: usize, off: u64, len: u64) -> Result<Vec<u8>, ShardError> {
@@ -689,7 +733,14 @@ impl WindowReader {
         pos: Option<&Position>,
     ) -> Result<WindowReader, ShardError> {
         let root = set.root().display().to_string();
-        let oerr = |e: crate::order::OrderError| ShardError::new(&root, e.to_string());
+        let oerr = |e: crate::order::OrderError| {
+            ShardError::caused(
+                &root,
+                ErrorKind::Order,
+                "cannot start reading the epoch order",
+                e,
+            )
+        };
         let order = Arc::new(set.order(cfg.seed, cfg.epoch)?);
         let range = match cfg.rank {
             Some((r, n, policy)) => order.rank_slice(r, n, policy).map_err(oerr)?.range(),
@@ -727,7 +778,12 @@ impl WindowReader {
                     let item = order
                         .window_at(k)
                         .map_err(|e| {
-                            ShardError::new(set.root().display().to_string(), e.to_string())
+                            ShardError::caused(
+                                set.root().display().to_string(),
+                                ErrorKind::Order,
+                                "cannot look up a window of the epoch order",
+                                e,
+                            )
                         })
                         .and_then(|w| set.read_window(w))
                         .map(|window| Sample { index: k, window });

@@ -5,10 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
 use wamdata_manifests::progress::Progress;
-use wamdata_train::{Start, TrainConfig, TrainOptions, TrainSummary};
+use wamdata_train::{TrainRequest, TrainSummary};
 
 use crate::GlobalArgs;
 use crate::output;
@@ -37,8 +36,8 @@ pub(crate) struct TrainArgs {
     max_steps: Option<u64>,
 }
 
-/// Trains: the entry point of `wamdata train` (and of `wamdata demo`). `config` is the TOML file
-/// (text read here), `None` the defaults.
+/// Trains: the entry point of `wamdata train` (and of `wamdata demo`), [`wamdata_train::run`]
+/// with a progress bar. `config` is the TOML file, `None` the defaults.
 pub(crate) fn write(
     shards: &Path,
     out: &Path,
@@ -48,33 +47,16 @@ pub(crate) fn write(
     max_steps: Option<u64>,
     quiet: bool,
 ) -> anyhow::Result<TrainSummary> {
-    let text = match config {
-        Some(p) => Some((
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.display().to_string(),
-        )),
-        None => None,
-    };
-    let parsed = match &text {
-        Some((t, f)) if init.is_none() => Some(TrainConfig::from_toml(t, f)?),
-        _ => None,
-    };
-    let start = match (resume, init) {
-        (true, _) => Start::Resume(parsed),
-        (false, Some(ck)) => Start::Init {
-            checkpoint: ck.to_path_buf(),
-            config_toml: text,
-        },
-        (false, None) => Start::Fresh(parsed.unwrap_or_default()),
-    };
-    let opts = TrainOptions {
+    let request = TrainRequest {
         shards: shards.to_path_buf(),
         out: out.to_path_buf(),
-        start,
+        config: config.map(Path::to_path_buf),
+        resume,
+        init: init.map(Path::to_path_buf),
         max_steps,
     };
     let bar = Bar::new(quiet);
-    let summary = wamdata_train::train(&opts, &bar);
+    let summary = wamdata_train::run(&request, &bar);
     bar.finish();
     Ok(summary?)
 }
