@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use wamdata_ingest::config::SourcesFile;
-use wamdata_ingest::run::ingest;
+use wamdata_ingest::run::{SinkError, ingest};
 use wamdata_ingest::source::{Source, SourceErrorKind};
 use wamdata_manifests::progress::NoProgress;
 use wamdata_manifests::signals::write_signals;
@@ -86,10 +86,11 @@ fn main() {
             .expect("thread pool");
         let out = tmp.path().join(format!("out-{threads}"));
         std::fs::create_dir_all(out.join("signals")).expect("output directory");
-        let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), String> {
+        let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), SinkError> {
             let rel = wamdata_ingest::source::signals_path(&t.episode_id);
-            let b = write_signals(t, &rel).map_err(|e| e.to_string())?;
-            std::fs::write(out.join(rel), b).map_err(|e| e.to_string())
+            let b = write_signals(t, &rel)?;
+            std::fs::write(out.join(rel), b)?;
+            Ok(())
         };
         for pass in ["first", "warm"] {
             let (c0, t0) = (cpu_s(), Instant::now());

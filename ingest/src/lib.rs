@@ -29,6 +29,8 @@ pub mod rosbag;
 pub mod run;
 pub mod source;
 pub mod stage;
+
+pub use run::{IngestError, IngestRequest, IngestSummary, run};
 /// Resampling on timestamps lives in the contract crate (the sample generator computes its
 /// ground truth on the same grid); re-exported here where ingest uses it.
 pub use wamdata_manifests::resample;

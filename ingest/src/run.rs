@@ -1,19 +1,242 @@
-//! The batch runner: every listed episode of every source read in parallel (rayon), each ending
-//! in the episode rows or the reject rows, sorted by episode id so the output does not depend
-//! on the thread count. Sub-task segments (AgiBot `label_info.action_config`) are collected beside
-//! the rows ([`IngestRun::sub_tasks`]) for the episode table's `sub_tasks` column, and the
-//! declarations of the index maps the rows name ([`IngestRun::index_maps`], `index_maps.json`).
+//! The ingest stage: [`run`] reads the sources config, stages remote roots ([`crate::stage`]),
+//! builds the sources, runs [`ingest`] and writes the episode manifest (`episodes.parquet`,
+//! `rejects.parquet`, `signals/<episode_id>.parquet`, `index_maps.json`, `wamdata.json`) through
+//! [`ArtifactWriter`].
+//!
+//! The batch runner [`ingest`]: every listed episode of every source read in parallel (rayon),
+//! each ending in the episode rows or the reject rows, sorted by episode id so the output does
+//! not depend on the thread count. Sub-task segments (AgiBot `label_info.action_config`) are
+//! collected beside the rows ([`IngestRun::sub_tasks`]) for the episode table's `sub_tasks`
+//! column, and the declarations of the index maps the rows name ([`IngestRun::index_maps`],
+//! `index_maps.json`).
+
+use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use wamdata_manifests::episode::{EpisodeRecord, SubTask, SubTasks};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+use wamdata_manifests::artifact_io::{ArtifactIoError, ArtifactWriter, Staging};
+use wamdata_manifests::episode::{
+    EPISODES_FILE, EPISODES_TABLE, EpisodeRecord, SubTask, SubTasks, write_episodes_with_sub_tasks,
+};
 use wamdata_manifests::id::EpisodeId;
-use wamdata_manifests::index_map::{IndexMapCatalog, IndexMapConfig};
+use wamdata_manifests::index_map::{INDEX_MAPS_FILE, IndexMapCatalog, IndexMapConfig};
 use wamdata_manifests::progress::Progress;
 use wamdata_manifests::reason::Reason;
-use wamdata_manifests::rejects::RejectRecord;
-use wamdata_manifests::signals::SignalTable;
+use wamdata_manifests::rejects::{REJECTS_FILE, REJECTS_TABLE, RejectRecord, write_rejects};
+use wamdata_manifests::signals::{SIGNALS_TABLE, SignalTable, write_signals};
+use wamdata_manifests::store::{Location, StoreError};
+use wamdata_manifests::table::TableError;
 
-use crate::source::{EpisodeHandle, Source, SourceError};
+use crate::config::SourcesFile;
+use crate::source::{EpisodeHandle, Source, SourceError, SourceErrorKind, signals_path};
+use crate::stage::{StageError, StageReport, default_cache_dir, is_remote_root, stage_root};
+
+/// What `wamdata ingest` is asked to do: the inputs as the user gave them.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct IngestRequest {
+    /// The sources config (`sources.toml`; roots are relative to it).
+    pub config: PathBuf,
+    /// The episode-manifest directory to write (a path or an object-store URL).
+    pub out: String,
+    /// Replace `out` even when it is a non-empty directory that is not an earlier ingest output.
+    pub force: bool,
+    /// Where remote roots are staged (default: [`default_cache_dir`]).
+    pub cache: Option<PathBuf>,
+}
+
+/// The error a signal sink returns (it is kept as the source of [`IngestError::Sink`]).
+pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
+
+/// A failure that stops the run: an unreadable config, a source that cannot be staged, built or
+/// listed, the signal sink failing, or the manifest not being written.
+#[derive(Debug, thiserror::Error)]
+pub enum IngestError {
+    /// The sources config cannot be read.
+    #[error("cannot read the sources config {}", path.display())]
+    ReadConfig {
+        /// The config file.
+        path: PathBuf,
+        /// The I/O failure.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A source has a remote root and there is no directory to stage it in.
+    #[error(
+        "source '{source_name}' has a remote root but neither --cache nor $XDG_CACHE_HOME / \
+         $HOME is set; pass --cache DIR"
+    )]
+    NoCacheDir {
+        /// The source.
+        source_name: String,
+    },
+    /// A whole source failed.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A remote root could not be staged.
+    #[error(transparent)]
+    Stage(#[from] StageError),
+    /// Writing a signal table failed.
+    #[error("cannot write the signals of {episode}")]
+    Sink {
+        /// The episode.
+        episode: String,
+        /// What failed.
+        #[source]
+        source: SinkError,
+    },
+    /// The output location is not a valid path or URL.
+    #[error(transparent)]
+    Out(#[from] StoreError),
+    /// The config cannot be recorded in `wamdata.json`.
+    #[error("cannot record the sources config in wamdata.json")]
+    RecordConfig(#[source] serde_json::Error),
+    /// A table of the manifest cannot be encoded.
+    #[error(transparent)]
+    Table(#[from] TableError),
+    /// The manifest cannot be written (a refused or unwritable output).
+    #[error(transparent)]
+    Write(#[from] ArtifactIoError),
+}
+
+/// Runs the ingest stage: reads and parses `request.config` (recorded in `wamdata.json` as an
+/// input, with its digest), refuses a foreign output before any work, stages remote roots,
+/// builds the sources, reads every episode ([`ingest`]) and writes the episode manifest to
+/// `request.out`. Returns the summary; a source that contributes no episode is listed in
+/// [`IngestSummary::empty_sources`], not an error.
+pub fn run(request: &IngestRequest, progress: &dyn Progress) -> Result<IngestSummary, IngestError> {
+    let config = &request.config;
+    let text = std::fs::read_to_string(config).map_err(|source| IngestError::ReadConfig {
+        path: config.clone(),
+        source,
+    })?;
+    let file = SourcesFile::parse(&text, &config.display().to_string())?;
+    let config_dir = config_dir(config);
+
+    // the output is checked before any work, so a refusal costs nothing
+    let out = Location::parse(&request.out)?;
+    let mut manifest = ArtifactManifest::new(
+        ArtifactKind::Episodes,
+        "ingest",
+        env!("CARGO_PKG_VERSION"),
+        serde_json::to_value(&file).map_err(IngestError::RecordConfig)?,
+    );
+    manifest.inputs = vec![InputDigest {
+        uri: config
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into()),
+        bytes: text.len() as u64,
+        blake3: digest(text.as_bytes()),
+    }];
+    let mut target = ArtifactWriter::create(&out, manifest, Staging::Swap, request.force)?;
+
+    let (sources, skipped, staged) = build_sources(&file, &config_dir, request, progress)?;
+    // a staged root: its URL (the provenance), its bytes, the digest of what was listed
+    for r in &staged {
+        target.add_input(InputDigest {
+            uri: r.url.clone(),
+            bytes: r.bytes,
+            blake3: r.listing_blake3.clone(),
+        });
+    }
+    let sink = |t: &SignalTable| -> Result<(), SinkError> {
+        let rel = signals_path(&t.episode_id);
+        let bytes = write_signals(t, &rel)?;
+        target.put_table(&rel, bytes, SIGNALS_TABLE, t.len() as u64)?;
+        Ok(())
+    };
+    let result = ingest(&sources, progress, &sink)?;
+
+    let episodes_bytes =
+        write_episodes_with_sub_tasks(&result.episodes, &result.sub_tasks, EPISODES_FILE)?;
+    let rejects_bytes = write_rejects(&result.rejects, REJECTS_FILE)?;
+    let mut summary = result.summary(skipped);
+    summary.staged_roots = staged;
+    target.put_table(
+        EPISODES_FILE,
+        episodes_bytes,
+        EPISODES_TABLE,
+        result.episodes.len() as u64,
+    )?;
+    target.put_table(
+        REJECTS_FILE,
+        rejects_bytes,
+        REJECTS_TABLE,
+        result.rejects.len() as u64,
+    )?;
+    target.put(INDEX_MAPS_FILE, result.index_maps.to_json_bytes())?;
+    target.sort_outputs()?;
+    target.finish([
+        ("episodes", summary.episodes),
+        ("rejects", summary.rejects),
+        ("frames", summary.frames),
+        ("uncovered_frames", summary.uncovered_frames),
+        ("skipped_sources", summary.skipped_sources.len() as u64),
+        (
+            "sub_tasks",
+            result.sub_tasks.values().map(|v| v.len() as u64).sum(),
+        ),
+    ])?;
+    Ok(summary)
+}
+
+/// The directory the config's relative roots are resolved against (`.` for a bare file name).
+fn config_dir(config: &Path) -> PathBuf {
+    match config.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// The built sources, the skipped ones and the staged roots.
+type BuiltSources = (Vec<Box<dyn Source>>, Vec<SkippedSource>, Vec<StageReport>);
+
+/// Stages each remote root into the cache, then builds every source of `file`.
+fn build_sources(
+    file: &SourcesFile,
+    config_dir: &Path,
+    request: &IngestRequest,
+    progress: &dyn Progress,
+) -> Result<BuiltSources, IngestError> {
+    let mut staged: Vec<StageReport> = Vec::new();
+    let mut sources: Vec<Box<dyn Source>> = Vec::new();
+    let mut skipped = Vec::new();
+    for s in &file.sources {
+        let mut s = s.clone();
+        let common = s.common();
+        if is_remote_root(&common.root) {
+            let cache = match &request.cache {
+                Some(c) => c.clone(),
+                None => default_cache_dir().ok_or_else(|| IngestError::NoCacheDir {
+                    source_name: common.name.clone(),
+                })?,
+            };
+            let report = stage_root(&common.name, s.kind(), &common.root, &cache, progress)?;
+            tracing::info!(
+                source = %common.name,
+                url = %common.root,
+                local = %report.local_root.display(),
+                fetched = report.fetched_objects,
+                reused = report.reused_objects,
+                "remote root staged"
+            );
+            s.set_root(report.local_root.display().to_string());
+            staged.push(report);
+        }
+        match s.build(config_dir) {
+            Ok(src) => sources.push(src),
+            Err(e) if e.kind == SourceErrorKind::Unsupported => {
+                tracing::warn!("skipping: {e}");
+                skipped.push(SkippedSource {
+                    source: common.name,
+                    kind: s.kind().to_string(),
+                    message: e.message.clone(),
+                });
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((sources, skipped, staged))
+}
 
 /// The rows of one ingest run.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -33,28 +256,12 @@ pub struct IngestRun {
     pub listed: std::collections::BTreeMap<String, u64>,
 }
 
-/// A failure that stops the run: a source that cannot be listed, or the signal sink failing.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum IngestError {
-    /// A whole source failed.
-    #[error(transparent)]
-    Source(#[from] SourceError),
-    /// Writing a signal table failed.
-    #[error("cannot write the signals of {episode}: {message}")]
-    Sink {
-        /// The episode.
-        episode: String,
-        /// What failed.
-        message: String,
-    },
-}
-
 /// Lists every source, then reads every episode in parallel; `sink` stores each episode's
 /// signal table (called from worker threads) before its row is kept.
 pub fn ingest(
     sources: &[Box<dyn Source>],
     progress: &dyn Progress,
-    sink: &(dyn Fn(&SignalTable) -> Result<(), String> + Sync),
+    sink: &(dyn Fn(&SignalTable) -> Result<(), SinkError> + Sync),
 ) -> Result<IngestRun, IngestError> {
     let mut handles: Vec<(usize, EpisodeHandle)> = Vec::new();
     let mut listed = std::collections::BTreeMap::new();
@@ -78,9 +285,9 @@ pub fn ingest(
             });
             let r = match read {
                 Ok((ep, subs)) => {
-                    sink(&ep.signals).map_err(|message| IngestError::Sink {
+                    sink(&ep.signals).map_err(|source| IngestError::Sink {
                         episode: ep.record.episode_id.to_string(),
-                        message,
+                        source,
                     })?;
                     Out::Kept(
                         Box::new(ep.record),

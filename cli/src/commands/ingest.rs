@@ -20,7 +20,7 @@
 //! applies, and objects of an earlier run that this run does not write are left there.
 //!
 //! Remote roots (`root = "s3://…"`, `gs://`, `az://`, `https://`, `file://`) are staged into
-//! `--cache` (default `$XDG_CACHE_HOME/wamdata/stage`) by `wamdata_ingest::stage` before the
+//! `--cache` (default `$XDG_CACHE_HOME/wamdata/stage`) by `wamdata_ingest::stage` (in `wamdata_ingest::run`) before the
 //! sources are built; `wamdata.json` keeps the config as written (the URLs) and lists each staged
 //! root as an input (its URL, total bytes and the BLAKE3 of its listing).
 //!
@@ -28,18 +28,9 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
-use wamdata_ingest::config::SourcesFile;
-use wamdata_ingest::run::{IngestSummary, SkippedSource, ingest};
-use wamdata_ingest::source::{Source, SourceErrorKind, signals_path};
-use wamdata_ingest::stage::{StageReport, default_cache_dir, is_remote_root, stage_root};
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
-use wamdata_manifests::artifact_io::{ArtifactWriter, Staging};
-use wamdata_manifests::episode::{EPISODES_FILE, EPISODES_TABLE, write_episodes_with_sub_tasks};
-use wamdata_manifests::index_map::INDEX_MAPS_FILE;
-use wamdata_manifests::rejects::{REJECTS_FILE, REJECTS_TABLE, write_rejects};
-use wamdata_manifests::signals::{SIGNALS_TABLE, write_signals};
+use wamdata_ingest::run::SubDatasetSummary;
+use wamdata_ingest::{IngestRequest, IngestSummary};
 use wamdata_manifests::store::Location;
 
 use crate::GlobalArgs;
@@ -141,141 +132,25 @@ pub(crate) fn write(
     )
 }
 
-/// [`write`] with every option.
+/// [`write`] with every option: [`wamdata_ingest::run`] with a progress bar unless `quiet`.
 pub(crate) fn write_with(
     config: &Path,
     out: &str,
     options: &IngestOptions,
 ) -> anyhow::Result<(IngestSummary, String)> {
-    let text = std::fs::read_to_string(config)
-        .with_context(|| format!("cannot read the sources config {}", config.display()))?;
-    let config_name = config.display().to_string();
-    let file = SourcesFile::parse(&text, &config_name)?;
-    let config_dir = config
-        .parent()
-        .map(|p| {
-            if p.as_os_str().is_empty() {
-                PathBuf::from(".")
-            } else {
-                p.to_path_buf()
-            }
-        })
-        .unwrap_or_else(|| PathBuf::from("."));
-
-    // the output is checked before any work, so a refusal costs nothing
-    let final_out = Location::parse(out)?;
-    let mut manifest = ArtifactManifest::new(
-        ArtifactKind::Episodes,
-        "ingest",
-        env!("CARGO_PKG_VERSION"),
-        serde_json::to_value(&file)?,
-    );
-    manifest.inputs = vec![InputDigest {
-        uri: config
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into()),
-        bytes: text.len() as u64,
-        blake3: digest(text.as_bytes()),
-    }];
-    let mut target = ArtifactWriter::create(&final_out, manifest, Staging::Swap, options.force)?;
-
-    let bar = Bar::new(options.quiet);
-    let mut staged: Vec<StageReport> = Vec::new();
-    let mut sources: Vec<Box<dyn Source>> = Vec::new();
-    let mut skipped = Vec::new();
-    for s in &file.sources {
-        let mut s = s.clone();
-        let common = s.common();
-        if is_remote_root(&common.root) {
-            let cache = match &options.cache {
-                Some(c) => c.clone(),
-                None => default_cache_dir().ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "source '{}' has a remote root but neither --cache nor \
-                         $XDG_CACHE_HOME / $HOME is set; pass --cache DIR",
-                        common.name
-                    )
-                })?,
-            };
-            let report = stage_root(&common.name, s.kind(), &common.root, &cache, &bar)?;
-            tracing::info!(
-                source = %common.name,
-                url = %common.root,
-                local = %report.local_root.display(),
-                fetched = report.fetched_objects,
-                reused = report.reused_objects,
-                "remote root staged"
-            );
-            s.set_root(report.local_root.display().to_string());
-            staged.push(report);
-        }
-        match s.build(&config_dir) {
-            Ok(src) => sources.push(src),
-            Err(e) if e.kind == SourceErrorKind::Unsupported => {
-                tracing::warn!("skipping: {e}");
-                skipped.push(SkippedSource {
-                    source: common.name,
-                    kind: s.kind().to_string(),
-                    message: e.message.clone(),
-                });
-            }
-            Err(e) => return Err(e.into()),
-        }
-    }
-
-    // a staged root: its URL (the provenance), its bytes, the digest of what was listed
-    for r in &staged {
-        target.add_input(InputDigest {
-            uri: r.url.clone(),
-            bytes: r.bytes,
-            blake3: r.listing_blake3.clone(),
-        });
-    }
-    let sink = |t: &wamdata_manifests::signals::SignalTable| -> Result<(), String> {
-        let rel = signals_path(&t.episode_id);
-        let bytes = write_signals(t, &rel).map_err(|e| e.to_string())?;
-        target
-            .put_table(&rel, bytes, SIGNALS_TABLE, t.len() as u64)
-            .map_err(|e| e.to_string())
+    let request = IngestRequest {
+        config: config.to_path_buf(),
+        out: out.to_string(),
+        force: options.force,
+        cache: options.cache.clone(),
     };
-    let result = ingest(&sources, &bar, &sink)?;
-
-    let episodes_bytes =
-        write_episodes_with_sub_tasks(&result.episodes, &result.sub_tasks, EPISODES_FILE)?;
-    let rejects_bytes = write_rejects(&result.rejects, REJECTS_FILE)?;
-    let mut summary = result.summary(skipped);
-    summary.staged_roots = staged.clone();
-    target.put_table(
-        EPISODES_FILE,
-        episodes_bytes,
-        EPISODES_TABLE,
-        result.episodes.len() as u64,
-    )?;
-    target.put_table(
-        REJECTS_FILE,
-        rejects_bytes,
-        REJECTS_TABLE,
-        result.rejects.len() as u64,
-    )?;
-    target.put(INDEX_MAPS_FILE, result.index_maps.to_json_bytes())?;
-    target.sort_outputs()?;
-    target.finish([
-        ("episodes", summary.episodes),
-        ("rejects", summary.rejects),
-        ("frames", summary.frames),
-        ("uncovered_frames", summary.uncovered_frames),
-        ("skipped_sources", summary.skipped_sources.len() as u64),
-        (
-            "sub_tasks",
-            result.sub_tasks.values().map(|v| v.len() as u64).sum(),
-        ),
-    ])?;
-    Ok((summary, final_out.uri().to_string()))
+    let summary = wamdata_ingest::run(&request, &Bar::new(options.quiet))?;
+    Ok((summary, Location::parse(out)?.uri().to_string()))
 }
 
 fn render(s: &IngestSummary, out: &str) -> String {
     let h = |x: f64| format!("{x:.3}");
-    let row = |r: &wamdata_ingest::run::SubDatasetSummary, sub: String| {
+    let row = |r: &SubDatasetSummary, sub: String| {
         vec![
             r.source.clone(),
             sub,
