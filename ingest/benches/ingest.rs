@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use wamdata_ingest::config::SourcesFile;
 use wamdata_ingest::run::{SinkError, ingest};
-use wamdata_ingest::source::{Source, SourceErrorKind};
+use wamdata_ingest::source::Source;
 use wamdata_manifests::progress::NoProgress;
 use wamdata_manifests::signals::write_signals;
 
@@ -74,7 +74,6 @@ fn main() {
                 bytes += dir_bytes(&sample.join(&s.common().root));
                 sources.push(src);
             }
-            Err(e) if e.kind == SourceErrorKind::Unsupported => eprintln!("skipped: {e}"),
             Err(e) => panic!("{e}"),
         }
     }

@@ -112,6 +112,29 @@ impl AgiBotSource {
     }
 }
 
+/// A task_info JSON that cannot be read.
+#[derive(Debug, thiserror::Error)]
+enum TaskJsonError {
+    /// The file cannot be read.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// It is larger than [`MAX_TASK_JSON`].
+    #[error("{0} bytes is beyond the bound")]
+    TooLarge(u64),
+    /// It is not a JSON list of objects.
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// The entries of the task_info JSON at `path`.
+fn read_task_json(path: &Path) -> Result<Vec<serde_json::Value>, TaskJsonError> {
+    let m = std::fs::metadata(path)?;
+    if m.len() > MAX_TASK_JSON {
+        return Err(TaskJsonError::TooLarge(m.len()));
+    }
+    Ok(serde_json::from_slice(&std::fs::read(path)?)?)
+}
+
 impl Source for AgiBotSource {
     fn name(&self) -> &str {
         &self.common.name
@@ -122,16 +145,7 @@ impl Source for AgiBotSource {
         for (task, path) in self.task_files()? {
             let sub = sub_name(&self.common, &task);
             let file = path.display().to_string();
-            let parsed: Result<Vec<serde_json::Value>, String> = std::fs::metadata(&path)
-                .map_err(|e| e.to_string())
-                .and_then(|m| {
-                    if m.len() > MAX_TASK_JSON {
-                        Err(format!("{} bytes is beyond the bound", m.len()))
-                    } else {
-                        std::fs::read(&path).map_err(|e| e.to_string())
-                    }
-                })
-                .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()));
+            let parsed = read_task_json(&path);
             match parsed {
                 Ok(entries) => {
                     let mut eps = Vec::new();
@@ -586,7 +600,8 @@ fn read_proprio(h: &EpisodeHandle, path: &Path) -> Result<NativeSignals, Episode
         .map(|&t| (i128::from(t) - i128::from(t0)) as f64 / 1e9)
         .collect();
 
-    let all = h5::datasets(&f).map_err(|m| rej("<file>", (Reason::UnreadableTable, m)))?;
+    let all =
+        h5::datasets(&f).map_err(|e| rej("<file>", (Reason::UnreadableTable, e.to_string())))?;
     let mut fields: BTreeMap<String, Field> = BTreeMap::new();
     let mut indices: BTreeMap<String, Vec<i64>> = BTreeMap::new();
     let mut short_actions: Vec<(String, Field, usize)> = Vec::new();

@@ -324,7 +324,8 @@ fn read_hdf5(
             format!("{n} frames is beyond the bound"),
         ));
     }
-    let all = h5::datasets(&f).map_err(|m| rej("<file>", (Reason::UnreadableTable, m)))?;
+    let all =
+        h5::datasets(&f).map_err(|e| rej("<file>", (Reason::UnreadableTable, e.to_string())))?;
     let mut fields = BTreeMap::new();
     for (name, ds) in &all {
         let (want_tail, is_transform) = if name.starts_with("transforms/") {

@@ -27,14 +27,14 @@ pub fn dataset(file: &hdf5::File, name: &str) -> Result<hdf5::Dataset, (Reason, 
 
 /// Every dataset under `group`, with its path relative to the file root (`state/end/position`),
 /// sorted by path.
-pub fn datasets(group: &hdf5::Group) -> Result<Vec<(String, hdf5::Dataset)>, String> {
+pub fn datasets(group: &hdf5::Group) -> Result<Vec<(String, hdf5::Dataset)>, hdf5::Error> {
     let mut out = Vec::new();
     let mut stack = vec![group.clone()];
     while let Some(g) = stack.pop() {
-        for d in g.datasets().map_err(|e| e.to_string())? {
+        for d in g.datasets()? {
             out.push((d.name().trim_start_matches('/').to_string(), d));
         }
-        stack.extend(g.groups().map_err(|e| e.to_string())?);
+        stack.extend(g.groups()?);
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(out)

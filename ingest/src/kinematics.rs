@@ -49,6 +49,20 @@ pub struct KinematicsError {
     pub kind: KinematicsErrorKind,
 }
 
+/// A failure of the forward-kinematics callback of an index map ([`MapKinematics::fk`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FkError {
+    /// The chain refused the joint vector.
+    #[error(transparent)]
+    Chain(#[from] KinematicsError),
+    /// The map names a kinematics entry that was not built.
+    #[error("no kinematics entry {0}")]
+    NoEntry(usize),
+    /// The map has kinematics entries but the source built none for it.
+    #[error("the index map has no kinematics")]
+    NoKinematics,
+}
+
 /// What is wrong with a chain or a joint vector.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KinematicsErrorKind {
@@ -623,10 +637,10 @@ impl MapKinematics {
 
     /// Evaluates entry `k` (the callback of
     /// [`Mapping::convert_with`](wamdata_manifests::index_map::Mapping::convert_with)).
-    pub fn fk(&self, k: usize, native: &[f64], out: &mut [f64]) -> Result<(), String> {
+    pub fn fk(&self, k: usize, native: &[f64], out: &mut [f64]) -> Result<(), FkError> {
         match self.arms.get(k) {
-            Some(a) => a.evaluate(native, out).map_err(|e| e.to_string()),
-            None => Err(format!("no kinematics entry {k}")),
+            Some(a) => Ok(a.evaluate(native, out)?),
+            None => Err(FkError::NoEntry(k)),
         }
     }
 }

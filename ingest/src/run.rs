@@ -28,7 +28,7 @@ use wamdata_manifests::store::{Location, StoreError};
 use wamdata_manifests::table::TableError;
 
 use crate::config::SourcesFile;
-use crate::source::{EpisodeHandle, Source, SourceError, SourceErrorKind, signals_path};
+use crate::source::{EpisodeHandle, Source, SourceError, signals_path};
 use crate::stage::{StageError, StageReport, default_cache_dir, is_remote_root, stage_root};
 
 /// What `wamdata ingest` is asked to do: the inputs as the user gave them.
@@ -74,7 +74,7 @@ pub enum IngestError {
     Source(#[from] SourceError),
     /// A remote root could not be staged.
     #[error(transparent)]
-    Stage(#[from] StageError),
+    Stage(Box<StageError>),
     /// Writing a signal table failed.
     #[error("cannot write the signals of {episode}")]
     Sink {
@@ -86,7 +86,7 @@ pub enum IngestError {
     },
     /// The output location is not a valid path or URL.
     #[error(transparent)]
-    Out(#[from] StoreError),
+    Out(Box<StoreError>),
     /// The config cannot be recorded in `wamdata.json`.
     #[error("cannot record the sources config in wamdata.json")]
     RecordConfig(#[source] serde_json::Error),
@@ -95,7 +95,26 @@ pub enum IngestError {
     Table(#[from] TableError),
     /// The manifest cannot be written (a refused or unwritable output).
     #[error(transparent)]
-    Write(#[from] ArtifactIoError),
+    Write(Box<ArtifactIoError>),
+}
+
+// the large errors are boxed, so a `Result<_, IngestError>` stays small
+impl From<StageError> for IngestError {
+    fn from(e: StageError) -> IngestError {
+        IngestError::Stage(Box::new(e))
+    }
+}
+
+impl From<StoreError> for IngestError {
+    fn from(e: StoreError) -> IngestError {
+        IngestError::Out(Box::new(e))
+    }
+}
+
+impl From<ArtifactIoError> for IngestError {
+    fn from(e: ArtifactIoError) -> IngestError {
+        IngestError::Write(Box::new(e))
+    }
 }
 
 /// Runs the ingest stage: reads and parses `request.config` (recorded in `wamdata.json` as an
@@ -129,7 +148,7 @@ pub fn run(request: &IngestRequest, progress: &dyn Progress) -> Result<IngestSum
     }];
     let mut target = ArtifactWriter::create(&out, manifest, Staging::Swap, request.force)?;
 
-    let (sources, skipped, staged) = build_sources(&file, &config_dir, request, progress)?;
+    let (sources, staged) = build_sources(&file, &config_dir, request, progress)?;
     // a staged root: its URL (the provenance), its bytes, the digest of what was listed
     for r in &staged {
         target.add_input(InputDigest {
@@ -149,7 +168,8 @@ pub fn run(request: &IngestRequest, progress: &dyn Progress) -> Result<IngestSum
     let episodes_bytes =
         write_episodes_with_sub_tasks(&result.episodes, &result.sub_tasks, EPISODES_FILE)?;
     let rejects_bytes = write_rejects(&result.rejects, REJECTS_FILE)?;
-    let mut summary = result.summary(skipped);
+    // every source kind has a reader: none is skipped
+    let mut summary = result.summary(Vec::new());
     summary.staged_roots = staged;
     target.put_table(
         EPISODES_FILE,
@@ -187,8 +207,8 @@ fn config_dir(config: &Path) -> PathBuf {
     }
 }
 
-/// The built sources, the skipped ones and the staged roots.
-type BuiltSources = (Vec<Box<dyn Source>>, Vec<SkippedSource>, Vec<StageReport>);
+/// The built sources and the staged roots.
+type BuiltSources = (Vec<Box<dyn Source>>, Vec<StageReport>);
 
 /// Stages each remote root into the cache, then builds every source of `file`.
 fn build_sources(
@@ -199,7 +219,6 @@ fn build_sources(
 ) -> Result<BuiltSources, IngestError> {
     let mut staged: Vec<StageReport> = Vec::new();
     let mut sources: Vec<Box<dyn Source>> = Vec::new();
-    let mut skipped = Vec::new();
     for s in &file.sources {
         let mut s = s.clone();
         let common = s.common();
@@ -222,20 +241,9 @@ fn build_sources(
             s.set_root(report.local_root.display().to_string());
             staged.push(report);
         }
-        match s.build(config_dir) {
-            Ok(src) => sources.push(src),
-            Err(e) if e.kind == SourceErrorKind::Unsupported => {
-                tracing::warn!("skipping: {e}");
-                skipped.push(SkippedSource {
-                    source: common.name,
-                    kind: s.kind().to_string(),
-                    message: e.message.clone(),
-                });
-            }
-            Err(e) => return Err(e.into()),
-        }
+        sources.push(s.build(config_dir)?);
     }
-    Ok((sources, skipped, staged))
+    Ok((sources, staged))
 }
 
 /// The rows of one ingest run.

@@ -201,8 +201,6 @@ pub enum SourceErrorKind {
     Config,
     /// The root or its top-level metadata cannot be read.
     Io,
-    /// The kind has no reader yet.
-    Unsupported,
 }
 
 impl SourceError {
@@ -222,15 +220,6 @@ impl SourceError {
             at: at.into(),
             message: message.into(),
             kind: SourceErrorKind::Io,
-        }
-    }
-    /// A kind without a reader.
-    pub fn unsupported(source: &str, at: &str, message: &str) -> SourceError {
-        SourceError {
-            source_name: source.into(),
-            at: at.into(),
-            message: message.into(),
-            kind: SourceErrorKind::Unsupported,
         }
     }
 }
@@ -353,7 +342,7 @@ pub(crate) fn assemble(
     })?;
     let fk = |k: usize, q: &[f64], out: &mut [f64]| match &kinematics {
         Some(m) => m.fk(k, q, out),
-        None => Err("the index map has no kinematics".into()),
+        None => Err(crate::kinematics::FkError::NoKinematics),
     };
     let map_frame =
         |mapping: &Mapping, i: usize| -> Result<([f32; ACTION_DIM], SlotMask), EpisodeReject> {
@@ -398,7 +387,7 @@ pub(crate) fn assemble(
     }
     signals
         .validate()
-        .map_err(|m| h.reject(Reason::NonFiniteValue, file, "<signals>", m))?;
+        .map_err(|e| h.reject(Reason::NonFiniteValue, file, "<signals>", e.message))?;
     let num_target = rs.times.len() as u64;
     let record = EpisodeRecord {
         episode_id: id.clone(),
@@ -422,7 +411,7 @@ pub(crate) fn assemble(
     };
     record
         .validate()
-        .map_err(|m| h.reject(Reason::InvalidMetadata, file, "<record>", m))?;
+        .map_err(|e| h.reject(Reason::InvalidMetadata, file, "<record>", e.message))?;
     Ok(IngestedEpisode {
         record,
         signals,

@@ -55,15 +55,111 @@ pub fn default_cache_dir() -> Option<PathBuf> {
 }
 
 /// A failed staging: the source cannot be ingested.
-#[derive(Debug, thiserror::Error)]
-#[error("source '{source_name}': root '{url}': {message}")]
+#[derive(Debug)]
 pub struct StageError {
     /// The source.
     pub source_name: String,
     /// The root URL.
     pub url: String,
-    /// What went wrong and what to do.
-    pub message: String,
+    /// What went wrong.
+    pub kind: StageErrorKind,
+}
+
+impl std::fmt::Display for StageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "source '{}': root '{}': {}",
+            self.source_name, self.url, self.kind
+        )
+    }
+}
+
+impl std::error::Error for StageError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        std::error::Error::source(&self.kind)
+    }
+}
+
+/// What went wrong staging a root (and what to do).
+#[derive(Debug, thiserror::Error)]
+pub enum StageErrorKind {
+    /// The root URL is not valid, or its scheme needs a backend this build lacks.
+    #[error("{}", store_message(.0))]
+    Url(Box<StoreError>),
+    /// The store cannot list the objects under the root.
+    #[error("cannot list the objects under the root: {}", store_message(.0))]
+    List(Box<StoreError>),
+    /// More objects than [`MAX_OBJECTS`].
+    #[error("{0} objects is beyond the bound {MAX_OBJECTS}")]
+    TooMany(usize),
+    /// Nothing under the root.
+    #[error("no objects under the root URL; fix 'root' in sources.toml")]
+    Empty,
+    /// An object name that would climb out of the staged root.
+    #[error(
+        "object '{0}' has a name that cannot be staged under the root (empty, '.' or '..' \
+         segments, backslashes)"
+    )]
+    UnsafeName(String),
+    /// A cache directory cannot be created.
+    #[error("cannot create the cache {}", .dir.display())]
+    Cache {
+        /// The directory.
+        dir: PathBuf,
+        /// The I/O failure.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An object disappeared between listing and staging.
+    #[error("object '{0}' vanished while staging")]
+    Vanished(String),
+    /// The store failed on an object.
+    #[error("cannot stage '{object}': {}", store_message(.store))]
+    Fetch {
+        /// The object (relative to the root).
+        object: String,
+        /// The store failure.
+        store: Box<StoreError>,
+    },
+    /// The store returned fewer bytes than asked for.
+    #[error("cannot stage '{object}': the store returned {got} bytes for the range {start}..{end}")]
+    ShortRead {
+        /// The object.
+        object: String,
+        /// Bytes returned.
+        got: usize,
+        /// Range start.
+        start: u64,
+        /// Range end.
+        end: u64,
+    },
+    /// Writing the staged copy of an object failed.
+    #[error("cannot stage '{object}'")]
+    Write {
+        /// The object.
+        object: String,
+        /// The I/O failure.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Removing what the listing no longer holds failed.
+    #[error("cannot tidy the staged copy {}: {}", .root.display(), .path.display())]
+    Tidy {
+        /// The staged root.
+        root: PathBuf,
+        /// The file or directory at fault.
+        path: PathBuf,
+        /// The I/O failure.
+        #[source]
+        source: std::io::Error,
+    },
+    /// `stage.json` cannot be encoded.
+    #[error("cannot encode stage.json")]
+    Encode(#[source] serde_json::Error),
+    /// `stage.json` cannot be written.
+    #[error("cannot write {0}")]
+    Index(Box<StoreError>),
 }
 
 /// What staging one root did.
@@ -146,43 +242,36 @@ pub fn stage_root(
     cache: &Path,
     progress: &dyn Progress,
 ) -> Result<StageReport, StageError> {
-    let fail = |message: String| StageError {
+    let fail = |kind: StageErrorKind| StageError {
         source_name: source.to_string(),
         url: url.to_string(),
-        message,
+        kind,
     };
-    let root = Location::parse(url).map_err(|e| fail(store_message(&e)))?;
-    let listed = root.list().map_err(|e| {
-        fail(format!(
-            "cannot list the objects under the root: {}",
-            store_message(&e)
-        ))
-    })?;
+    let root = Location::parse(url).map_err(|e| fail(StageErrorKind::Url(Box::new(e))))?;
+    let listed = root
+        .list()
+        .map_err(|e| fail(StageErrorKind::List(Box::new(e))))?;
     if listed.len() > MAX_OBJECTS {
-        return Err(fail(format!(
-            "{} objects is beyond the bound {MAX_OBJECTS}",
-            listed.len()
-        )));
+        return Err(fail(StageErrorKind::TooMany(listed.len())));
     }
     let names: Vec<String> = listed.into_iter().filter(|r| !skipped(kind, r)).collect();
     if names.is_empty() {
-        return Err(fail(
-            "no objects under the root URL; fix 'root' in sources.toml".into(),
-        ));
+        return Err(fail(StageErrorKind::Empty));
     }
     if let Some(bad) = names.iter().find(|r| !safe_rel(r)) {
-        return Err(fail(format!(
-            "object '{bad}' has a name that cannot be staged under the root (empty, '.' or '..' \
-             segments, backslashes)"
-        )));
+        return Err(fail(StageErrorKind::UnsafeName(bad.clone())));
     }
     let url_digest = wamdata_manifests::artifact::digest(url.as_bytes());
     let base = cache.join(&url_digest[..16]);
     let local_root = base.join("root");
     let tmp = base.join("tmp");
     for d in [&local_root, &tmp] {
-        std::fs::create_dir_all(d)
-            .map_err(|e| fail(format!("cannot create the cache {}: {e}", d.display())))?;
+        std::fs::create_dir_all(d).map_err(|source| {
+            fail(StageErrorKind::Cache {
+                dir: d.to_path_buf(),
+                source,
+            })
+        })?;
     }
     let index_path = base.join("stage.json");
     let previous: BTreeMap<String, StagedObject> = std::fs::read(&index_path)
@@ -199,11 +288,17 @@ pub fn stage_root(
     let staged: Vec<Result<(String, StagedObject), StageError>> = names
         .par_iter()
         .map(|rel| {
-            let obj = root.join(rel).map_err(|e| fail(store_message(&e)))?;
+            let fetch = |store| {
+                fail(StageErrorKind::Fetch {
+                    object: rel.clone(),
+                    store: Box::new(store),
+                })
+            };
+            let obj = root.join(rel).map_err(fetch)?;
             let size = obj
                 .size()
-                .map_err(|e| fail(store_message(&e)))?
-                .ok_or_else(|| fail(format!("object '{rel}' vanished while staging")))?;
+                .map_err(fetch)?
+                .ok_or_else(|| fail(StageErrorKind::Vanished(rel.clone())))?;
             let entry = StagedObject { size, e_tag: None };
             let dst = rel
                 .split('/')
@@ -213,9 +308,9 @@ pub fn stage_root(
             if !reusable {
                 let n = counter.fetch_add(1, Ordering::Relaxed);
                 let part = tmp.join(format!("{}-{n}.part", std::process::id()));
-                copy_object(&obj, size, &part, &dst).map_err(|m| {
+                copy_object(&obj, rel, size, &part, &dst).map_err(|kind| {
                     let _ = std::fs::remove_file(&part);
-                    fail(format!("cannot stage '{rel}': {m}"))
+                    fail(kind)
                 })?;
                 fetched_objects.fetch_add(1, Ordering::Relaxed);
                 fetched_bytes.fetch_add(size, Ordering::Relaxed);
@@ -230,21 +325,23 @@ pub fn stage_root(
         let (rel, o) = s?;
         objects.insert(rel, o);
     }
-    remove_unlisted(&local_root, &local_root, &objects).map_err(|m| {
-        fail(format!(
-            "cannot tidy the staged copy {}: {m}",
-            local_root.display()
-        ))
+    remove_unlisted(&local_root, &local_root, &objects).map_err(|(path, source)| {
+        fail(StageErrorKind::Tidy {
+            root: local_root.clone(),
+            path,
+            source,
+        })
     })?;
     let index = StageIndex {
         format: STAGE_FORMAT.into(),
         url: url.to_string(),
         objects,
     };
-    let mut bytes = serde_json::to_vec_pretty(&index).map_err(|e| fail(e.to_string()))?;
+    let mut bytes =
+        serde_json::to_vec_pretty(&index).map_err(|e| fail(StageErrorKind::Encode(e)))?;
     bytes.push(b'\n');
     wamdata_manifests::store::write_local_file(&index_path, &bytes, false)
-        .map_err(|e| fail(format!("cannot write {e}")))?;
+        .map_err(|e| fail(StageErrorKind::Index(Box::new(e))))?;
     let listing: String = index
         .objects
         .iter()
@@ -264,46 +361,68 @@ pub fn stage_root(
     })
 }
 
-/// Copies `size` bytes of `obj` in range requests to `part`, then renames it to `dst`.
-fn copy_object(obj: &Location, size: u64, part: &Path, dst: &Path) -> Result<(), String> {
-    let mut f = std::fs::File::create(part).map_err(|e| e.to_string())?;
+/// Copies `size` bytes of `obj` (the object `rel`) in range requests to `part`, then renames it
+/// to `dst`.
+fn copy_object(
+    obj: &Location,
+    rel: &str,
+    size: u64,
+    part: &Path,
+    dst: &Path,
+) -> Result<(), StageErrorKind> {
+    let write = |source| StageErrorKind::Write {
+        object: rel.to_string(),
+        source,
+    };
+    let mut f = std::fs::File::create(part).map_err(write)?;
     let mut at = 0u64;
     while at < size {
         let end = (at + CHUNK).min(size);
-        let b = obj.read_range(at..end).map_err(|e| store_message(&e))?;
+        let b = obj
+            .read_range(at..end)
+            .map_err(|store| StageErrorKind::Fetch {
+                object: rel.to_string(),
+                store: Box::new(store),
+            })?;
         if b.len() as u64 != end - at {
-            return Err(format!(
-                "the store returned {} bytes for the range {at}..{end}",
-                b.len()
-            ));
+            return Err(StageErrorKind::ShortRead {
+                object: rel.to_string(),
+                got: b.len(),
+                start: at,
+                end,
+            });
         }
-        f.write_all(&b).map_err(|e| e.to_string())?;
+        f.write_all(&b).map_err(write)?;
         at = end;
     }
-    f.sync_all().map_err(|e| e.to_string())?;
+    f.sync_all().map_err(write)?;
     drop(f);
     if let Some(parent) = dst.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| e.to_string())?;
+        std::fs::create_dir_all(parent).map_err(write)?;
     }
-    std::fs::rename(part, dst).map_err(|e| e.to_string())
+    std::fs::rename(part, dst).map_err(write)
 }
 
 /// Removes the files under `dir` that are not in `keep` (names relative to `root`), and the
-/// directories that end up empty.
+/// directories that end up empty. An error names the path at fault.
 fn remove_unlisted(
     root: &Path,
     dir: &Path,
     keep: &BTreeMap<String, StagedObject>,
-) -> Result<(), String> {
-    let rd = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+) -> Result<(), (PathBuf, std::io::Error)> {
+    let at = |p: &Path| {
+        let p = p.to_path_buf();
+        move |e| (p, e)
+    };
+    let rd = std::fs::read_dir(dir).map_err(at(dir))?;
     for e in rd {
-        let e = e.map_err(|e| e.to_string())?;
+        let e = e.map_err(at(dir))?;
         let p = e.path();
-        let ft = e.file_type().map_err(|e| e.to_string())?;
+        let ft = e.file_type().map_err(at(&p))?;
         if ft.is_dir() {
             remove_unlisted(root, &p, keep)?;
             if std::fs::read_dir(&p).is_ok_and(|mut d| d.next().is_none()) {
-                std::fs::remove_dir(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+                std::fs::remove_dir(&p).map_err(at(&p))?;
             }
             continue;
         }
@@ -317,7 +436,7 @@ fn remove_unlisted(
             })
             .unwrap_or_default();
         if !keep.contains_key(&rel) {
-            std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+            std::fs::remove_file(&p).map_err(at(&p))?;
         }
     }
     Ok(())

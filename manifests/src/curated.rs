@@ -12,14 +12,16 @@
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, RecordBatch};
-use arrow_schema::{DataType, Field, FieldRef, Fields, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, FieldRef, Fields, SchemaRef};
 use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::episode::{SourceType, string_enum};
 use crate::id::EpisodeId;
 use crate::reason::Reason;
-use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
+use crate::table::{
+    self, Columns, InvalidRecord, TableError, TableErrorKind, TableSpec, list_range, list_struct,
+};
 
 /// Identity of the curated table.
 pub const CURATED_TABLE: TableSpec = TableSpec {
@@ -147,14 +149,15 @@ impl CuratedRecord {
     }
 
     /// Checks the row's consistency and the accounting invariant.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidRecord> {
         let n = self.num_frames;
         for s in &self.segments {
             if s.is_empty() || s.end > n {
                 return Err(format!(
                     "segment [{}, {}) is empty or beyond the {n} frames",
                     s.start, s.end
-                ));
+                )
+                .into());
             }
         }
         for w in self.segments.windows(2) {
@@ -167,7 +170,8 @@ impl CuratedRecord {
                 return Err(format!(
                     "removed range [{}, {}) is empty or beyond the {n} frames",
                     r.range.start, r.range.end
-                ));
+                )
+                .into());
             }
         }
         match self.outcome {
@@ -212,10 +216,11 @@ impl CuratedRecord {
                 if let Some(f) = marks.iter().position(|&m| m == 0) {
                     return Err(format!(
                         "frame {f} is neither kept nor removed (accounting invariant)"
-                    ));
+                    )
+                    .into());
                 }
                 if let Some(f) = marks.iter().position(|&m| m == 3) {
-                    return Err(format!("frame {f} is both kept and removed"));
+                    return Err(format!("frame {f} is both kept and removed").into());
                 }
             }
         }
@@ -276,7 +281,7 @@ fn i64_of(v: u64) -> i64 {
 /// Builds the curated table (validated, sorted by id, ids unique).
 pub fn curated_to_batch(records: &[CuratedRecord], file: &str) -> Result<RecordBatch, TableError> {
     let rows = table::sorted_rows(records, file, |r| &r.episode_id, CuratedRecord::validate)?;
-    let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
+    let arrow = |e: ArrowError| TableError::new(file, TableErrorKind::Arrow(e.to_string()));
     let segs: Vec<&FrameRange> = rows.iter().flat_map(|r| &r.segments).collect();
     let rems: Vec<&Removal> = rows.iter().flat_map(|r| &r.removed).collect();
     let evs: Vec<&Evidence> = rows.iter().flat_map(|r| &r.evidence).collect();
@@ -336,7 +341,7 @@ pub fn curated_to_batch(records: &[CuratedRecord], file: &str) -> Result<RecordB
         )
         .map_err(arrow)?,
     ];
-    RecordBatch::try_new(curated_schema(), columns).map_err(|e| arrow(e.to_string()))
+    RecordBatch::try_new(curated_schema(), columns).map_err(arrow)
 }
 
 /// Serialises the curated table to Parquet bytes.
@@ -437,7 +442,7 @@ pub fn read_curated(bytes: Bytes, file: &str) -> Result<Vec<CuratedRecord>, Tabl
                 removed,
                 evidence,
             };
-            rec.validate().map_err(invalid)?;
+            rec.validate().map_err(|e| invalid(e.message))?;
             out.push(rec);
         }
     }

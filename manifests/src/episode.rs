@@ -30,12 +30,14 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, RecordBatch};
-use arrow_schema::{DataType, Field, FieldRef, Fields, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, FieldRef, Fields, SchemaRef};
 use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::id::EpisodeId;
-use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
+use crate::table::{
+    self, Columns, InvalidRecord, TableError, TableErrorKind, TableSpec, list_range, list_struct,
+};
 
 /// Identity of the episode table (version 2 added `sub_tasks`; version 1 files still read).
 pub const EPISODES_TABLE: TableSpec = TableSpec {
@@ -204,25 +206,25 @@ pub struct EpisodeRecord {
 
 impl EpisodeRecord {
     /// Checks the row against the contract (id derivation, rates, counts, camera roles).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidRecord> {
         let derived =
             EpisodeId::derive(&self.source, &self.native_id).map_err(|e| e.to_string())?;
         if derived != self.episode_id {
             return Err(format!(
                 "episode_id '{}' is not derived from source '{}' and native id '{}' (expected '{}')",
                 self.episode_id, self.source, self.native_id, derived
-            ));
+            ).into());
         }
         for (what, v) in [
             ("native_fps", self.native_fps),
             ("target_fps", self.target_fps),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{what} must be a positive number, got {v}"));
+                return Err(format!("{what} must be a positive number, got {v}").into());
             }
         }
         if !(self.duration_s.is_finite() && self.duration_s >= 0.0) {
-            return Err(format!("duration_s must be ≥ 0, got {}", self.duration_s));
+            return Err(format!("duration_s must be ≥ 0, got {}", self.duration_s).into());
         }
         if self.sub_dataset.is_empty() || self.embodiment.is_empty() {
             return Err("sub_dataset and embodiment must be non-empty".into());
@@ -233,11 +235,11 @@ impl EpisodeRecord {
             .filter(|c| c.role == CameraRole::Head)
             .count();
         if heads != 1 {
-            return Err(format!("needs exactly one head camera, has {heads}"));
+            return Err(format!("needs exactly one head camera, has {heads}").into());
         }
         for role in [CameraRole::LeftWrist, CameraRole::RightWrist] {
             if self.cameras.iter().filter(|c| c.role == role).count() > 1 {
-                return Err(format!("more than one {role} camera"));
+                return Err(format!("more than one {role} camera").into());
             }
         }
         for c in &self.cameras {
@@ -245,7 +247,8 @@ impl EpisodeRecord {
                 return Err(format!(
                     "camera '{}': start_s {} / end_s {} are not an interval",
                     c.name, c.start_s, c.end_s
-                ));
+                )
+                .into());
             }
         }
         Ok(())
@@ -277,24 +280,27 @@ pub struct SubTask {
 
 impl SubTask {
     /// Checks the segment against its episode's frame counts.
-    pub fn validate(&self, record: &EpisodeRecord) -> Result<(), String> {
+    pub fn validate(&self, record: &EpisodeRecord) -> Result<(), InvalidRecord> {
         if self.native_start_frame > self.native_end_frame {
             return Err(format!(
                 "sub-task '{}': native start frame {} is after its end {}",
                 self.text, self.native_start_frame, self.native_end_frame
-            ));
+            )
+            .into());
         }
         if self.native_end_frame > record.num_frames {
             return Err(format!(
                 "sub-task '{}': native end frame {} is beyond the episode's {} frames",
                 self.text, self.native_end_frame, record.num_frames
-            ));
+            )
+            .into());
         }
         if self.start_frame > self.end_frame || self.end_frame > record.num_target_frames {
             return Err(format!(
                 "sub-task '{}': target frames {}..{} are not inside 0..{}",
                 self.text, self.start_frame, self.end_frame, record.num_target_frames
-            ));
+            )
+            .into());
         }
         Ok(())
     }
@@ -412,7 +418,7 @@ pub fn episodes_to_batch_with_sub_tasks(
     file: &str,
 ) -> Result<RecordBatch, TableError> {
     let rows = table::sorted_rows(records, file, |r| &r.episode_id, EpisodeRecord::validate)?;
-    let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
+    let arrow = |e: ArrowError| TableError::new(file, TableErrorKind::Arrow(e.to_string()));
     let invalid = |row: usize, episode: &str, message: String| {
         TableError::new(
             file,
@@ -436,7 +442,7 @@ pub fn episodes_to_batch_with_sub_tasks(
         }
         for t in s {
             t.validate(r)
-                .map_err(|m| invalid(row, r.episode_id.as_str(), m))?;
+                .map_err(|e| invalid(row, r.episode_id.as_str(), e.message))?;
         }
         subs.push(s);
     }
@@ -536,7 +542,7 @@ pub fn episodes_to_batch_with_sub_tasks(
         table::list_of(&sub_task_item(), subs.iter().map(|s| s.len()), sub_struct)
             .map_err(arrow)?,
     ];
-    RecordBatch::try_new(episodes_schema(), columns).map_err(|e| arrow(e.to_string()))
+    RecordBatch::try_new(episodes_schema(), columns).map_err(arrow)
 }
 
 /// Serialises the episode table to Parquet bytes (no sub-task segments).
@@ -768,7 +774,7 @@ pub fn read_episodes(bytes: Bytes, file: &str) -> Result<Vec<EpisodeRecord>, Tab
                 index_map_id: imap.value(row).to_string(),
                 frame: frame.value(row).to_string(),
             };
-            rec.validate().map_err(invalid)?;
+            rec.validate().map_err(|e| invalid(e.message))?;
             out.push(rec);
         }
     }

@@ -667,10 +667,9 @@ impl Mapping {
         self.convert_with(
             get,
             |_, _, _| {
-                Err(
+                Err::<(), _>(
                     "the index map declares forward kinematics, which needs a URDF chain \
-                     (wamdata_ingest::kinematics)"
-                        .into(),
+                     (wamdata_ingest::kinematics)",
                 )
             },
             out,
@@ -686,10 +685,10 @@ impl Mapping {
     /// `fk(k, joints, pose)` gets the entry's index `k` in [`IndexMapConfig::kinematics`], the
     /// native joint values (its `components`, finite) and 9 channels to fill: position (m), then
     /// the 6D rotation.
-    pub fn convert_with<'a>(
+    pub fn convert_with<'a, E: fmt::Display>(
         &self,
         get: impl Fn(&str) -> Option<&'a [f64]>,
-        mut fk: impl FnMut(usize, &[f64], &mut [f64]) -> Result<(), String>,
+        mut fk: impl FnMut(usize, &[f64], &mut [f64]) -> Result<(), E>,
         out: &mut [f64],
     ) -> Result<(), ConvertError> {
         check_width(out.len(), self.local_dim())?;
@@ -719,9 +718,8 @@ impl Mapping {
             let dst = &mut out[e.local_start..e.local_start + e.n_slots];
             match (&e.conversion, e.kinematics) {
                 (Some(c), _) => forward(c, input, dst).map_err(|r| err(r.into()))?,
-                (None, Some(k)) => {
-                    fk(k, input, dst).map_err(|m| err(ConvertErrorKind::Kinematics(m)))?
-                }
+                (None, Some(k)) => fk(k, input, dst)
+                    .map_err(|m| err(ConvertErrorKind::Kinematics(m.to_string())))?,
                 (None, None) => unreachable!("validated: an entry converts or has a chain"),
             }
         }
@@ -991,253 +989,281 @@ fn build_mapping(
     kinematics: &[KinematicsConfig],
     reserved_declared: &[bool; RESERVED_LEN],
 ) -> Result<Mapping, IndexMapErrorKind> {
-    let mut owner: [Option<&str>; ACTION_DIM] = [None; ACTION_DIM];
+    let mut claims = Claims {
+        owner: [None; ACTION_DIM],
+        mask: SlotMask::EMPTY,
+        slots: Vec::new(),
+    };
     let mut entries = Vec::with_capacity(configs.len());
-    let mut slots = Vec::new();
-    let mut mask = SlotMask::EMPTY;
     for m in configs {
-        let target = m.to;
-        let conv_name = m.convert.name();
-        let not_allowed = || IndexMapErrorKind::ConversionNotAllowed {
-            stream,
-            field: m.field.clone(),
-            conversion: conv_name,
-            target: target.to_string(),
-        };
-        let per_component = matches!(
-            m.convert,
-            Conversion::Linear { .. } | Conversion::Gripper { .. }
-        );
-        match (target.part, &m.convert) {
-            (Part::Rotation, c) if c.rotation_inputs().is_some() => {}
-            (Part::Rotation, _) => return Err(not_allowed()),
-            (Part::Gripper, Conversion::Linear { .. } | Conversion::Gripper { .. }) => {}
-            (_, Conversion::Linear { .. }) => {}
-            _ => return Err(not_allowed()),
-        }
-        let (n_inputs, n_slots) = match target.part {
-            Part::Position => (3, 3),
-            Part::Gripper => (1, 1),
-            Part::Rotation => (m.convert.rotation_inputs().unwrap_or(0), 6),
-            Part::Hand | Part::Reserved => {
-                let n = m.components.as_ref().map(Vec::len).ok_or_else(|| {
-                    IndexMapErrorKind::ComponentCount {
-                        stream,
-                        field: m.field.clone(),
-                        target: target.to_string(),
-                        conversion: conv_name,
-                        expected: 1,
-                        got: 0,
-                    }
-                })?;
-                (n, n)
-            }
-        };
-        let components = m
-            .components
-            .clone()
-            .unwrap_or_else(|| (0..n_inputs).collect());
-        if components.len() != n_inputs || components.is_empty() {
-            return Err(IndexMapErrorKind::ComponentCount {
-                stream,
-                field: m.field.clone(),
-                target: target.to_string(),
-                conversion: conv_name,
-                expected: n_inputs.max(1),
-                got: components.len(),
-            });
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        for &c in &components {
-            if !seen.insert(c) {
-                return Err(IndexMapErrorKind::RepeatedComponent {
-                    stream,
-                    field: m.field.clone(),
-                    component: c,
-                });
-            }
-        }
-        match &m.convert {
-            Conversion::Linear { scale, offset }
-                if !(scale.is_finite() && offset.is_finite() && *scale != 0.0) =>
-            {
-                return Err(IndexMapErrorKind::NotInvertible {
-                    stream,
-                    field: m.field.clone(),
-                });
-            }
-            Conversion::Gripper { min, max, .. }
-                if !(min.is_finite() && max.is_finite() && min < max) =>
-            {
-                return Err(IndexMapErrorKind::NotInvertible {
-                    stream,
-                    field: m.field.clone(),
-                });
-            }
-            _ => {}
-        }
-        let capacity = target.part.slot_count();
-        if matches!(target.part, Part::Hand | Part::Reserved) {
-            if m.offset + n_slots > capacity {
-                return Err(IndexMapErrorKind::OutOfBlock {
-                    stream,
-                    field: m.field.clone(),
-                    target: target.to_string(),
-                    offset: m.offset,
-                    len: n_slots,
-                    capacity,
-                });
-            }
-        } else if m.offset != 0 {
-            return Err(IndexMapErrorKind::UnexpectedOffset {
-                stream,
-                field: m.field.clone(),
-            });
-        }
-        let first_slot = part_start(target.block, target.part) + m.offset;
-        for s in first_slot..first_slot + n_slots {
-            if target.part == Part::Reserved && !reserved_declared[m.offset + (s - first_slot)] {
-                return Err(IndexMapErrorKind::Reserved {
-                    slot: m.offset + (s - first_slot),
-                    problem: "is written but not declared in [[reserved]]",
-                });
-            }
-            if let Some(first) = owner[s] {
-                return Err(IndexMapErrorKind::SlotConflict {
-                    stream,
-                    slot: s,
-                    first: first.to_string(),
-                    second: m.field.clone(),
-                });
-            }
-            owner[s] = Some(&m.field);
-            mask.set(s);
-            slots.push(s);
-        }
-        debug_assert!(per_component || n_slots == 6);
-        if let Some(names) = &m.names
-            && names.len() != components.len()
-        {
-            return Err(IndexMapErrorKind::NameCount {
-                stream,
-                field: m.field.clone(),
-                names: names.len(),
-                components: components.len(),
-            });
-        }
-        entries.push(Entry {
-            field: m.field.clone(),
-            names: m.names.clone(),
-            components,
-            first_slot,
-            n_slots,
-            local_start: slots.len() - n_slots,
-            conversion: Some(m.convert.clone()),
-            kinematics: None,
-        });
+        entries.push(slot_entry(stream, m, reserved_declared, &mut claims)?);
     }
     for (k, kc) in kinematics.iter().enumerate() {
-        if kc.stream != stream {
-            continue;
+        if kc.stream == stream {
+            entries.push(kinematics_entry(stream, k, kc, &mut claims)?);
         }
-        let bad = |problem: String| IndexMapErrorKind::Kinematics {
-            stream,
-            field: kc.field.clone(),
-            problem,
-        };
-        let n = kc.joints.len();
-        if n == 0 || n > 24 {
-            return Err(bad(format!("needs 1 to 24 joints, got {n}")));
-        }
-        if kc.components.len() != n {
-            return Err(bad(format!(
-                "{} components for {n} joints",
-                kc.components.len()
-            )));
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        for &c in &kc.components {
-            if !seen.insert(c) {
-                return Err(IndexMapErrorKind::RepeatedComponent {
-                    stream,
-                    field: kc.field.clone(),
-                    component: c,
-                });
-            }
-        }
-        let mut names_seen = std::collections::BTreeSet::new();
-        for j in &kc.joints {
-            if !names_seen.insert(j.as_str()) {
-                return Err(bad(format!("joint '{j}' listed twice")));
-            }
-        }
-        if let Some(names) = &kc.names
-            && names.len() != n
-        {
-            return Err(IndexMapErrorKind::NameCount {
-                stream,
-                field: kc.field.clone(),
-                names: names.len(),
-                components: n,
-            });
-        }
-        if let Some(o) = &kc.offset {
-            if o.len() != n {
-                return Err(bad(format!("{} offsets for {n} joints", o.len())));
-            }
-            if let Some(v) = o.iter().find(|v| !v.is_finite()) {
-                return Err(bad(format!("offset {v} is not finite")));
-            }
-        }
-        if let Some(sg) = &kc.sign {
-            if sg.len() != n {
-                return Err(bad(format!("{} signs for {n} joints", sg.len())));
-            }
-            if let Some(v) = sg.iter().find(|v| **v != 1.0 && **v != -1.0) {
-                return Err(bad(format!("sign {v} is neither 1 nor -1")));
-            }
-        }
-        for (what, v) in [
-            ("urdf", &kc.urdf),
-            ("base_link", &kc.base_link),
-            ("tip_link", &kc.tip_link),
-        ] {
-            if v.trim().is_empty() {
-                return Err(bad(format!("'{what}' must be non-empty")));
-            }
-        }
-        // Position and rotation of the block are contiguous: 3 + 6 slots.
-        let first_slot = part_start(kc.to.block(), Part::Position);
-        debug_assert_eq!(part_start(kc.to.block(), Part::Rotation), first_slot + 3);
-        let n_slots = Part::Position.slot_count() + Part::Rotation.slot_count();
-        for s in first_slot..first_slot + n_slots {
-            if let Some(first) = owner[s] {
-                return Err(IndexMapErrorKind::SlotConflict {
-                    stream,
-                    slot: s,
-                    first: first.to_string(),
-                    second: kc.field.clone(),
-                });
-            }
-            owner[s] = Some(&kc.field);
-            mask.set(s);
-            slots.push(s);
-        }
-        entries.push(Entry {
-            field: kc.field.clone(),
-            names: kc.names.clone(),
-            components: kc.components.clone(),
-            first_slot,
-            n_slots,
-            local_start: slots.len() - n_slots,
-            conversion: None,
-            kinematics: Some(k),
-        });
     }
     Ok(Mapping {
         entries,
-        slots,
-        mask,
+        slots: claims.slots,
+        mask: claims.mask,
+    })
+}
+
+/// The slots of one stream claimed so far: each slot's field, the mask, the slots in order.
+struct Claims<'a> {
+    owner: [Option<&'a str>; ACTION_DIM],
+    mask: SlotMask,
+    slots: Vec<usize>,
+}
+
+impl<'a> Claims<'a> {
+    /// Gives slot `s` to `field`; a slot already given is a conflict.
+    fn claim(&mut self, stream: Stream, s: usize, field: &'a str) -> Result<(), IndexMapErrorKind> {
+        if let Some(first) = self.owner[s] {
+            return Err(IndexMapErrorKind::SlotConflict {
+                stream,
+                slot: s,
+                first: first.to_string(),
+                second: field.to_string(),
+            });
+        }
+        self.owner[s] = Some(field);
+        self.mask.set(s);
+        self.slots.push(s);
+        Ok(())
+    }
+}
+
+/// The entry of one `[[action]]` / `[[state]]` mapping, checked (conversion allowed for the
+/// target, component count, invertibility, offset, reserved slots, names), its slots claimed.
+fn slot_entry<'a>(
+    stream: Stream,
+    m: &'a SlotMappingConfig,
+    reserved_declared: &[bool; RESERVED_LEN],
+    claims: &mut Claims<'a>,
+) -> Result<Entry, IndexMapErrorKind> {
+    let target = m.to;
+    let conv_name = m.convert.name();
+    let not_allowed = || IndexMapErrorKind::ConversionNotAllowed {
+        stream,
+        field: m.field.clone(),
+        conversion: conv_name,
+        target: target.to_string(),
+    };
+    let per_component = matches!(
+        m.convert,
+        Conversion::Linear { .. } | Conversion::Gripper { .. }
+    );
+    match (target.part, &m.convert) {
+        (Part::Rotation, c) if c.rotation_inputs().is_some() => {}
+        (Part::Rotation, _) => return Err(not_allowed()),
+        (Part::Gripper, Conversion::Linear { .. } | Conversion::Gripper { .. }) => {}
+        (_, Conversion::Linear { .. }) => {}
+        _ => return Err(not_allowed()),
+    }
+    let (n_inputs, n_slots) = match target.part {
+        Part::Position => (3, 3),
+        Part::Gripper => (1, 1),
+        Part::Rotation => (m.convert.rotation_inputs().unwrap_or(0), 6),
+        Part::Hand | Part::Reserved => {
+            let n = m.components.as_ref().map(Vec::len).ok_or_else(|| {
+                IndexMapErrorKind::ComponentCount {
+                    stream,
+                    field: m.field.clone(),
+                    target: target.to_string(),
+                    conversion: conv_name,
+                    expected: 1,
+                    got: 0,
+                }
+            })?;
+            (n, n)
+        }
+    };
+    let components = m
+        .components
+        .clone()
+        .unwrap_or_else(|| (0..n_inputs).collect());
+    if components.len() != n_inputs || components.is_empty() {
+        return Err(IndexMapErrorKind::ComponentCount {
+            stream,
+            field: m.field.clone(),
+            target: target.to_string(),
+            conversion: conv_name,
+            expected: n_inputs.max(1),
+            got: components.len(),
+        });
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for &c in &components {
+        if !seen.insert(c) {
+            return Err(IndexMapErrorKind::RepeatedComponent {
+                stream,
+                field: m.field.clone(),
+                component: c,
+            });
+        }
+    }
+    match &m.convert {
+        Conversion::Linear { scale, offset }
+            if !(scale.is_finite() && offset.is_finite() && *scale != 0.0) =>
+        {
+            return Err(IndexMapErrorKind::NotInvertible {
+                stream,
+                field: m.field.clone(),
+            });
+        }
+        Conversion::Gripper { min, max, .. }
+            if !(min.is_finite() && max.is_finite() && min < max) =>
+        {
+            return Err(IndexMapErrorKind::NotInvertible {
+                stream,
+                field: m.field.clone(),
+            });
+        }
+        _ => {}
+    }
+    let capacity = target.part.slot_count();
+    if matches!(target.part, Part::Hand | Part::Reserved) {
+        if m.offset + n_slots > capacity {
+            return Err(IndexMapErrorKind::OutOfBlock {
+                stream,
+                field: m.field.clone(),
+                target: target.to_string(),
+                offset: m.offset,
+                len: n_slots,
+                capacity,
+            });
+        }
+    } else if m.offset != 0 {
+        return Err(IndexMapErrorKind::UnexpectedOffset {
+            stream,
+            field: m.field.clone(),
+        });
+    }
+    let first_slot = part_start(target.block, target.part) + m.offset;
+    for s in first_slot..first_slot + n_slots {
+        if target.part == Part::Reserved && !reserved_declared[m.offset + (s - first_slot)] {
+            return Err(IndexMapErrorKind::Reserved {
+                slot: m.offset + (s - first_slot),
+                problem: "is written but not declared in [[reserved]]",
+            });
+        }
+        claims.claim(stream, s, &m.field)?;
+    }
+    debug_assert!(per_component || n_slots == 6);
+    if let Some(names) = &m.names
+        && names.len() != components.len()
+    {
+        return Err(IndexMapErrorKind::NameCount {
+            stream,
+            field: m.field.clone(),
+            names: names.len(),
+            components: components.len(),
+        });
+    }
+    Ok(Entry {
+        field: m.field.clone(),
+        names: m.names.clone(),
+        components,
+        first_slot,
+        n_slots,
+        local_start: claims.slots.len() - n_slots,
+        conversion: Some(m.convert.clone()),
+        kinematics: None,
+    })
+}
+
+/// The entry of kinematics declaration `k` (its joints, offsets, signs and URDF checked), the
+/// 9 slots of its block's position and rotation claimed.
+fn kinematics_entry<'a>(
+    stream: Stream,
+    k: usize,
+    kc: &'a KinematicsConfig,
+    claims: &mut Claims<'a>,
+) -> Result<Entry, IndexMapErrorKind> {
+    let bad = |problem: String| IndexMapErrorKind::Kinematics {
+        stream,
+        field: kc.field.clone(),
+        problem,
+    };
+    let n = kc.joints.len();
+    if n == 0 || n > 24 {
+        return Err(bad(format!("needs 1 to 24 joints, got {n}")));
+    }
+    if kc.components.len() != n {
+        return Err(bad(format!(
+            "{} components for {n} joints",
+            kc.components.len()
+        )));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for &c in &kc.components {
+        if !seen.insert(c) {
+            return Err(IndexMapErrorKind::RepeatedComponent {
+                stream,
+                field: kc.field.clone(),
+                component: c,
+            });
+        }
+    }
+    let mut names_seen = std::collections::BTreeSet::new();
+    for j in &kc.joints {
+        if !names_seen.insert(j.as_str()) {
+            return Err(bad(format!("joint '{j}' listed twice")));
+        }
+    }
+    if let Some(names) = &kc.names
+        && names.len() != n
+    {
+        return Err(IndexMapErrorKind::NameCount {
+            stream,
+            field: kc.field.clone(),
+            names: names.len(),
+            components: n,
+        });
+    }
+    if let Some(o) = &kc.offset {
+        if o.len() != n {
+            return Err(bad(format!("{} offsets for {n} joints", o.len())));
+        }
+        if let Some(v) = o.iter().find(|v| !v.is_finite()) {
+            return Err(bad(format!("offset {v} is not finite")));
+        }
+    }
+    if let Some(sg) = &kc.sign {
+        if sg.len() != n {
+            return Err(bad(format!("{} signs for {n} joints", sg.len())));
+        }
+        if let Some(v) = sg.iter().find(|v| **v != 1.0 && **v != -1.0) {
+            return Err(bad(format!("sign {v} is neither 1 nor -1")));
+        }
+    }
+    for (what, v) in [
+        ("urdf", &kc.urdf),
+        ("base_link", &kc.base_link),
+        ("tip_link", &kc.tip_link),
+    ] {
+        if v.trim().is_empty() {
+            return Err(bad(format!("'{what}' must be non-empty")));
+        }
+    }
+    // Position and rotation of the block are contiguous: 3 + 6 slots.
+    let first_slot = part_start(kc.to.block(), Part::Position);
+    debug_assert_eq!(part_start(kc.to.block(), Part::Rotation), first_slot + 3);
+    let n_slots = Part::Position.slot_count() + Part::Rotation.slot_count();
+    for s in first_slot..first_slot + n_slots {
+        claims.claim(stream, s, &kc.field)?;
+    }
+    Ok(Entry {
+        field: kc.field.clone(),
+        names: kc.names.clone(),
+        components: kc.components.clone(),
+        first_slot,
+        n_slots,
+        local_start: claims.slots.len() - n_slots,
+        conversion: None,
+        kinematics: Some(k),
     })
 }
 
@@ -1281,13 +1307,15 @@ impl IndexMapCatalog {
 
     /// Records `config` under its id. A different declaration under an id already recorded is
     /// refused (the episode table names maps by id, so an id must mean one map).
-    pub fn insert(&mut self, config: &IndexMapConfig) -> Result<(), String> {
+    pub fn insert(&mut self, config: &IndexMapConfig) -> Result<(), CatalogError> {
         match self.maps.get(&config.id) {
             Some(c) if c == config => Ok(()),
-            Some(_) => Err(format!(
-                "two different index maps are declared with the id '{}'",
-                config.id
-            )),
+            Some(_) => Err(CatalogError {
+                file: INDEX_MAPS_FILE.into(),
+                kind: CatalogErrorKind::Conflict {
+                    id: config.id.clone(),
+                },
+            }),
             None => {
                 self.maps.insert(config.id.clone(), config.clone());
                 Ok(())
@@ -1303,23 +1331,67 @@ impl IndexMapCatalog {
     }
 
     /// Parses [`INDEX_MAPS_FILE`]; `file` names it in errors. Every map must validate.
-    pub fn from_json_bytes(bytes: &[u8], file: &str) -> Result<IndexMapCatalog, String> {
+    pub fn from_json_bytes(bytes: &[u8], file: &str) -> Result<IndexMapCatalog, CatalogError> {
+        let fail = |kind| CatalogError {
+            file: file.to_string(),
+            kind,
+        };
         let c: IndexMapCatalog =
-            serde_json::from_slice(bytes).map_err(|e| format!("{file}: {e}"))?;
+            serde_json::from_slice(bytes).map_err(|e| fail(CatalogErrorKind::Parse(e)))?;
         if c.format != INDEX_MAPS_FORMAT {
-            return Err(format!(
-                "{file}: format '{}' is not {INDEX_MAPS_FORMAT}",
-                c.format
-            ));
+            return Err(fail(CatalogErrorKind::Format(c.format)));
         }
         for (id, m) in &c.maps {
             if *id != m.id {
-                return Err(format!("{file}: map '{id}' declares the id '{}'", m.id));
+                return Err(fail(CatalogErrorKind::IdMismatch {
+                    key: id.clone(),
+                    id: m.id.clone(),
+                }));
             }
-            m.build().map_err(|e| format!("{file}: {e}"))?;
+            m.build()
+                .map_err(|e| fail(CatalogErrorKind::Map(Box::new(e))))?;
         }
         Ok(c)
     }
+}
+
+/// An index-map catalog ([`INDEX_MAPS_FILE`]) that cannot be read or extended.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}: {kind}")]
+pub struct CatalogError {
+    /// The catalog file.
+    pub file: String,
+    /// What is wrong.
+    pub kind: CatalogErrorKind,
+}
+
+/// What is wrong with an index-map catalog.
+#[derive(Debug, thiserror::Error)]
+pub enum CatalogErrorKind {
+    /// The JSON does not parse or has unknown keys.
+    #[error("{0}")]
+    Parse(serde_json::Error),
+    /// Another format tag.
+    #[error("format '{0}' is not {INDEX_MAPS_FORMAT}")]
+    Format(String),
+    /// A map is recorded under a key other than its id.
+    #[error("map '{key}' declares the id '{id}'")]
+    IdMismatch {
+        /// The key it is recorded under.
+        key: String,
+        /// The id it declares.
+        id: String,
+    },
+    /// A recorded map does not validate.
+    #[error("{0}")]
+    Map(Box<IndexMapError>),
+    /// Two different maps under one id (the episode table names maps by id, so an id must mean
+    /// one map).
+    #[error("two different index maps are declared with the id '{id}'")]
+    Conflict {
+        /// The id.
+        id: String,
+    },
 }
 
 #[cfg(test)]
@@ -1358,11 +1430,11 @@ convert = { kind = "gripper", min = 0.0, max = 0.08, flip = true }
         let mut other = m.clone();
         other.frame = "world".into();
         let e = c.insert(&other).unwrap_err();
-        assert!(e.contains("lab.arm.v1"), "{e}");
+        assert!(e.to_string().contains("lab.arm.v1"), "{e}");
         let bad = String::from_utf8(c.to_json_bytes())
             .unwrap()
             .replace("\"right.gripper\"", "\"right.nowhere\"");
         let e = IndexMapCatalog::from_json_bytes(bad.as_bytes(), "x.json").unwrap_err();
-        assert!(e.contains("x.json"), "{e}");
+        assert!(e.to_string().contains("x.json"), "{e}");
     }
 }

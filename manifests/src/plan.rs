@@ -6,14 +6,16 @@
 use std::sync::Arc;
 
 use arrow_array::{ArrayRef, RecordBatch};
-use arrow_schema::{DataType, Field, FieldRef, Fields, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, FieldRef, Fields, SchemaRef};
 use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
 use crate::clip::ClipGeometry;
 use crate::episode::SourceType;
 use crate::id::EpisodeId;
-use crate::table::{self, Columns, TableError, TableErrorKind, TableSpec, list_range, list_struct};
+use crate::table::{
+    self, Columns, InvalidRecord, TableError, TableErrorKind, TableSpec, list_range, list_struct,
+};
 
 /// Identity of the plan table.
 pub const PLAN_TABLE: TableSpec = TableSpec {
@@ -66,7 +68,7 @@ impl PlanRecord {
     }
 
     /// Segments are non-empty, sorted and disjoint, and none claims more windows than frames.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidRecord> {
         if self.segments.is_empty() {
             return Err("a selected episode has at least one segment".into());
         }
@@ -75,7 +77,8 @@ impl PlanRecord {
                 return Err(format!(
                     "segment [{}, {}) with {} windows is empty or holds more windows than frames",
                     s.start, s.end, s.windows
-                ));
+                )
+                .into());
             }
         }
         if self.segments.windows(2).any(|w| w[1].start < w[0].end) {
@@ -217,7 +220,7 @@ fn i64_of(v: u64) -> i64 {
 /// Serialises the plan table (sorted by episode id; ids unique) to Parquet bytes.
 pub fn write_plan(records: &[PlanRecord], file: &str) -> Result<Vec<u8>, TableError> {
     let rows = table::sorted_rows(records, file, |r| &r.episode_id, PlanRecord::validate)?;
-    let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
+    let arrow = |e: ArrowError| TableError::new(file, TableErrorKind::Arrow(e.to_string()));
     let segs: Vec<&PlanSegment> = rows.iter().flat_map(|r| &r.segments).collect();
     let seg_struct = table::struct_of(
         &segment_fields(),
@@ -244,7 +247,7 @@ pub fn write_plan(records: &[PlanRecord], file: &str) -> Result<Vec<u8>, TableEr
         )
         .map_err(arrow)?,
     ];
-    let batch = RecordBatch::try_new(plan_schema(), columns).map_err(|e| arrow(e.to_string()))?;
+    let batch = RecordBatch::try_new(plan_schema(), columns).map_err(arrow)?;
     table::write_parquet(&batch, file)
 }
 

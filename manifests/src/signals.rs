@@ -21,12 +21,12 @@ use arrow_array::{
     Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array,
     RecordBatch,
 };
-use arrow_schema::{DataType, Field, FieldRef, Schema, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, FieldRef, Schema, SchemaRef};
 use bytes::Bytes;
 
 use crate::action_space::{ACTION_DIM, ACTION_SPACE_VERSION, SlotMask};
 use crate::id::EpisodeId;
-use crate::table::{self, TableError, TableErrorKind, TableSpec};
+use crate::table::{self, InvalidRecord, TableError, TableErrorKind, TableSpec};
 
 /// Identity of the signal table.
 pub const SIGNALS_TABLE: TableSpec = TableSpec {
@@ -86,7 +86,7 @@ impl SignalTable {
     }
 
     /// Checks lengths, timestamps, finiteness of valid slots and zeros in masked ones.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidRecord> {
         let n = self.len();
         if [
             self.native_index.len(),
@@ -99,7 +99,7 @@ impl SignalTable {
         .iter()
         .any(|&l| l != n)
         {
-            return Err(format!("every column needs {n} rows"));
+            return Err(format!("every column needs {n} rows").into());
         }
         for (i, w) in self.timestamps_s.windows(2).enumerate() {
             if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
@@ -108,17 +108,18 @@ impl SignalTable {
                     i + 1,
                     w[0],
                     w[1]
-                ));
+                )
+                .into());
             }
         }
         if let Some(i) = self.timestamps_s.iter().position(|t| !t.is_finite()) {
-            return Err(format!("timestamp_s of frame {i} is not finite"));
+            return Err(format!("timestamp_s of frame {i} is not finite").into());
         }
         if let Some(i) = self.native_time_s.iter().position(|t| !t.is_finite()) {
-            return Err(format!("native_time_s of frame {i} is not finite"));
+            return Err(format!("native_time_s of frame {i} is not finite").into());
         }
         if let Some(i) = self.native_index.windows(2).position(|w| w[1] < w[0]) {
-            return Err(format!("native_index decreases at frame {}", i + 1));
+            return Err(format!("native_index decreases at frame {}", i + 1).into());
         }
         for (what, vals, masks) in [
             ("action", &self.action, &self.action_mask),
@@ -127,12 +128,15 @@ impl SignalTable {
             for (f, (v, m)) in vals.iter().zip(masks).enumerate() {
                 for (s, x) in v.iter().enumerate() {
                     if m.get(s) && !x.is_finite() {
-                        return Err(format!("{what} slot {s} of frame {f} is not finite ({x})"));
+                        return Err(
+                            format!("{what} slot {s} of frame {f} is not finite ({x})").into()
+                        );
                     }
                     if !m.get(s) && *x != 0.0 {
                         return Err(format!(
                             "{what} slot {s} of frame {f} is masked but holds {x}"
-                        ));
+                        )
+                        .into());
                     }
                 }
             }
@@ -145,7 +149,8 @@ impl SignalTable {
                     c.width,
                     c.width * n,
                     c.values.len()
-                ));
+                )
+                .into());
             }
         }
         Ok(())
@@ -203,7 +208,11 @@ impl SignalTable {
     /// one value wide), whole image indices below `num_frames` that never decrease and finite
     /// skews ≥ 0; [`CameraFrames::Native`] (the identity: image = native frame) without it.
     /// The error names the field and the target frame.
-    pub fn camera_frames(&self, camera: &str, num_frames: u64) -> Result<CameraFrames, String> {
+    pub fn camera_frames(
+        &self,
+        camera: &str,
+        num_frames: u64,
+    ) -> Result<CameraFrames, InvalidRecord> {
         let field = |suffix: &str| format!("{camera}/{suffix}");
         let column = |name: &str| self.native.iter().find(|c| c.name == name);
         let index_name = field(CAMERA_FRAME_INDEX);
@@ -226,7 +235,8 @@ impl SignalTable {
                     self.len(),
                     c.width,
                     c.values.len()
-                ));
+                )
+                .into());
             }
         }
         let mut image = Vec::with_capacity(self.len());
@@ -237,7 +247,8 @@ impl SignalTable {
                     "native field '{index_name}' at target frame {k} is {v}, not an image \
                      index of the camera's {num_frames} images (0 … {})",
                     num_frames.saturating_sub(1)
-                ));
+                )
+                .into());
             }
             let i = v as u64;
             if let Some(&prev) = image.last()
@@ -245,7 +256,8 @@ impl SignalTable {
             {
                 return Err(format!(
                     "native field '{index_name}' decreases at target frame {k} ({prev} then {i})"
-                ));
+                )
+                .into());
             }
             image.push(i);
         }
@@ -255,7 +267,8 @@ impl SignalTable {
                 return Err(format!(
                     "native field '{skew_name}' at target frame {k} is {v}, not a distance in \
                      seconds (finite, ≥ 0)"
-                ));
+                )
+                .into());
             }
             skew_s.push(f64::from(v));
         }
@@ -300,7 +313,7 @@ pub fn signals_schema(episode: &EpisodeId, native: &[(&str, usize)]) -> SchemaRe
     Arc::new(Schema::new(base.fields().clone()).with_metadata(meta))
 }
 
-fn f32_list(values: Vec<f32>, width: usize) -> Result<ArrayRef, String> {
+fn f32_list(values: Vec<f32>, width: usize) -> Result<ArrayRef, ArrowError> {
     FixedSizeListArray::try_new(
         item(DataType::Float32),
         i32::try_from(width).unwrap_or(i32::MAX),
@@ -308,10 +321,9 @@ fn f32_list(values: Vec<f32>, width: usize) -> Result<ArrayRef, String> {
         None,
     )
     .map(|a| Arc::new(a) as ArrayRef)
-    .map_err(|e| e.to_string())
 }
 
-fn mask_list(masks: &[SlotMask]) -> Result<ArrayRef, String> {
+fn mask_list(masks: &[SlotMask]) -> Result<ArrayRef, ArrowError> {
     let bits: BooleanArray = masks
         .iter()
         .flat_map(|m| (0..ACTION_DIM).map(move |s| Some(m.get(s))))
@@ -323,22 +335,21 @@ fn mask_list(masks: &[SlotMask]) -> Result<ArrayRef, String> {
         None,
     )
     .map(|a| Arc::new(a) as ArrayRef)
-    .map_err(|e| e.to_string())
 }
 
 /// Serialises a signal table (validated) to Parquet bytes.
 pub fn write_signals(t: &SignalTable, file: &str) -> Result<Vec<u8>, TableError> {
-    t.validate().map_err(|message| {
+    t.validate().map_err(|e| {
         TableError::new(
             file,
             TableErrorKind::Invalid {
                 row: 0,
                 episode: t.episode_id.to_string(),
-                message,
+                message: e.message,
             },
         )
     })?;
-    let arrow = |e: String| TableError::new(file, TableErrorKind::Arrow(e));
+    let arrow = |e: ArrowError| TableError::new(file, TableErrorKind::Arrow(e.to_string()));
     let natives: Vec<(&str, usize)> = t
         .native
         .iter()
@@ -362,8 +373,8 @@ pub fn write_signals(t: &SignalTable, file: &str) -> Result<Vec<u8>, TableError>
     for c in &t.native {
         columns.push(f32_list(c.values.clone(), c.width).map_err(arrow)?);
     }
-    let batch = RecordBatch::try_new(signals_schema(&t.episode_id, &natives), columns)
-        .map_err(|e| arrow(e.to_string()))?;
+    let batch =
+        RecordBatch::try_new(signals_schema(&t.episode_id, &natives), columns).map_err(arrow)?;
     table::write_parquet(&batch, file)
 }
 
@@ -461,11 +472,11 @@ pub fn read_signals(bytes: Bytes, file: &str) -> Result<SignalTable, TableError>
         state_mask: masks("state_mask")?,
         native,
     };
-    t.validate().map_err(|message| {
+    t.validate().map_err(|e| {
         err(TableErrorKind::Invalid {
             row: 0,
             episode: t.episode_id.to_string(),
-            message,
+            message: e.message,
         })
     })?;
     Ok(t)
@@ -521,6 +532,7 @@ mod tests {
             write_signals(&bad, "s")
                 .unwrap_err()
                 .to_string()
+                .to_string()
                 .contains("strictly increasing at frame 3")
         );
         let mut bad = sample(5);
@@ -529,6 +541,7 @@ mod tests {
             write_signals(&bad, "s")
                 .unwrap_err()
                 .to_string()
+                .to_string()
                 .contains("masked but holds")
         );
         let mut bad = sample(5);
@@ -536,6 +549,7 @@ mod tests {
         assert!(
             write_signals(&bad, "s")
                 .unwrap_err()
+                .to_string()
                 .to_string()
                 .contains("not finite")
         );
@@ -563,7 +577,7 @@ mod tests {
             &format!("{cam}/frame_index"),
             vec![0.0, 0.0, 1.0, 1.0, 2.0, 2.0],
         ));
-        let err = t.camera_frames(cam, 3).unwrap_err();
+        let err = t.camera_frames(cam, 3).unwrap_err().to_string();
         assert!(err.contains("/camera/head/compressed/skew_s"), "{err}");
         t.native.push(col(
             &format!("{cam}/skew_s"),
@@ -582,7 +596,7 @@ mod tests {
             CameraFrames::Native
         );
         // an index past the camera's images, a fraction, a decrease, a negative skew
-        let err = t.camera_frames(cam, 2).unwrap_err();
+        let err = t.camera_frames(cam, 2).unwrap_err().to_string();
         assert!(
             err.contains("frame_index' at target frame 4 is 2") && err.contains("2 images"),
             "{err}"
@@ -592,11 +606,12 @@ mod tests {
         assert!(
             bad.camera_frames(cam, 3)
                 .unwrap_err()
+                .to_string()
                 .contains("target frame 2")
         );
         let mut bad = t.clone();
         bad.native[1].values[4] = 0.0;
-        let err = bad.camera_frames(cam, 3).unwrap_err();
+        let err = bad.camera_frames(cam, 3).unwrap_err().to_string();
         assert!(
             err.contains("decreases at target frame 4 (1 then 0)"),
             "{err}"
@@ -606,11 +621,17 @@ mod tests {
         assert!(
             bad.camera_frames(cam, 3)
                 .unwrap_err()
+                .to_string()
                 .contains("skew_s' at target frame 0")
         );
         let mut bad = t;
         bad.native[2].width = 2;
         bad.native[2].values.extend([0.0; 6]);
-        assert!(bad.camera_frames(cam, 3).unwrap_err().contains("width 2"));
+        assert!(
+            bad.camera_frames(cam, 3)
+                .unwrap_err()
+                .to_string()
+                .contains("width 2")
+        );
     }
 }

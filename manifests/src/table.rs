@@ -14,7 +14,7 @@ use arrow_array::{
     StructArray,
 };
 use arrow_buffer::OffsetBuffer;
-use arrow_schema::{DataType, Field, FieldRef, Fields, Schema, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, FieldRef, Fields, Schema, SchemaRef};
 use bytes::Bytes;
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::ProjectionMask;
@@ -192,14 +192,47 @@ pub fn read_parquet_with_schema(
 /// asserts on some corrupt metadata (a negative column offset in `ColumnChunkMetaData::byte_range`,
 /// reached while reading row groups); every reader of untrusted Parquet goes through this so one
 /// corrupt file never takes a batch job down.
-pub fn catch_reader_panic<T>(read: impl FnOnce() -> T) -> Result<T, String> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).map_err(|panic| {
-        panic
+pub fn catch_reader_panic<T>(read: impl FnOnce() -> T) -> Result<T, ReaderPanic> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).map_err(|panic| ReaderPanic {
+        message: panic
             .downcast_ref::<&str>()
             .map(|s| (*s).to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "the Parquet reader panicked".into())
+            .unwrap_or_else(|| "the Parquet reader panicked".into()),
     })
+}
+
+/// A panic inside the Parquet reader, caught by [`catch_reader_panic`]; its message is the
+/// panic's (or "the Parquet reader panicked").
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct ReaderPanic {
+    /// The panic message.
+    pub message: String,
+}
+
+/// A record that breaks the contract, as the `validate` of each row type finds it: what is
+/// wrong, in words naming the field. The table writers and readers add the file, the row and
+/// the episode ([`TableErrorKind::Invalid`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct InvalidRecord {
+    /// What is wrong.
+    pub message: String,
+}
+
+impl From<String> for InvalidRecord {
+    fn from(message: String) -> InvalidRecord {
+        InvalidRecord { message }
+    }
+}
+
+impl From<&str> for InvalidRecord {
+    fn from(message: &str) -> InvalidRecord {
+        InvalidRecord {
+            message: message.to_string(),
+        }
+    }
 }
 
 fn read_parquet_unguarded(
@@ -275,7 +308,7 @@ pub(crate) fn sorted_rows<'a, T>(
     records: &'a [T],
     file: &str,
     id: impl Fn(&T) -> &crate::EpisodeId,
-    validate: impl Fn(&T) -> Result<(), String>,
+    validate: impl Fn(&T) -> Result<(), InvalidRecord>,
 ) -> Result<Vec<&'a T>, TableError> {
     let mut rows: Vec<&T> = records.iter().collect();
     rows.sort_by(|a, b| id(a).cmp(id(b)));
@@ -290,7 +323,7 @@ pub(crate) fn sorted_rows<'a, T>(
                 },
             )
         };
-        validate(r).map_err(invalid)?;
+        validate(r).map_err(|e| invalid(e.message))?;
         if i > 0 && id(rows[i - 1]) == id(r) {
             return Err(invalid("episode_id appears twice".into()));
         }
@@ -336,10 +369,8 @@ pub(crate) fn float64(values: impl Iterator<Item = f64>) -> ArrayRef {
 }
 
 /// A struct array (no nulls) from its children.
-pub(crate) fn struct_of(fields: &Fields, columns: Vec<ArrayRef>) -> Result<ArrayRef, String> {
-    StructArray::try_new(fields.clone(), columns, None)
-        .map(|a| Arc::new(a) as ArrayRef)
-        .map_err(|e| e.to_string())
+pub(crate) fn struct_of(fields: &Fields, columns: Vec<ArrayRef>) -> Result<ArrayRef, ArrowError> {
+    StructArray::try_new(fields.clone(), columns, None).map(|a| Arc::new(a) as ArrayRef)
 }
 
 /// A list column (no null lists) from per-row lengths and the flattened values.
@@ -347,7 +378,7 @@ pub(crate) fn list_of(
     item: &FieldRef,
     lengths: impl Iterator<Item = usize>,
     values: ArrayRef,
-) -> Result<ArrayRef, String> {
+) -> Result<ArrayRef, ArrowError> {
     ListArray::try_new(
         item.clone(),
         OffsetBuffer::<i32>::from_lengths(lengths),
@@ -355,7 +386,6 @@ pub(crate) fn list_of(
         None,
     )
     .map(|a| Arc::new(a) as ArrayRef)
-    .map_err(|e| e.to_string())
 }
 
 // ---- reading columns -----------------------------------------------------------------------

@@ -258,8 +258,7 @@ impl H5Tree {
 /// scalar, a NUL in a string); [`SampleErrorKind::Hdf5`] when the library refuses an operation;
 /// [`SampleErrorKind::Io`] when the temporary file cannot be renamed.
 pub fn write_h5(path: &Path, tree: &H5Tree) -> Result<(), SampleError> {
-    let plan =
-        Plan::new(tree).map_err(|msg| SampleError::new(path, SampleErrorKind::Invalid(msg)))?;
+    let plan = Plan::new(tree).map_err(|kind| SampleError::new(path, kind))?;
     let tmp = tmp_path(path)?;
     let written = hdf5::sync::sync(|| write_file(&tmp, tree, &plan));
     let result = written
@@ -299,41 +298,46 @@ struct Plan {
 }
 
 impl Plan {
-    fn new(tree: &H5Tree) -> Result<Plan, String> {
+    fn new(tree: &H5Tree) -> Result<Plan, SampleErrorKind> {
         let mut datasets = Vec::with_capacity(tree.datasets.len());
         let mut dataset_set = BTreeSet::new();
         let mut groups = Vec::new();
         let mut group_set = BTreeSet::new();
         for ds in &tree.datasets {
-            let norm =
-                normalise(&ds.path).map_err(|e| format!("dataset path {:?}: {e}", ds.path))?;
+            let norm = normalise(&ds.path).map_err(|e| {
+                SampleErrorKind::Invalid(format!("dataset path {:?}: {e}", ds.path))
+            })?;
             if norm.is_empty() {
-                return Err("a dataset path is empty".into());
+                return Err(SampleErrorKind::Invalid("a dataset path is empty".into()));
             }
             let expected = ds
                 .shape
                 .iter()
                 .try_fold(1usize, |acc, d| acc.checked_mul(*d));
             if expected != Some(ds.data.len()) {
-                return Err(format!(
+                return Err(SampleErrorKind::Invalid(format!(
                     "dataset {norm}: shape {:?} holds {} values but the data has {}",
                     ds.shape,
                     expected.map_or_else(|| "too many".to_string(), |n| n.to_string()),
                     ds.data.len()
-                ));
+                )));
             }
             if let Some(level) = ds.gzip {
                 if level > 9 {
-                    return Err(format!("dataset {norm}: gzip level {level} is over 9"));
+                    return Err(SampleErrorKind::Invalid(format!(
+                        "dataset {norm}: gzip level {level} is over 9"
+                    )));
                 }
                 if ds.shape.is_empty() {
-                    return Err(format!(
+                    return Err(SampleErrorKind::Invalid(format!(
                         "dataset {norm}: a scalar dataset cannot be compressed"
-                    ));
+                    )));
                 }
             }
             if !dataset_set.insert(norm.clone()) {
-                return Err(format!("dataset {norm} is given twice"));
+                return Err(SampleErrorKind::Invalid(format!(
+                    "dataset {norm} is given twice"
+                )));
             }
             let mut prefix = String::new();
             let components: Vec<&str> = norm.split('/').collect();
@@ -349,9 +353,9 @@ impl Plan {
             datasets.push(norm);
         }
         if let Some(both) = dataset_set.intersection(&group_set).next() {
-            return Err(format!(
+            return Err(SampleErrorKind::Invalid(format!(
                 "{both} is both a dataset and a group (another dataset lies below it)"
-            ));
+            )));
         }
 
         let mut attrs: BTreeMap<String, Vec<(String, H5Attr)>> = BTreeMap::new();
@@ -361,24 +365,29 @@ impl Plan {
             .map(|(n, v)| ("", n, v))
             .chain(tree.object_attrs.iter().map(|(o, n, v)| (o.as_str(), n, v)));
         for (object, name, value) in all {
-            let norm =
-                normalise(object).map_err(|e| format!("attribute object {object:?}: {e}"))?;
+            let norm = normalise(object).map_err(|e| {
+                SampleErrorKind::Invalid(format!("attribute object {object:?}: {e}"))
+            })?;
             if !norm.is_empty() && !dataset_set.contains(&norm) && !group_set.contains(&norm) {
-                return Err(format!(
+                return Err(SampleErrorKind::Invalid(format!(
                     "attribute {name:?} is on {norm}, which is no dataset or group of the file"
-                ));
+                )));
             }
             if name.is_empty() {
-                return Err(format!("an attribute of /{norm} has an empty name"));
+                return Err(SampleErrorKind::Invalid(format!(
+                    "an attribute of /{norm} has an empty name"
+                )));
             }
             if name.contains('\0') {
-                return Err(format!(
+                return Err(SampleErrorKind::Invalid(format!(
                     "attribute {name:?} of /{norm}: the name holds a NUL"
-                ));
+                )));
             }
             let list = attrs.entry(norm.clone()).or_default();
             if list.iter().any(|(n, _)| n == name) {
-                return Err(format!("attribute {name:?} of /{norm} is given twice"));
+                return Err(SampleErrorKind::Invalid(format!(
+                    "attribute {name:?} of /{norm} is given twice"
+                )));
             }
             list.push((name.clone(), value.clone()));
         }
@@ -398,20 +407,50 @@ impl Plan {
 
 /// `a/b/c` from `a/b/c` or `/a/b/c`; `""` for the root (`""` or `"/"`). Rejects empty, `.` and
 /// `..` components and NULs.
-fn normalise(path: &str) -> Result<String, String> {
+fn normalise(path: &str) -> Result<String, PathProblem> {
     let trimmed = path.strip_prefix('/').unwrap_or(path);
     if trimmed.is_empty() {
         return Ok(String::new());
     }
     for comp in trimmed.split('/') {
         match comp {
-            "" => return Err("has an empty component (a doubled or trailing '/')".into()),
-            "." | ".." => return Err(format!("has a {comp:?} component")),
-            c if c.contains('\0') => return Err("holds a NUL".into()),
+            "" => return Err(PathProblem::EmptyComponent),
+            "." | ".." => return Err(PathProblem::Dots(comp.to_string())),
+            c if c.contains('\0') => return Err(PathProblem::Nul),
             _ => {}
         }
     }
     Ok(trimmed.to_owned())
+}
+
+/// What is wrong with an object path of the tree ([`normalise`]).
+#[derive(Debug, thiserror::Error)]
+enum PathProblem {
+    /// `a//b` or `a/`.
+    #[error("has an empty component (a doubled or trailing '/')")]
+    EmptyComponent,
+    /// A `.` or `..` component.
+    #[error("has a {0:?} component")]
+    Dots(String),
+    /// A NUL byte.
+    #[error("holds a NUL")]
+    Nul,
+}
+
+/// An attribute the library refuses ([`write_attr`]).
+#[derive(Debug, thiserror::Error)]
+enum AttrError {
+    /// The HDF5 library failed.
+    #[error("{0}")]
+    Hdf5(#[from] hdf5::Error),
+    /// A string HDF5 cannot hold.
+    #[error("string {text:?} cannot be stored (it holds a NUL?): {error}")]
+    Text {
+        /// The string.
+        text: String,
+        /// Why.
+        error: hdf5::types::StringError,
+    },
 }
 
 /// An hdf5 error with what was being done.
@@ -522,16 +561,12 @@ fn gzip_chunk(shape: &[usize], elem_size: usize) -> Vec<usize> {
 }
 
 /// Writes one attribute the way h5py would.
-fn write_attr(loc: &Location, name: &str, value: &H5Attr) -> Result<(), String> {
+fn write_attr(loc: &Location, name: &str, value: &H5Attr) -> Result<(), AttrError> {
     match value {
         H5Attr::Str(s) => {
             let v = to_vlen(s)?;
-            let attr = loc
-                .new_attr::<VarLenUnicode>()
-                .shape(())
-                .create(name)
-                .map_err(|e| e.to_string())?;
-            attr.write_scalar(&v).map_err(|e| e.to_string())
+            let attr = loc.new_attr::<VarLenUnicode>().shape(()).create(name)?;
+            Ok(attr.write_scalar(&v)?)
         }
         H5Attr::StrList(list) => {
             let values = list
@@ -541,13 +576,11 @@ fn write_attr(loc: &Location, name: &str, value: &H5Attr) -> Result<(), String> 
             let attr = loc
                 .new_attr::<VarLenUnicode>()
                 .shape([values.len()])
-                .create(name)
-                .map_err(|e| e.to_string())?;
-            if values.is_empty() {
-                Ok(())
-            } else {
-                attr.write_raw(&values).map_err(|e| e.to_string())
+                .create(name)?;
+            if !values.is_empty() {
+                attr.write_raw(&values)?;
             }
+            Ok(())
         }
         H5Attr::Bool(b) => scalar_attr(loc, name, b),
         H5Attr::I64(v) => scalar_attr(loc, name, v),
@@ -556,19 +589,18 @@ fn write_attr(loc: &Location, name: &str, value: &H5Attr) -> Result<(), String> 
 }
 
 /// A scalar attribute of a plain type.
-fn scalar_attr<T: H5Type>(loc: &Location, name: &str, value: &T) -> Result<(), String> {
-    let attr = loc
-        .new_attr::<T>()
-        .shape(())
-        .create(name)
-        .map_err(|e| e.to_string())?;
-    attr.write_scalar(value).map_err(|e| e.to_string())
+fn scalar_attr<T: H5Type>(loc: &Location, name: &str, value: &T) -> Result<(), AttrError> {
+    let attr = loc.new_attr::<T>().shape(()).create(name)?;
+    Ok(attr.write_scalar(value)?)
 }
 
 /// A Rust string as an HDF5 variable-length UTF-8 string.
-fn to_vlen(s: &str) -> Result<VarLenUnicode, String> {
+fn to_vlen(s: &str) -> Result<VarLenUnicode, AttrError> {
     s.parse::<VarLenUnicode>()
-        .map_err(|e| format!("string {s:?} cannot be stored (it holds a NUL?): {e}"))
+        .map_err(|error| AttrError::Text {
+            text: s.to_string(),
+            error,
+        })
 }
 
 #[cfg(test)]

@@ -11,7 +11,9 @@
 
 use std::collections::BTreeMap;
 
-use arrow_array::{Array, ArrayRef, FixedSizeListArray, Float64Array, LargeListArray, ListArray};
+use arrow_array::{
+    Array, ArrayRef, FixedSizeListArray, Float64Array, LargeListArray, ListArray, RecordBatch,
+};
 use arrow_schema::DataType;
 use bytes::Bytes;
 use parquet::arrow::ProjectionMask;
@@ -146,12 +148,44 @@ fn read_unguarded(
     range: Option<std::ops::Range<i64>>,
     first_row: Option<u64>,
 ) -> Result<EpisodeFrames, FrameError> {
-    let err = |field: &str, reason, message: String| FrameError {
+    let (batches, has_task) = read_batches(bytes, file, fields, range, first_row)?;
+    let rows = batches.iter().map(|b| b.num_rows() as i64).sum::<i64>();
+    let timestamps = read_timestamps(&batches, file, rows)?;
+    let frame_index = ints(&batches, file, "frame_index", rows)?;
+    let task_index = if has_task {
+        ints(&batches, file, "task_index", rows)?
+    } else {
+        vec![]
+    };
+    let out_fields = native_fields(&batches, file, info, fields, timestamps.len())?;
+    Ok(EpisodeFrames {
+        timestamps,
+        frame_index,
+        task_index,
+        fields: out_fields,
+    })
+}
+
+/// A failure reading `file` at `field`.
+fn frame_error(file: &str, field: &str, reason: Reason, message: String) -> FrameError {
+    FrameError {
         file: file.to_string(),
         field: field.to_string(),
         reason,
         message,
-    };
+    }
+}
+
+/// The batches of the columns an episode reads (`range`: its rows of a shared file, from
+/// `first_row` when known), and whether the file has a `task_index` column.
+fn read_batches(
+    bytes: Bytes,
+    file: &str,
+    fields: &[&str],
+    range: Option<std::ops::Range<i64>>,
+    first_row: Option<u64>,
+) -> Result<(Vec<RecordBatch>, bool), FrameError> {
+    let err = |field: &str, reason, message: String| frame_error(file, field, reason, message);
     let unreadable = |e: parquet::errors::ParquetError| {
         err(
             "<file>",
@@ -211,32 +245,46 @@ fn read_unguarded(
         .map_err(|e| err("<file>", Reason::UnreadableTable, e.to_string()))?;
     let batches = match range {
         None => batches,
-        Some(r) => select_rows(batches, &r).map_err(|m| err("index", Reason::SchemaMismatch, m))?,
+        Some(r) => select_rows(batches, &r, file)?,
     };
-    let rows = batches.iter().map(|b| b.num_rows() as i64).sum::<i64>();
+    Ok((batches, has_task))
+}
 
-    let column = |name: &str| -> Vec<ArrayRef> {
-        batches
-            .iter()
-            .filter_map(|b| b.column_by_name(name).cloned())
-            .collect()
-    };
-    let scalars = |name: &str, want: DataType| -> Result<Vec<ArrayRef>, FrameError> {
-        column(name)
-            .into_iter()
-            .map(|a| {
-                arrow_cast::cast(&a, &want).map_err(|_| {
-                    err(
-                        name,
-                        Reason::SchemaMismatch,
-                        format!("type {} is not numeric", a.data_type()),
-                    )
-                })
+/// The batches' arrays of column `name`.
+fn column(batches: &[RecordBatch], name: &str) -> Vec<ArrayRef> {
+    batches
+        .iter()
+        .filter_map(|b| b.column_by_name(name).cloned())
+        .collect()
+}
+
+/// Column `name` cast to `want`.
+fn scalars(
+    batches: &[RecordBatch],
+    file: &str,
+    name: &str,
+    want: DataType,
+) -> Result<Vec<ArrayRef>, FrameError> {
+    column(batches, name)
+        .into_iter()
+        .map(|a| {
+            arrow_cast::cast(&a, &want).map_err(|_| {
+                frame_error(
+                    file,
+                    name,
+                    Reason::SchemaMismatch,
+                    format!("type {} is not numeric", a.data_type()),
+                )
             })
-            .collect()
-    };
+        })
+        .collect()
+}
+
+/// The `timestamp` column: finite, strictly increasing, no nulls.
+fn read_timestamps(batches: &[RecordBatch], file: &str, rows: i64) -> Result<Vec<f64>, FrameError> {
+    let err = |field: &str, reason, message: String| frame_error(file, field, reason, message);
     let mut timestamps = Vec::with_capacity(rows as usize);
-    for a in scalars("timestamp", DataType::Float64)? {
+    for a in scalars(batches, file, "timestamp", DataType::Float64)? {
         let a = a
             .as_any()
             .downcast_ref::<Float64Array>()
@@ -276,28 +324,45 @@ fn read_unguarded(
             ));
         }
     }
-    let ints = |name: &str| -> Result<Vec<i64>, FrameError> {
-        let mut out = Vec::with_capacity(rows as usize);
-        for a in scalars(name, DataType::Int64)? {
-            let a = a
-                .as_any()
-                .downcast_ref::<arrow_array::Int64Array>()
-                .cloned()
-                .unwrap_or_else(|| unreachable!());
-            if a.null_count() > 0 {
-                return Err(err(name, Reason::SchemaMismatch, "null values".into()));
-            }
-            out.extend_from_slice(a.values());
-        }
-        Ok(out)
-    };
-    let frame_index = ints("frame_index")?;
-    let task_index = if has_task {
-        ints("task_index")?
-    } else {
-        vec![]
-    };
+    Ok(timestamps)
+}
 
+/// An integer column without nulls.
+fn ints(
+    batches: &[RecordBatch],
+    file: &str,
+    name: &str,
+    rows: i64,
+) -> Result<Vec<i64>, FrameError> {
+    let mut out = Vec::with_capacity(rows as usize);
+    for a in scalars(batches, file, name, DataType::Int64)? {
+        let a = a
+            .as_any()
+            .downcast_ref::<arrow_array::Int64Array>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        if a.null_count() > 0 {
+            return Err(frame_error(
+                file,
+                name,
+                Reason::SchemaMismatch,
+                "null values".into(),
+            ));
+        }
+        out.extend_from_slice(a.values());
+    }
+    Ok(out)
+}
+
+/// The native vector fields, each `width` wide as `meta/info.json` declares, finite.
+fn native_fields(
+    batches: &[RecordBatch],
+    file: &str,
+    info: &LeRobotInfo,
+    fields: &[&str],
+    frames: usize,
+) -> Result<BTreeMap<String, NativeField>, FrameError> {
+    let err = |field: &str, reason, message: String| frame_error(file, field, reason, message);
     let mut out_fields = BTreeMap::new();
     for name in fields {
         let feature = info.features.get(*name).ok_or_else(|| {
@@ -308,8 +373,8 @@ fn read_unguarded(
             )
         })?;
         let width = usize::try_from(feature.width()).unwrap_or(usize::MAX);
-        let mut values = Vec::with_capacity(width.saturating_mul(timestamps.len()));
-        for a in column(name) {
+        let mut values = Vec::with_capacity(width.saturating_mul(frames));
+        for a in column(batches, name) {
             append_vectors(&a, width, &mut values)
                 .map_err(|(reason, message)| err(name, reason, message))?;
         }
@@ -327,45 +392,44 @@ fn read_unguarded(
         }
         out_fields.insert((*name).to_string(), NativeField { width, values });
     }
-    Ok(EpisodeFrames {
-        timestamps,
-        frame_index,
-        task_index,
-        fields: out_fields,
-    })
+    Ok(out_fields)
 }
 
 /// Keeps the rows whose `index` lies in `r`; they must be contiguous and complete.
 fn select_rows(
     batches: Vec<arrow_array::RecordBatch>,
     r: &std::ops::Range<i64>,
-) -> Result<Vec<arrow_array::RecordBatch>, String> {
+    file: &str,
+) -> Result<Vec<arrow_array::RecordBatch>, FrameError> {
+    let bad = |m: String| frame_error(file, "index", Reason::SchemaMismatch, m);
     let mut out = Vec::new();
     let mut next = r.start;
     for b in batches {
-        let idx = b.column_by_name("index").ok_or("no 'index' column")?;
-        let idx = arrow_cast::cast(idx, &DataType::Int64).map_err(|e| e.to_string())?;
+        let idx = b
+            .column_by_name("index")
+            .ok_or_else(|| bad("no 'index' column".into()))?;
+        let idx = arrow_cast::cast(idx, &DataType::Int64).map_err(|e| bad(e.to_string()))?;
         let idx = idx
             .as_any()
             .downcast_ref::<arrow_array::Int64Array>()
-            .ok_or("'index' is not an integer column")?;
+            .ok_or_else(|| bad("'index' is not an integer column".into()))?;
         let mut start = None;
         let mut len = 0;
         for i in 0..idx.len() {
             if idx.is_null(i) {
-                return Err(format!("null index at row {i}"));
+                return Err(bad(format!("null index at row {i}")));
             }
             let v = idx.value(i);
             if next > r.start && next < r.end && !r.contains(&v) {
-                return Err(format!(
+                return Err(bad(format!(
                     "index {v} where {next} was expected: the episode's rows are not contiguous"
-                ));
+                )));
             }
             if r.contains(&v) {
                 if v != next {
-                    return Err(format!(
+                    return Err(bad(format!(
                         "index {v} where {next} was expected: the episode's rows are not contiguous"
-                    ));
+                    )));
                 }
                 next += 1;
                 start.get_or_insert(i);
@@ -377,10 +441,10 @@ fn select_rows(
         }
     }
     if next != r.end {
-        return Err(format!(
+        return Err(bad(format!(
             "rows with index {}..{} expected, the file holds up to {}",
             r.start, r.end, next
-        ));
+        )));
     }
     Ok(out)
 }
@@ -521,7 +585,7 @@ mod tests {
             batch(&[3, 4, 5], &[0.3, 0.4, 0.5]),
             batch(&[6, 7], &[0.6, 0.7]),
         ];
-        let got = select_rows(b, &(4..7)).unwrap();
+        let got = select_rows(b, &(4..7), "f").unwrap();
         assert_eq!(values(&got), [0.4, 0.5, 0.6]);
     }
 
@@ -533,8 +597,8 @@ mod tests {
             vec![batch(&[5, 99, 6], &[0.5, 9.9, 0.6])],
             vec![batch(&[5, 99], &[0.5, 9.9]), batch(&[6], &[0.6])],
         ] {
-            match select_rows(b, &(5..7)) {
-                Err(m) => assert!(m.contains("contiguous"), "{m}"),
+            match select_rows(b, &(5..7), "f") {
+                Err(e) => assert!(e.message.contains("contiguous"), "{e}"),
                 Ok(got) => panic!("selected {:?}", values(&got)),
             }
         }

@@ -235,75 +235,7 @@ impl LeRobotInfo {
             })?;
         let mut features = BTreeMap::new();
         for (key, spec) in features_obj {
-            let ferr = |m: &str| err(Reason::InvalidMetadata, format!("features.{key}: {m}"));
-            let spec = spec.as_object().ok_or_else(|| ferr("not an object"))?;
-            let dtype = match spec
-                .get("dtype")
-                .and_then(Value::as_str)
-                .ok_or_else(|| ferr("'dtype' missing"))?
-            {
-                "float32" => Dtype::Float32,
-                "float64" => Dtype::Float64,
-                "int64" => Dtype::Int64,
-                "int32" => Dtype::Int32,
-                "bool" => Dtype::Bool,
-                "string" => Dtype::String,
-                "video" => Dtype::Video,
-                "image" => Dtype::Image,
-                other => Dtype::Other(other.to_string()),
-            };
-            let shape = match spec.get("shape") {
-                Some(Value::Array(dims)) => dims
-                    .iter()
-                    .map(|d| as_u64(d).ok_or_else(|| ferr("'shape' holds a non-count")))
-                    .collect::<Result<Vec<_>, _>>()?,
-                _ => return Err(ferr("'shape' missing or not a list")),
-            };
-            if shape
-                .iter()
-                .try_fold(1u64, |acc, d| acc.checked_mul(*d))
-                .is_none_or(|w| w > 1 << 32)
-            {
-                return Err(err(
-                    Reason::AbsurdSize,
-                    format!("features.{key}: shape {shape:?} is beyond any sane size"),
-                ));
-            }
-            let mut names = Vec::new();
-            if let Some(v) = spec.get("names").or_else(|| spec.get("name")) {
-                flatten_names(v, &mut names);
-            }
-            let video = (dtype == Dtype::Video).then(|| {
-                let info = spec.get("info").or_else(|| spec.get("video_info"));
-                let get = |k: &str| {
-                    info.and_then(|i| i.get(k))
-                        .or_else(|| info.and_then(|i| i.get(k.trim_start_matches("video."))))
-                };
-                VideoInfo {
-                    height: get("video.height")
-                        .and_then(as_u64)
-                        .and_then(|v| u32::try_from(v).ok()),
-                    width: get("video.width")
-                        .and_then(as_u64)
-                        .and_then(|v| u32::try_from(v).ok()),
-                    codec: get("video.codec")
-                        .and_then(Value::as_str)
-                        .map(str::to_string),
-                    pix_fmt: get("video.pix_fmt")
-                        .and_then(Value::as_str)
-                        .map(str::to_string),
-                    fps: get("video.fps").and_then(Value::as_f64),
-                }
-            });
-            features.insert(
-                key.clone(),
-                Feature {
-                    dtype,
-                    shape,
-                    names,
-                    video,
-                },
-            );
+            features.insert(key.clone(), feature(key, spec, &err)?);
         }
         Ok(LeRobotInfo {
             codebase_version,
@@ -377,10 +309,10 @@ impl LeRobotInfo {
         template: &str,
         vars: &[(&str, TemplateValue)],
     ) -> Result<String, InfoError> {
-        let rel = format_template(template, vars).map_err(|message| InfoError {
+        let rel = format_template(template, vars).map_err(|e| InfoError {
             file: "meta/info.json".into(),
             reason: Reason::InvalidMetadata,
-            message,
+            message: e.to_string(),
         })?;
         root.resolve(&rel).map_err(|e| InfoError {
             file: "meta/info.json".into(),
@@ -388,6 +320,113 @@ impl LeRobotInfo {
             message: e.to_string(),
         })
     }
+}
+
+/// One entry of `features` in `info.json`; `err` makes an error of the file.
+fn feature(
+    key: &str,
+    spec: &Value,
+    err: &impl Fn(Reason, String) -> InfoError,
+) -> Result<Feature, InfoError> {
+    let ferr = |m: &str| err(Reason::InvalidMetadata, format!("features.{key}: {m}"));
+    let spec = spec.as_object().ok_or_else(|| ferr("not an object"))?;
+    let dtype = match spec
+        .get("dtype")
+        .and_then(Value::as_str)
+        .ok_or_else(|| ferr("'dtype' missing"))?
+    {
+        "float32" => Dtype::Float32,
+        "float64" => Dtype::Float64,
+        "int64" => Dtype::Int64,
+        "int32" => Dtype::Int32,
+        "bool" => Dtype::Bool,
+        "string" => Dtype::String,
+        "video" => Dtype::Video,
+        "image" => Dtype::Image,
+        other => Dtype::Other(other.to_string()),
+    };
+    let shape = match spec.get("shape") {
+        Some(Value::Array(dims)) => dims
+            .iter()
+            .map(|d| as_u64(d).ok_or_else(|| ferr("'shape' holds a non-count")))
+            .collect::<Result<Vec<_>, _>>()?,
+        _ => return Err(ferr("'shape' missing or not a list")),
+    };
+    if shape
+        .iter()
+        .try_fold(1u64, |acc, d| acc.checked_mul(*d))
+        .is_none_or(|w| w > 1 << 32)
+    {
+        return Err(err(
+            Reason::AbsurdSize,
+            format!("features.{key}: shape {shape:?} is beyond any sane size"),
+        ));
+    }
+    let mut names = Vec::new();
+    if let Some(v) = spec.get("names").or_else(|| spec.get("name")) {
+        flatten_names(v, &mut names);
+    }
+    let video = (dtype == Dtype::Video).then(|| {
+        let info = spec.get("info").or_else(|| spec.get("video_info"));
+        let get = |k: &str| {
+            info.and_then(|i| i.get(k))
+                .or_else(|| info.and_then(|i| i.get(k.trim_start_matches("video."))))
+        };
+        VideoInfo {
+            height: get("video.height")
+                .and_then(as_u64)
+                .and_then(|v| u32::try_from(v).ok()),
+            width: get("video.width")
+                .and_then(as_u64)
+                .and_then(|v| u32::try_from(v).ok()),
+            codec: get("video.codec")
+                .and_then(Value::as_str)
+                .map(str::to_string),
+            pix_fmt: get("video.pix_fmt")
+                .and_then(Value::as_str)
+                .map(str::to_string),
+            fps: get("video.fps").and_then(Value::as_f64),
+        }
+    });
+    Ok(Feature {
+        dtype,
+        shape,
+        names,
+        video,
+    })
+}
+
+/// A path template of `info.json` that [`format_template`] cannot format.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("template '{template}': {kind}")]
+pub struct TemplateError {
+    /// The template as written.
+    pub template: String,
+    /// What is wrong with it.
+    pub kind: TemplateErrorKind,
+}
+
+/// What is wrong with a path template.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TemplateErrorKind {
+    /// A `}` that closes nothing.
+    #[error("unmatched '}}'")]
+    UnmatchedClose,
+    /// A `{` that is never closed.
+    #[error("unclosed '{{'")]
+    Unclosed,
+    /// A field the caller does not provide.
+    #[error("unknown field '{{{0}}}'")]
+    UnknownField(String),
+    /// A `d` spec whose width is not a number.
+    #[error("unsupported format '{0}'")]
+    UnsupportedSpec(String),
+    /// A zero-padding width beyond 32.
+    #[error("width {0} is absurd")]
+    AbsurdWidth(usize),
+    /// A field with a spec other than `d`/`0Nd` (or a spec on a string field).
+    #[error("unsupported format '{{{0}}}'")]
+    UnsupportedField(String),
 }
 
 /// A value substituted into a path template.
@@ -402,7 +441,14 @@ pub enum TemplateValue<'a> {
 /// Formats a Python `str.format` template with `{name}` and `{name:0Nd}` fields (the only forms
 /// LeRobot writes); `{{` and `}}` are literal braces. Unknown fields and other format specs are
 /// errors naming the template.
-pub fn format_template(template: &str, vars: &[(&str, TemplateValue)]) -> Result<String, String> {
+pub fn format_template(
+    template: &str,
+    vars: &[(&str, TemplateValue)],
+) -> Result<String, TemplateError> {
+    let fail = |kind| TemplateError {
+        template: template.to_string(),
+        kind,
+    };
     let mut out = String::with_capacity(template.len() + 16);
     let mut rest = template;
     while let Some(i) = rest.find(['{', '}']) {
@@ -414,18 +460,18 @@ pub fn format_template(template: &str, vars: &[(&str, TemplateValue)]) -> Result
             continue;
         }
         if tail.starts_with('}') {
-            return Err(format!("template '{template}': unmatched '}}'"));
+            return Err(fail(TemplateErrorKind::UnmatchedClose));
         }
         let close = tail
             .find('}')
-            .ok_or_else(|| format!("template '{template}': unclosed '{{'"))?;
+            .ok_or_else(|| fail(TemplateErrorKind::Unclosed))?;
         let inner = &tail[1..close];
         let (name, spec) = inner.split_once(':').unwrap_or((inner, ""));
         let value = vars
             .iter()
             .find(|(n, _)| *n == name)
             .map(|(_, v)| *v)
-            .ok_or_else(|| format!("template '{template}': unknown field '{{{name}}}'"))?;
+            .ok_or_else(|| fail(TemplateErrorKind::UnknownField(name.to_string())))?;
         match (value, spec) {
             (TemplateValue::Str(s), "") => out.push_str(s),
             (TemplateValue::Int(n), "") | (TemplateValue::Int(n), "d") => {
@@ -435,16 +481,14 @@ pub fn format_template(template: &str, vars: &[(&str, TemplateValue)]) -> Result
                 let width: usize = spec[..spec.len() - 1]
                     .trim_start_matches('0')
                     .parse()
-                    .map_err(|_| format!("template '{template}': unsupported format '{spec}'"))?;
+                    .map_err(|_| fail(TemplateErrorKind::UnsupportedSpec(spec.to_string())))?;
                 if width > 32 {
-                    return Err(format!("template '{template}': width {width} is absurd"));
+                    return Err(fail(TemplateErrorKind::AbsurdWidth(width)));
                 }
                 out.push_str(&format!("{n:0width$}"));
             }
             _ => {
-                return Err(format!(
-                    "template '{template}': unsupported format '{{{inner}}}'"
-                ));
+                return Err(fail(TemplateErrorKind::UnsupportedField(inner.to_string())));
             }
         }
         rest = &tail[close + 1..];

@@ -105,12 +105,23 @@ pub fn discover(root: &Path) -> Vec<String> {
     out
 }
 
-fn read_small(path: &Path) -> Result<Vec<u8>, String> {
-    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
+/// A metadata file that cannot be read whole.
+#[derive(Debug, thiserror::Error)]
+enum SmallFileError {
+    /// The file cannot be read.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// It is larger than [`MAX_META_BYTES`].
+    #[error("{0} bytes is beyond the bound")]
+    TooLarge(u64),
+}
+
+fn read_small(path: &Path) -> Result<Vec<u8>, SmallFileError> {
+    let meta = std::fs::metadata(path)?;
     if meta.len() > MAX_META_BYTES {
-        return Err(format!("{} bytes is beyond the bound", meta.len()));
+        return Err(SmallFileError::TooLarge(meta.len()));
     }
-    std::fs::read(path).map_err(|e| e.to_string())
+    Ok(std::fs::read(path)?)
 }
 
 impl LeRobotSource {
@@ -186,7 +197,7 @@ impl LeRobotSource {
                 let mut eps = Vec::new();
                 for f in files {
                     let fname = f.display().to_string();
-                    let b = read_small(&f).map_err(|e| fail(&fname, e))?;
+                    let b = read_small(&f).map_err(|e| fail(&fname, e.to_string()))?;
                     eps.extend(
                         read_episodes_parquet(Bytes::from(b), &fname, &keys)
                             .map_err(|e| fail(&fname, e.message))?,
@@ -203,7 +214,7 @@ impl LeRobotSource {
             } else {
                 let ep = meta("episodes.jsonl");
                 let epf = ep.display().to_string();
-                let b = read_small(&ep).map_err(|e| fail(&epf, e))?;
+                let b = read_small(&ep).map_err(|e| fail(&epf, e.to_string()))?;
                 let mut eps = read_episodes_jsonl(&b, &epf).map_err(|e| fail(&epf, e.message))?;
                 eps.sort_by_key(|e| e.episode_index);
                 let tp = meta("tasks.jsonl");
@@ -333,7 +344,86 @@ impl Source for LeRobotSource {
         };
         let d = &self.datasets[dataset];
         let info = &d.info;
-        // fields: what the map reads plus every float vector feature (native columns)
+        let fields = Self::fields(h, d)?;
+        let (data_path, language, spans) = Self::data_path(h, d, episode_index)?;
+        let frames = Self::frames(h, d, &data_path, &fields, spans)?;
+        let language = if language.is_empty() {
+            frames
+                .task_index
+                .first()
+                .and_then(|&t| u64::try_from(t).ok())
+                .and_then(|t| d.tasks.get(&t).cloned())
+                .unwrap_or_default()
+        } else {
+            language
+        };
+        let fps = if info.fps > 0.0 { info.fps } else { 30.0 };
+        let mut frames = frames;
+        snap_to_frame_grid(&mut frames.timestamps, fps);
+        let first = frames.timestamps[0];
+        let last = frames.timestamps[frames.len() - 1];
+        let mut cameras: Vec<CameraRef> = Vec::new();
+        for (role, role_name, key) in &d.cfg.cameras {
+            let (p, v, start_s, end_s) = self.camera(
+                h,
+                d,
+                episode_index,
+                spans,
+                (role_name.as_str(), key.as_str()),
+                (first, last, fps),
+            )?;
+            let n = if spans.is_some() {
+                frames.len() as u64
+            } else {
+                v.frames
+            };
+            cameras.push(camera_ref(*role, key, &p, &v, start_s, end_s, n));
+        }
+        let embodiment = d
+            .cfg
+            .embodiment
+            .clone()
+            .or_else(|| info.robot_type.clone().filter(|s| !s.is_empty()))
+            .unwrap_or_else(|| d.name.clone());
+        let native = NativeSignals {
+            timestamps: frames.timestamps,
+            fields: frames
+                .fields
+                .into_iter()
+                .map(|(k, f)| {
+                    (
+                        k,
+                        Field {
+                            width: f.width,
+                            values: f.values,
+                        },
+                    )
+                })
+                .collect(),
+        };
+        assemble(
+            EpisodeParts {
+                common: &self.common,
+                handle: h,
+                embodiment,
+                native_fps: fps,
+                language,
+                cameras,
+                native_signal_uri: data_path.clone(),
+                index_map: &d.cfg.index_map,
+                signal_file: data_path,
+            },
+            native,
+        )
+    }
+}
+
+impl LeRobotSource {
+    /// The native fields an episode reads: what the index map reads plus every float vector
+    /// feature (native columns), each declared by `meta/info.json` with the component names the
+    /// map expects.
+    fn fields<'a>(h: &EpisodeHandle, d: &'a Loaded) -> Result<Vec<&'a str>, EpisodeReject> {
+        let info = &d.info;
         let mut fields: Vec<&str> = Vec::new();
         for m in [d.cfg.index_map.action(), d.cfg.index_map.state()] {
             fields.extend(m.required_fields().keys().copied());
@@ -386,7 +476,18 @@ impl Source for LeRobotSource {
                 ));
             }
         }
-        let (data_path, language, spans) = match &d.episodes {
+        Ok(fields)
+    }
+
+    /// The episode's data file, its language from the episode list, and (v3.0) its row of the
+    /// episodes parquet.
+    fn data_path<'a>(
+        h: &EpisodeHandle,
+        d: &'a Loaded,
+        episode_index: u64,
+    ) -> Result<(String, String, Option<&'a EpisodeMetaV3>), EpisodeReject> {
+        let info = &d.info;
+        Ok(match &d.episodes {
             EpisodeList::V2(eps) => {
                 let m = eps.iter().find(|m| m.episode_index == episode_index);
                 let p = info
@@ -414,7 +515,14 @@ impl Source for LeRobotSource {
                         ("episode_index", TemplateValue::Int(episode_index)),
                     ],
                 )
-                .map_err(|e| h.reject(Reason::InvalidMetadata, "meta/info.json", "data_path", e))?;
+                .map_err(|e| {
+                    h.reject(
+                        Reason::InvalidMetadata,
+                        "meta/info.json",
+                        "data_path",
+                        e.to_string(),
+                    )
+                })?;
                 let p = d.root.resolve(&rel).map_err(|e| {
                     h.reject(
                         Reason::PathEscape,
@@ -425,20 +533,31 @@ impl Source for LeRobotSource {
                 })?;
                 (p, m.tasks.join("; "), Some(m))
             }
-        };
-        let data_file = Path::new(&data_path);
+        })
+    }
+
+    /// Reads the episode's frames from its data file (v3.0: its rows of a shared file).
+    fn frames(
+        h: &EpisodeHandle,
+        d: &Loaded,
+        data_path: &str,
+        fields: &[&str],
+        spans: Option<&EpisodeMetaV3>,
+    ) -> Result<EpisodeFrames, EpisodeReject> {
+        let info = &d.info;
+        let data_file = Path::new(data_path);
         if !data_file.is_file() {
             return Err(h.reject(
                 Reason::MissingFile,
-                &data_path,
+                data_path,
                 "<file>",
                 "the episode's data file named by info.json's data_path does not exist".into(),
             ));
         }
         let bytes = std::fs::read(data_file)
-            .map_err(|e| h.reject(Reason::UnreadableTable, &data_path, "<file>", e.to_string()))?;
-        let frames: EpisodeFrames = match spans {
-            None => read_episode_frames(Bytes::from(bytes), &data_path, info, &fields),
+            .map_err(|e| h.reject(Reason::UnreadableTable, data_path, "<file>", e.to_string()))?;
+        let frames = match spans {
+            None => read_episode_frames(Bytes::from(bytes), data_path, info, fields),
             Some(m) => {
                 // the file's first global index: the smallest `from` of the episodes it holds
                 let file_first = match &d.episodes {
@@ -455,9 +574,9 @@ impl Source for LeRobotSource {
                 let first_row = file_first.and_then(|f| u64::try_from(m.from_index - f).ok());
                 read_episode_rows(
                     Bytes::from(bytes),
-                    &data_path,
+                    data_path,
                     info,
-                    &fields,
+                    fields,
                     m.from_index..m.to_index,
                     first_row,
                 )
@@ -467,139 +586,100 @@ impl Source for LeRobotSource {
         if frames.is_empty() {
             return Err(h.reject(
                 Reason::TooShort,
-                &data_path,
+                data_path,
                 "<file>",
                 "the episode has no frames".into(),
             ));
         }
-        let language = if language.is_empty() {
-            frames
-                .task_index
-                .first()
-                .and_then(|&t| u64::try_from(t).ok())
-                .and_then(|t| d.tasks.get(&t).cloned())
-                .unwrap_or_default()
-        } else {
-            language
+        Ok(frames)
+    }
+
+    /// Camera `key` of the episode: its video file, probed and checked against `info.json`, and
+    /// the span of the episode in it. `(first, last, fps)` are the episode's frame times.
+    fn camera(
+        &self,
+        h: &EpisodeHandle,
+        d: &Loaded,
+        episode_index: u64,
+        spans: Option<&EpisodeMetaV3>,
+        (role_name, key): (&str, &str),
+        (first, last, fps): (f64, f64, f64),
+    ) -> Result<(PathBuf, wamdata_media::video::VideoInfo, f64, f64), EpisodeReject> {
+        let info = &d.info;
+        let feature = info.features.get(key).filter(|f| f.dtype == Dtype::Video);
+        let Some(feature) = feature else {
+            return Err(h.reject(
+                Reason::MissingField,
+                &d.dir.join("meta/info.json").display().to_string(),
+                key,
+                format!("camera '{role_name}' is not a video feature of the dataset"),
+            ));
         };
-        let fps = if info.fps > 0.0 { info.fps } else { 30.0 };
-        let mut frames = frames;
-        snap_to_frame_grid(&mut frames.timestamps, fps);
-        let first = frames.timestamps[0];
-        let last = frames.timestamps[frames.len() - 1];
-        let mut cameras: Vec<CameraRef> = Vec::new();
-        for (role, role_name, key) in &d.cfg.cameras {
-            let feature = info.features.get(key).filter(|f| f.dtype == Dtype::Video);
-            let Some(feature) = feature else {
-                return Err(h.reject(
-                    Reason::MissingField,
-                    &d.dir.join("meta/info.json").display().to_string(),
-                    key,
-                    format!("camera '{role_name}' is not a video feature of the dataset"),
-                ));
-            };
-            let (path, start_s, end_s) = match spans {
-                None => (
-                    info.video_path(&d.root, episode_index, key)
-                        .map_err(|e| info_reject(h, e, key))?,
-                    first,
-                    last + 1.0 / fps,
-                ),
-                Some(m) => {
-                    let span = m.videos.get(key).ok_or_else(|| {
-                        h.reject(
-                            Reason::MissingField,
-                            "meta/episodes",
-                            &format!("videos/{key}/from_timestamp"),
-                            "the episodes parquet has no span for this camera".into(),
-                        )
-                    })?;
-                    let template = info.video_path.as_deref().unwrap_or_default();
-                    let rel = format_template(
-                        template,
-                        &[
-                            ("video_key", TemplateValue::Str(key)),
-                            ("chunk_index", TemplateValue::Int(span.chunk_index)),
-                            ("file_index", TemplateValue::Int(span.file_index)),
-                            ("episode_index", TemplateValue::Int(episode_index)),
-                        ],
+        let (path, start_s, end_s) = match spans {
+            None => (
+                info.video_path(&d.root, episode_index, key)
+                    .map_err(|e| info_reject(h, e, key))?,
+                first,
+                last + 1.0 / fps,
+            ),
+            Some(m) => {
+                let span = m.videos.get(key).ok_or_else(|| {
+                    h.reject(
+                        Reason::MissingField,
+                        "meta/episodes",
+                        &format!("videos/{key}/from_timestamp"),
+                        "the episodes parquet has no span for this camera".into(),
                     )
-                    .map_err(|e| {
-                        h.reject(Reason::InvalidMetadata, "meta/info.json", "video_path", e)
-                    })?;
-                    let p = d.root.resolve(&rel).map_err(|e| {
-                        h.reject(
-                            Reason::PathEscape,
-                            "meta/info.json",
-                            "video_path",
-                            e.to_string(),
-                        )
-                    })?;
-                    (p, span.from_timestamp, span.to_timestamp)
-                }
-            };
-            let p = PathBuf::from(&path);
-            let v = self.probe_cached(h, &p, key)?;
-            if let Some(vi) = &feature.video {
-                for (what, declared, got) in [
-                    ("width", vi.width, v.width),
-                    ("height", vi.height, v.height),
-                ] {
-                    if let Some(want) = declared
-                        && want != got
-                    {
-                        return Err(h.reject(
-                            Reason::SchemaMismatch,
-                            &path,
-                            key,
-                            format!("video {what} {got} differs from info.json's {want}"),
-                        ));
-                    }
+                })?;
+                let template = info.video_path.as_deref().unwrap_or_default();
+                let rel = format_template(
+                    template,
+                    &[
+                        ("video_key", TemplateValue::Str(key)),
+                        ("chunk_index", TemplateValue::Int(span.chunk_index)),
+                        ("file_index", TemplateValue::Int(span.file_index)),
+                        ("episode_index", TemplateValue::Int(episode_index)),
+                    ],
+                )
+                .map_err(|e| {
+                    h.reject(
+                        Reason::InvalidMetadata,
+                        "meta/info.json",
+                        "video_path",
+                        e.to_string(),
+                    )
+                })?;
+                let p = d.root.resolve(&rel).map_err(|e| {
+                    h.reject(
+                        Reason::PathEscape,
+                        "meta/info.json",
+                        "video_path",
+                        e.to_string(),
+                    )
+                })?;
+                (p, span.from_timestamp, span.to_timestamp)
+            }
+        };
+        let p = PathBuf::from(&path);
+        let v = self.probe_cached(h, &p, key)?;
+        if let Some(vi) = &feature.video {
+            for (what, declared, got) in [
+                ("width", vi.width, v.width),
+                ("height", vi.height, v.height),
+            ] {
+                if let Some(want) = declared
+                    && want != got
+                {
+                    return Err(h.reject(
+                        Reason::SchemaMismatch,
+                        &path,
+                        key,
+                        format!("video {what} {got} differs from info.json's {want}"),
+                    ));
                 }
             }
-            let n = if spans.is_some() {
-                frames.len() as u64
-            } else {
-                v.frames
-            };
-            cameras.push(camera_ref(*role, key, &p, &v, start_s, end_s, n));
         }
-        let embodiment = d
-            .cfg
-            .embodiment
-            .clone()
-            .or_else(|| info.robot_type.clone().filter(|s| !s.is_empty()))
-            .unwrap_or_else(|| d.name.clone());
-        let native = NativeSignals {
-            timestamps: frames.timestamps,
-            fields: frames
-                .fields
-                .into_iter()
-                .map(|(k, f)| {
-                    (
-                        k,
-                        Field {
-                            width: f.width,
-                            values: f.values,
-                        },
-                    )
-                })
-                .collect(),
-        };
-        assemble(
-            EpisodeParts {
-                common: &self.common,
-                handle: h,
-                embodiment,
-                native_fps: fps,
-                language,
-                cameras,
-                native_signal_uri: data_path.clone(),
-                index_map: &d.cfg.index_map,
-                signal_file: data_path,
-            },
-            native,
-        )
+        Ok((p, v, start_s, end_s))
     }
 }
 

@@ -115,6 +115,35 @@ pub struct RosbagSource {
     split: Option<String>,
 }
 
+/// What the parts of [`RosbagSource::read_episode`] share: the episode, its bag file and the
+/// window of the bag it is.
+struct Cx<'a> {
+    h: &'a EpisodeHandle,
+    file: &'a str,
+    window: Window,
+}
+
+/// The native fields aligned to the clock, and per field the clock frames without a sample.
+type AlignedSignals = (
+    BTreeMap<String, crate::source::Field>,
+    BTreeMap<String, Vec<bool>>,
+);
+
+/// `<topic>/<field>`, the field name of a reject.
+fn topic_field(t: &str, f: &str) -> String {
+    format!("{t}/{f}")
+}
+
+/// The images of `topic` inside `window`.
+fn images_in(contents: &bag::Contents, window: Window, topic: &str) -> Vec<bag::Stamped> {
+    contents
+        .images(topic)
+        .iter()
+        .filter(|m| window.contains(m.log_ns))
+        .copied()
+        .collect()
+}
+
 impl RosbagSource {
     /// Validates the topic mapping of `cfg` and builds the source.
     pub(crate) fn new(
@@ -306,47 +335,8 @@ impl RosbagSource {
         let file_s = path.display().to_string();
         let fault = |f: BagFault| h.reject(f.reason, &file_s, &f.field, f.message);
         let bag = Bag::open(&path).map_err(fault)?;
-        let window = match part {
-            None if self.split.is_none() => Window::ALL,
-            Some(k) if self.split.is_some() => {
-                let w = self.windows(&bag).map_err(fault)?;
-                *w.get(k).ok_or_else(|| {
-                    h.reject(
-                        Reason::InvalidMetadata,
-                        &file_s,
-                        self.split.as_deref().unwrap_or_default(),
-                        format!("the bag holds {} episodes, #{k} asked", w.len()),
-                    )
-                })?
-            }
-            _ => {
-                return Err(h.reject(
-                    Reason::InvalidMetadata,
-                    &file_s,
-                    "<id>",
-                    "the native id does not match the split rule".into(),
-                ));
-            }
-        };
-        // every mapped topic must be there, with a type this reader decodes
-        for (_, role, topic) in &self.cameras {
-            bag.expect_kind(topic, &format!("camera '{role}'"), &[MsgKind::Image])
-                .map_err(fault)?;
-        }
-        for s in &self.signals {
-            let kinds: &[MsgKind] = if s.parent.is_some() {
-                &[MsgKind::Tf]
-            } else if s.joints.is_empty() {
-                &[MsgKind::Pose]
-            } else {
-                &[MsgKind::JointState]
-            };
-            bag.expect_kind(&s.topic, "signal", kinds).map_err(fault)?;
-        }
-        if let Some(LanguageConfig::Topic { topic }) = &self.language {
-            bag.expect_kind(topic, "language", &[MsgKind::Text])
-                .map_err(fault)?;
-        }
+        let window = self.window(h, &bag, part, &file_s)?;
+        self.check_topics(&bag).map_err(fault)?;
 
         // one pass over the mapped topics, a second before and after the window (signal samples
         // just outside it may be the nearest to its first and last frames)
@@ -359,61 +349,131 @@ impl RosbagSource {
         topics.sort_unstable();
         topics.dedup();
         let contents = bag.read(&topics, margin).map_err(fault)?;
-        let topic_field = |t: &str, f: &str| format!("{t}/{f}");
-        let basis = |m: &bag::Stamped, topic: &str| -> Result<i64, EpisodeReject> {
-            match self.time {
-                TimeBasis::Log => Ok(m.log_ns),
-                TimeBasis::Header => m.stamp_ns.filter(|&s| s != 0).ok_or_else(|| {
+        let cx = Cx {
+            h,
+            file: &file_s,
+            window,
+        };
+        let (ticks, first_log) = self.clock_ticks(&cx, &contents)?;
+        let n = ticks.len();
+        let t0 = ticks[0];
+        let native_fps = match self.clock {
+            Clock::Rate(r) => r,
+            _ => (n - 1) as f64 / ((ticks[n - 1] - t0) as f64 / 1e9),
+        };
+
+        let (mut fields, missing) = self.aligned_signals(&cx, &contents, &ticks)?;
+
+        let camera_images = self.camera_images(&cx, &contents, &ticks, &mut fields)?;
+        let mut timestamps: Vec<f64> = ticks.iter().map(|&t| (t - t0) as f64 / 1e9).collect();
+        align::snap_to_grid(&mut timestamps, self.common.target_fps);
+        let native = NativeSignals { timestamps, fields };
+        crate::source::check_required(h, &file_s, &self.index_map, &native)?;
+
+        let cameras = self.camera_refs(&cx, &bag, &contents, &camera_images, n)?;
+        let language = self.language(&bag, window, first_log).map_err(fault)?;
+        let mut ep = assemble(
+            EpisodeParts {
+                common: &self.common,
+                handle: h,
+                embodiment: self.embodiment.clone(),
+                native_fps,
+                language,
+                cameras,
+                native_signal_uri: file_s.clone(),
+                index_map: &self.index_map,
+                signal_file: file_s.clone(),
+            },
+            native,
+        )?;
+        align::mask_missing(&mut ep.signals, &self.index_map, &missing);
+        ep.signals
+            .validate()
+            .map_err(|e| h.reject(Reason::NonFiniteValue, &file_s, "<signals>", e.message))?;
+        Ok(ep)
+    }
+
+    /// The window of the bag that episode `part` is (the whole bag without a split rule).
+    fn window(
+        &self,
+        h: &EpisodeHandle,
+        bag: &Bag,
+        part: Option<usize>,
+        file_s: &str,
+    ) -> Result<Window, EpisodeReject> {
+        let fault = |f: BagFault| h.reject(f.reason, file_s, &f.field, f.message);
+        Ok(match part {
+            None if self.split.is_none() => Window::ALL,
+            Some(k) if self.split.is_some() => {
+                let w = self.windows(bag).map_err(fault)?;
+                *w.get(k).ok_or_else(|| {
                     h.reject(
                         Reason::InvalidMetadata,
-                        &file_s,
-                        &topic_field(topic, "header.stamp"),
-                        format!(
-                            "a message logged at {} ns has no header stamp (0); set time = \"log\"",
-                            m.log_ns
-                        ),
+                        file_s,
+                        self.split.as_deref().unwrap_or_default(),
+                        format!("the bag holds {} episodes, #{k} asked", w.len()),
                     )
-                }),
+                })?
             }
-        };
-        let images_in = |topic: &str| -> Vec<bag::Stamped> {
-            contents
-                .images(topic)
-                .iter()
-                .filter(|m| window.contains(m.log_ns))
-                .copied()
-                .collect()
-        };
-        let too_short = |count: usize| {
-            h.reject(
-                Reason::TooShort,
-                &file_s,
-                &self.clock_topic,
-                format!(
-                    "the clock topic has {count} message(s) in the episode; at least 2 are needed"
-                ),
-            )
-        };
-        // the clock: its ticks on the time basis, and the log time of its first message
+            _ => {
+                return Err(h.reject(
+                    Reason::InvalidMetadata,
+                    file_s,
+                    "<id>",
+                    "the native id does not match the split rule".into(),
+                ));
+            }
+        })
+    }
+
+    /// Checks that every mapped topic is there, with a type this reader decodes.
+    fn check_topics(&self, bag: &Bag) -> Result<(), BagFault> {
+        for (_, role, topic) in &self.cameras {
+            bag.expect_kind(topic, &format!("camera '{role}'"), &[MsgKind::Image])?;
+        }
+        for s in &self.signals {
+            let kinds: &[MsgKind] = if s.parent.is_some() {
+                &[MsgKind::Tf]
+            } else if s.joints.is_empty() {
+                &[MsgKind::Pose]
+            } else {
+                &[MsgKind::JointState]
+            };
+            bag.expect_kind(&s.topic, "signal", kinds)?;
+        }
+        if let Some(LanguageConfig::Topic { topic }) = &self.language {
+            bag.expect_kind(topic, "language", &[MsgKind::Text])?;
+        }
+        Ok(())
+    }
+
+    /// The clock: its ticks on the time basis (strictly increasing), and the log time of its
+    /// first message.
+    fn clock_ticks(
+        &self,
+        cx: &Cx<'_>,
+        contents: &bag::Contents,
+    ) -> Result<(Vec<i64>, i64), EpisodeReject> {
+        let (h, file_s) = (cx.h, cx.file);
         let (ticks, first_log): (Vec<i64>, i64) = match &self.clock {
             Clock::Camera => {
-                let msgs = images_in(&self.clock_topic);
+                let msgs = images_in(contents, cx.window, &self.clock_topic);
                 if msgs.len() < 2 {
-                    return Err(too_short(msgs.len()));
+                    return Err(self.too_short(cx, msgs.len()));
                 }
                 let ticks = msgs
                     .iter()
-                    .map(|m| basis(m, &self.clock_topic))
+                    .map(|m| self.basis(cx, m, &self.clock_topic))
                     .collect::<Result<_, _>>()?;
                 (ticks, msgs[0].log_ns)
             }
             Clock::Rate(rate) => {
-                let msgs = images_in(&self.clock_topic);
+                let msgs = images_in(contents, cx.window, &self.clock_topic);
                 if msgs.len() < 2 {
-                    return Err(too_short(msgs.len()));
+                    return Err(self.too_short(cx, msgs.len()));
                 }
-                let first = basis(&msgs[0], &self.clock_topic)?;
-                let last = basis(&msgs[msgs.len() - 1], &self.clock_topic)?;
+                let first = self.basis(cx, &msgs[0], &self.clock_topic)?;
+                let last = self.basis(cx, &msgs[msgs.len() - 1], &self.clock_topic)?;
                 let ticks = align::rate_ticks(first, last, *rate).map_err(|e| {
                     let reason = match e {
                         align::TickError::Backwards { .. } => Reason::NonMonotonicTimestamps,
@@ -421,7 +481,7 @@ impl RosbagSource {
                     };
                     h.reject(
                         reason,
-                        &file_s,
+                        file_s,
                         &topic_field(&self.clock_topic, "header.stamp"),
                         format!("clock = {{ rate_hz = {rate} }} over this camera's images: {e}"),
                     )
@@ -433,12 +493,12 @@ impl RosbagSource {
                 let inside: Vec<bag::Logged> = contents
                     .messages(&s.topic)
                     .iter()
-                    .filter(|m| window.contains(m.log_ns))
+                    .filter(|m| cx.window.contains(m.log_ns))
                     .cloned()
                     .collect();
-                let series = self.series(h, &inside, s, &file_s)?;
+                let series = self.series(h, &inside, s, file_s)?;
                 if series.samples.len() < 2 {
-                    return Err(too_short(series.samples.len()));
+                    return Err(self.too_short(cx, series.samples.len()));
                 }
                 let first_log = inside.first().map_or(0, |m| m.log_ns);
                 (series.samples.iter().map(|x| x.t_ns).collect(), first_log)
@@ -452,7 +512,7 @@ impl RosbagSource {
             };
             return Err(h.reject(
                 reason,
-                &file_s,
+                file_s,
                 &topic_field(&self.clock_topic, "header.stamp"),
                 format!(
                     "clock frame {} is at {} ns, frame {k} at {} ns (in log order)",
@@ -462,37 +522,24 @@ impl RosbagSource {
                 ),
             ));
         }
-        let n = ticks.len();
-        let t0 = ticks[0];
-        let native_fps = match self.clock {
-            Clock::Rate(r) => r,
-            _ => (n - 1) as f64 / ((ticks[n - 1] - t0) as f64 / 1e9),
-        };
-        let missing_reject = |topic: &str, count: usize, what: &str| {
-            let frac = count as f64 / n as f64;
-            (frac > self.max_missing_fraction).then(|| {
-                h.reject(
-                    Reason::MissingField,
-                    &file_s,
-                    topic,
-                    format!(
-                        "no {what} within max_skew_s = {} s of {count} of the {n} clock frames \
-                         ({:.1} %, the bound is {:.1} %)",
-                        self.max_skew_ns as f64 / 1e9,
-                        100.0 * frac,
-                        100.0 * self.max_missing_fraction
-                    ),
-                )
-            })
-        };
+        Ok((ticks, first_log))
+    }
 
-        // signals aligned to the clock
+    /// The signal topics aligned to the clock: the native fields, and per field which clock
+    /// frames had no sample within the skew bound.
+    fn aligned_signals(
+        &self,
+        cx: &Cx<'_>,
+        contents: &bag::Contents,
+        ticks: &[i64],
+    ) -> Result<AlignedSignals, EpisodeReject> {
+        let (h, file_s, n) = (cx.h, cx.file, ticks.len());
         let mut fields = BTreeMap::new();
         let mut missing: BTreeMap<String, Vec<bool>> = BTreeMap::new();
         for s in &self.signals {
-            let series = self.series(h, contents.messages(&s.topic), s, &file_s)?;
-            let a: Aligned = align::align(&series, &ticks, self.max_skew_ns);
-            if let Some(r) = missing_reject(&s.topic, a.missing_count(), "sample") {
+            let series = self.series(h, contents.messages(&s.topic), s, file_s)?;
+            let a: Aligned = align::align(&series, ticks, self.max_skew_ns);
+            if let Some(r) = self.missing_reject(cx, n, &s.topic, a.missing_count(), "sample") {
                 return Err(r);
             }
             for (name, f) in a.fields {
@@ -500,12 +547,23 @@ impl RosbagSource {
                 fields.insert(name, f);
             }
         }
+        Ok((fields, missing))
+    }
 
-        // each camera's images in the episode: one per clock frame (a camera clock), or aligned
-        // to the clock by nearest time, the image shown per frame recorded as a native field
+    /// Each camera's images in the episode: one per clock frame (a camera clock), or aligned
+    /// to the clock by nearest time, the image shown per frame recorded as a native field of
+    /// `fields`.
+    fn camera_images(
+        &self,
+        cx: &Cx<'_>,
+        contents: &bag::Contents,
+        ticks: &[i64],
+        fields: &mut BTreeMap<String, crate::source::Field>,
+    ) -> Result<Vec<Vec<bag::Stamped>>, EpisodeReject> {
+        let (h, file_s, n) = (cx.h, cx.file, ticks.len());
         let mut camera_images: Vec<Vec<bag::Stamped>> = Vec::with_capacity(self.cameras.len());
         for (_, _, topic) in &self.cameras {
-            let all = images_in(topic);
+            let all = images_in(contents, cx.window, topic);
             if self.clock == Clock::Camera {
                 // checked below, after the fields the index map needs
                 camera_images.push(all);
@@ -513,7 +571,7 @@ impl RosbagSource {
             }
             let times: Vec<i64> = all
                 .iter()
-                .map(|m| basis(m, topic))
+                .map(|m| self.basis(cx, m, topic))
                 .collect::<Result<_, _>>()?;
             if let Some(k) = times.windows(2).position(|w| w[1] <= w[0]) {
                 let reason = if times[k + 1] == times[k] {
@@ -523,7 +581,7 @@ impl RosbagSource {
                 };
                 return Err(h.reject(
                     reason,
-                    &file_s,
+                    file_s,
                     &topic_field(topic, "header.stamp"),
                     format!(
                         "image {} is at {} ns, image {k} at {} ns (in log order); images aligned \
@@ -534,15 +592,15 @@ impl RosbagSource {
                     ),
                 ));
             }
-            let Some(map) = align::align_frames(&times, &ticks, self.max_skew_ns) else {
+            let Some(map) = align::align_frames(&times, ticks, self.max_skew_ns) else {
                 return Err(h.reject(
                     Reason::MissingField,
-                    &file_s,
+                    file_s,
                     topic,
                     "the camera has no image in the episode".into(),
                 ));
             };
-            if let Some(r) = missing_reject(topic, map.missing_count(), "image") {
+            if let Some(r) = self.missing_reject(cx, n, topic, map.missing_count(), "image") {
                 return Err(r);
             }
             let field = |values: Vec<f64>| crate::source::Field { width: 1, values };
@@ -556,17 +614,26 @@ impl RosbagSource {
             );
             camera_images.push(all);
         }
-        let mut timestamps: Vec<f64> = ticks.iter().map(|&t| (t - t0) as f64 / 1e9).collect();
-        align::snap_to_grid(&mut timestamps, self.common.target_fps);
-        let native = NativeSignals { timestamps, fields };
-        crate::source::check_required(h, &file_s, &self.index_map, &native)?;
+        Ok(camera_images)
+    }
 
+    /// The camera references of the episode, each camera's first image probed.
+    fn camera_refs(
+        &self,
+        cx: &Cx<'_>,
+        bag: &Bag,
+        contents: &bag::Contents,
+        camera_images: &[Vec<bag::Stamped>],
+        n: usize,
+    ) -> Result<Vec<CameraRef>, EpisodeReject> {
+        let (h, file_s) = (cx.h, cx.file);
+        let fault = |f: BagFault| h.reject(f.reason, file_s, &f.field, f.message);
         let mut cameras = Vec::with_capacity(self.cameras.len());
-        for ((role, _role_name, topic), all) in self.cameras.iter().zip(&camera_images) {
+        for ((role, _role_name, topic), all) in self.cameras.iter().zip(camera_images) {
             if self.clock == Clock::Camera && all.len() != n {
                 return Err(h.reject(
                     Reason::SchemaMismatch,
-                    &file_s,
+                    file_s,
                     topic,
                     format!(
                         "the camera has {} images in the episode, the clock '{}' has {n}; each \
@@ -588,7 +655,7 @@ impl RosbagSource {
             {
                 return Err(h.reject(
                     Reason::AbsurdSize,
-                    &file_s,
+                    file_s,
                     topic,
                     format!(
                         "the first image is {}x{}; each side must be 1..={MAX_IMAGE_SIDE}",
@@ -615,13 +682,18 @@ impl RosbagSource {
                 end_s,
             });
         }
-        let language = match &self.language {
+        Ok(cameras)
+    }
+
+    /// The episode's language: the configured text, or the text message inside the window (else
+    /// the last one before it).
+    fn language(&self, bag: &Bag, window: Window, first_log: i64) -> Result<String, BagFault> {
+        Ok(match &self.language {
             None => String::new(),
             Some(LanguageConfig::Text { text }) => text.trim().to_string(),
             Some(LanguageConfig::Topic { topic }) => {
                 let texts: Vec<(i64, String)> = bag
-                    .read(&[topic.as_str()], Window::ALL)
-                    .map_err(fault)?
+                    .read(&[topic.as_str()], Window::ALL)?
                     .messages(topic)
                     .iter()
                     .filter_map(|m| match &m.msg {
@@ -639,26 +711,62 @@ impl RosbagSource {
                     .map(|(_, s)| s.trim().to_string())
                     .unwrap_or_default()
             }
-        };
-        let mut ep = assemble(
-            EpisodeParts {
-                common: &self.common,
-                handle: h,
-                embodiment: self.embodiment.clone(),
-                native_fps,
-                language,
-                cameras,
-                native_signal_uri: file_s.clone(),
-                index_map: &self.index_map,
-                signal_file: file_s.clone(),
-            },
-            native,
-        )?;
-        align::mask_missing(&mut ep.signals, &self.index_map, &missing);
-        ep.signals
-            .validate()
-            .map_err(|m| h.reject(Reason::NonFiniteValue, &file_s, "<signals>", m))?;
-        Ok(ep)
+        })
+    }
+
+    /// A message's time on the time basis.
+    fn basis(&self, cx: &Cx<'_>, m: &bag::Stamped, topic: &str) -> Result<i64, EpisodeReject> {
+        match self.time {
+            TimeBasis::Log => Ok(m.log_ns),
+            TimeBasis::Header => m.stamp_ns.filter(|&s| s != 0).ok_or_else(|| {
+                cx.h.reject(
+                    Reason::InvalidMetadata,
+                    cx.file,
+                    &topic_field(topic, "header.stamp"),
+                    format!(
+                        "a message logged at {} ns has no header stamp (0); set time = \"log\"",
+                        m.log_ns
+                    ),
+                )
+            }),
+        }
+    }
+
+    /// The reject of a clock with fewer than 2 messages in the episode.
+    fn too_short(&self, cx: &Cx<'_>, count: usize) -> EpisodeReject {
+        cx.h.reject(
+            Reason::TooShort,
+            cx.file,
+            &self.clock_topic,
+            format!("the clock topic has {count} message(s) in the episode; at least 2 are needed"),
+        )
+    }
+
+    /// The reject of a topic missing near more than `max_missing_fraction` of the `n` clock
+    /// frames (`count` of them), if it is.
+    fn missing_reject(
+        &self,
+        cx: &Cx<'_>,
+        n: usize,
+        topic: &str,
+        count: usize,
+        what: &str,
+    ) -> Option<EpisodeReject> {
+        let frac = count as f64 / n as f64;
+        (frac > self.max_missing_fraction).then(|| {
+            cx.h.reject(
+                Reason::MissingField,
+                cx.file,
+                topic,
+                format!(
+                    "no {what} within max_skew_s = {} s of {count} of the {n} clock frames \
+                     ({:.1} %, the bound is {:.1} %)",
+                    self.max_skew_ns as f64 / 1e9,
+                    100.0 * frac,
+                    100.0 * self.max_missing_fraction
+                ),
+            )
+        })
     }
 
     /// The samples of one signal topic, on the time basis.
@@ -898,7 +1006,7 @@ impl Source for RosbagSource {
 mod tests {
     use crate::config::SourcesFile;
 
-    fn build(clock: &str, extra_signal: &str) -> Result<(), String> {
+    fn build(clock: &str, extra_signal: &str) -> Result<(), crate::source::SourceError> {
         let toml = format!(
             r#"
 [[source]]
@@ -924,13 +1032,10 @@ child = "tool"
 {extra_signal}
 "#
         );
-        let f = SourcesFile::parse(&toml, "s.toml").map_err(|e| e.to_string())?;
+        let f = SourcesFile::parse(&toml, "s.toml")?;
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(dir.path().join("bags")).unwrap();
-        f.sources[0]
-            .build(dir.path())
-            .map(|_| ())
-            .map_err(|e| e.to_string())
+        f.sources[0].build(dir.path()).map(|_| ())
     }
 
     #[test]
@@ -946,19 +1051,20 @@ child = "tool"
         }
         let e = build("clock = { topic = \"/nope\" }", "").unwrap_err();
         assert!(
-            e.contains("neither a camera's topic nor a [[source.signal]]"),
+            e.to_string()
+                .contains("neither a camera's topic nor a [[source.signal]]"),
             "{e}"
         );
         let two_tf = "[[source.signal]]\ntopic = \"/tf\"\nparent = \"base\"\nchild = \"cam\"";
         let e = build("clock = { topic = \"/tf\" }", two_tf).unwrap_err();
-        assert!(e.contains("read by 2 signals"), "{e}");
+        assert!(e.to_string().contains("read by 2 signals"), "{e}");
         build("clock = { topic = \"/joint_states\" }", two_tf).unwrap();
         let e = build("clock = { rate_hz = 0 }", "").unwrap_err();
-        assert!(e.contains("(0, 1000]"), "{e}");
+        assert!(e.to_string().contains("(0, 1000]"), "{e}");
         // a signal named like a camera topic clashes with the camera's alignment fields
         let clash = "[[source.signal]]\ntopic = \"/pose\"\nname = \"/cam/compressed\"";
         let e = build("clock = { topic = \"/joint_states\" }", clash).unwrap_err();
-        assert!(e.contains("set another 'name'"), "{e}");
+        assert!(e.to_string().contains("set another 'name'"), "{e}");
         build("", clash).unwrap();
     }
 }
