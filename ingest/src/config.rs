@@ -644,54 +644,7 @@ impl SourceConfig {
             ));
         }
         match self {
-            SourceConfig::Lerobot(cfg) => {
-                if c.sub_dataset == SubDatasetRule::Task {
-                    return Err(SourceError::config(
-                        name,
-                        "sub_dataset = \"task\" is not a LeRobot rule; use \"dataset\" or a fixed name"
-                            .into(),
-                    ));
-                }
-                let entries: Vec<LeRobotDatasetConfig> = if cfg.dataset.is_empty() {
-                    crate::lerobot::source::discover(&root)
-                        .into_iter()
-                        .map(|path| LeRobotDatasetConfig {
-                            path,
-                            cameras: None,
-                            index_map: None,
-                            embodiment: None,
-                        })
-                        .collect()
-                } else {
-                    cfg.dataset.clone()
-                };
-                let mut datasets = Vec::new();
-                for d in entries {
-                    let at = format!("{name}: dataset '{}'", d.path);
-                    // Without a map the dataset is ingested fully masked, as egocentric video
-                    // is: the native columns are kept, no slot is valid, and the ingest summary
-                    // flags the sub-dataset (`fully_masked`).
-                    let map = match d.index_map.as_ref().or(cfg.index_map.as_ref()) {
-                        Some(m) => m.build_in(&at, config_dir)?,
-                        None => IndexMapConfig::fully_masked(&unmapped_map_id(name), &c.frame)
-                            .build()
-                            .map_err(|e| SourceError::config(&at, e.to_string()))?,
-                    };
-                    let cams = d
-                        .cameras
-                        .as_ref()
-                        .or(cfg.cameras.as_ref())
-                        .ok_or_else(|| SourceError::config(&at, "needs cameras".into()))?
-                        .roles(&at)?;
-                    datasets.push(LeRobotDataset {
-                        path: d.path.clone(),
-                        index_map: map,
-                        cameras: cams,
-                        embodiment: d.embodiment.clone().or(cfg.embodiment.clone()),
-                    });
-                }
-                Ok(Box::new(LeRobotSource::new(c, root, datasets)?))
-            }
+            SourceConfig::Lerobot(cfg) => build_lerobot(cfg, c, root, config_dir),
             SourceConfig::Agibot(cfg) => {
                 if c.sub_dataset == SubDatasetRule::Dataset {
                     return Err(SourceError::config(
@@ -708,36 +661,7 @@ impl SourceConfig {
                     embodiment: cfg.embodiment.clone().unwrap_or_else(|| "agibot_g1".into()),
                 }))
             }
-            SourceConfig::Egodex(cfg) => {
-                if c.sub_dataset == SubDatasetRule::Dataset {
-                    return Err(SourceError::config(
-                        name,
-                        "sub_dataset = \"dataset\" is not an EgoDex rule; use \"task\" or a fixed name"
-                            .into(),
-                    ));
-                }
-                let map = IndexMapConfig::fully_masked("egodex.fully_masked.v1", &c.frame)
-                    .build()
-                    .map_err(|e| SourceError::config(name, e.to_string()))?;
-                let cameras = cfg.cameras.roles(name)?;
-                // an episode is one mp4 with one stream: any other name (a typo such as
-                // "vidoe") names nothing, and was taken as a label before
-                if let Some((_, role, native)) = cameras.iter().find(|(_, _, n)| n != "video") {
-                    return Err(SourceError::config(
-                        name,
-                        format!(
-                            "cameras.{role} = \"{native}\": an EgoDex episode has one camera \
-                             stream, its mp4, named \"video\" (cameras = {{ head = \"video\" }})"
-                        ),
-                    ));
-                }
-                Ok(Box::new(EgoDexSource {
-                    common: c.clone(),
-                    root,
-                    index_map: map,
-                    cameras,
-                }))
-            }
+            SourceConfig::Egodex(cfg) => build_egodex(cfg, &c, root),
             SourceConfig::DroidRlds(cfg) => {
                 let SubDatasetRule::Fixed(sub) = &c.sub_dataset else {
                     return Err(SourceError::config(
@@ -783,6 +707,98 @@ impl SourceConfig {
             }
         }
     }
+}
+
+/// The LeRobot source of `cfg`: its datasets as listed (or every dataset found below `root`),
+/// each with its index map (fully masked without one) and cameras.
+fn build_lerobot(
+    cfg: &LeRobotSourceConfig,
+    c: Common,
+    root: PathBuf,
+    config_dir: &Path,
+) -> Result<Box<dyn Source>, SourceError> {
+    let name = c.name.as_str();
+    if c.sub_dataset == SubDatasetRule::Task {
+        return Err(SourceError::config(
+            name,
+            "sub_dataset = \"task\" is not a LeRobot rule; use \"dataset\" or a fixed name".into(),
+        ));
+    }
+    let entries: Vec<LeRobotDatasetConfig> = if cfg.dataset.is_empty() {
+        crate::lerobot::source::discover(&root)
+            .into_iter()
+            .map(|path| LeRobotDatasetConfig {
+                path,
+                cameras: None,
+                index_map: None,
+                embodiment: None,
+            })
+            .collect()
+    } else {
+        cfg.dataset.clone()
+    };
+    let mut datasets = Vec::new();
+    for d in entries {
+        let at = format!("{name}: dataset '{}'", d.path);
+        // Without a map the dataset is ingested fully masked, as egocentric video
+        // is: the native columns are kept, no slot is valid, and the ingest summary
+        // flags the sub-dataset (`fully_masked`).
+        let map = match d.index_map.as_ref().or(cfg.index_map.as_ref()) {
+            Some(m) => m.build_in(&at, config_dir)?,
+            None => IndexMapConfig::fully_masked(&unmapped_map_id(name), &c.frame)
+                .build()
+                .map_err(|e| SourceError::config(&at, e.to_string()))?,
+        };
+        let cams = d
+            .cameras
+            .as_ref()
+            .or(cfg.cameras.as_ref())
+            .ok_or_else(|| SourceError::config(&at, "needs cameras".into()))?
+            .roles(&at)?;
+        datasets.push(LeRobotDataset {
+            path: d.path.clone(),
+            index_map: map,
+            cameras: cams,
+            embodiment: d.embodiment.clone().or(cfg.embodiment.clone()),
+        });
+    }
+    Ok(Box::new(LeRobotSource::new(c, root, datasets)?))
+}
+
+/// The EgoDex source of `cfg` (fully masked; one camera stream per episode, "video").
+fn build_egodex(
+    cfg: &EgoDexSourceConfig,
+    c: &Common,
+    root: PathBuf,
+) -> Result<Box<dyn Source>, SourceError> {
+    let name = c.name.as_str();
+    if c.sub_dataset == SubDatasetRule::Dataset {
+        return Err(SourceError::config(
+            name,
+            "sub_dataset = \"dataset\" is not an EgoDex rule; use \"task\" or a fixed name".into(),
+        ));
+    }
+    let map = IndexMapConfig::fully_masked("egodex.fully_masked.v1", &c.frame)
+        .build()
+        .map_err(|e| SourceError::config(name, e.to_string()))?;
+    let cameras = cfg.cameras.roles(name)?;
+    // an episode is one mp4 with one stream: any other name (a typo such as
+    // "vidoe") names nothing, and was taken as a label before
+    if let Some((_, role, native)) = cameras.iter().find(|(_, _, n)| n != "video") {
+        return Err(SourceError::config(
+            name,
+            format!(
+                "cameras.{role} = \"{native}\": an EgoDex episode has one camera \
+                 stream, its mp4, named \"video\" (cameras = {{ head = \"video\" }})"
+            ),
+        ));
+    }
+    Ok(Box::new(EgoDexSource {
+        common: c.clone(),
+        root,
+        index_map: map,
+        cameras,
+    }))
 }
 
 /// A root relative to the config file's directory (absolute roots and URLs as they are).

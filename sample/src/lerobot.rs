@@ -301,74 +301,7 @@ impl Plan {
         spec: &DatasetSpec,
         episodes: &[EpisodeData<'_>],
     ) -> Result<Plan, SampleError> {
-        let info = root.join("meta/info.json");
-        if spec.fps == 0 {
-            return Err(invalid(&info, "fps must be positive".into()));
-        }
-        if spec.chunks_size == 0 {
-            return Err(invalid(&info, "chunks_size must be positive".into()));
-        }
-        if spec.version == LeRobotVersion::V30 && spec.episodes_per_file == 0 {
-            return Err(invalid(&info, "episodes_per_file must be positive".into()));
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        for key in DEFAULT_COLUMNS {
-            seen.insert(key.to_string());
-        }
-        let mut dts = Vec::with_capacity(spec.features.len());
-        for f in &spec.features {
-            let dt = Dt::parse(&f.dtype).ok_or_else(|| {
-                invalid(
-                    &info,
-                    format!(
-                        "feature '{}': dtype '{}' is not float32, float64, int64 or int32",
-                        f.key, f.dtype
-                    ),
-                )
-            })?;
-            if f.width == 0 || f.width > i32::MAX as usize {
-                return Err(invalid(
-                    &info,
-                    format!("feature '{}': width {} is not usable", f.key, f.width),
-                ));
-            }
-            if f.key.is_empty() || !seen.insert(f.key.clone()) {
-                return Err(invalid(
-                    &info,
-                    format!(
-                        "feature '{}': empty or used twice (or a default column)",
-                        f.key
-                    ),
-                ));
-            }
-            dts.push(dt);
-        }
-        for (ci, c) in spec.cameras.iter().enumerate() {
-            if c.key.is_empty() || c.key.contains(['/', '\\']) || !seen.insert(c.key.clone()) {
-                return Err(invalid(
-                    &info,
-                    format!(
-                        "camera '{}': empty, holds a path separator, or used twice",
-                        c.key
-                    ),
-                ));
-            }
-            let cfg = encode_config(spec, ci);
-            if let Err(m) = cfg.validate() {
-                return Err(invalid(&info, format!("camera '{}': {m}", c.key)));
-            }
-            if !c.codec.available() {
-                return Err(SampleError::new(
-                    &info,
-                    SampleErrorKind::Media(format!(
-                        "camera '{}': no {} encoder in the system ffmpeg",
-                        c.key,
-                        c.codec.codec_name()
-                    )),
-                ));
-            }
-        }
-
+        let dts = check_spec(root, spec)?;
         let mut tasks: Vec<String> = Vec::new();
         let mut plan = Plan {
             dts,
@@ -395,50 +328,7 @@ impl Plan {
                     format!("episode {e}: no frames (LeRobot cannot hold an empty episode)"),
                 ));
             }
-            let mut cols = Vec::with_capacity(spec.features.len());
-            for f in &spec.features {
-                let mut found = ep
-                    .columns
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, (k, _))| *k == f.key);
-                let (pos, (_, values)) = found.next().ok_or_else(|| {
-                    invalid(
-                        &file,
-                        format!("episode {e}: feature '{}' has no column", f.key),
-                    )
-                })?;
-                if found.next().is_some() {
-                    return Err(invalid(
-                        &file,
-                        format!("episode {e}: feature '{}' is given twice", f.key),
-                    ));
-                }
-                let want = n.checked_mul(f.width);
-                if want != Some(values.len()) {
-                    return Err(invalid(
-                        &file,
-                        format!(
-                            "episode {e}: column '{}' holds {} values, expected {n} frames × width {} = {}",
-                            f.key,
-                            values.len(),
-                            f.width,
-                            want.map_or_else(|| "overflow".to_string(), |w| w.to_string())
-                        ),
-                    ));
-                }
-                cols.push(pos);
-            }
-            if let Some((k, _)) = ep
-                .columns
-                .iter()
-                .find(|(k, _)| !spec.features.iter().any(|f| f.key == *k))
-            {
-                return Err(invalid(
-                    &file,
-                    format!("episode {e}: column '{k}' is not a declared feature"),
-                ));
-            }
+            let cols = episode_columns(spec, e, ep, n, &file)?;
             let task = match tasks.iter().position(|t| *t == ep.task) {
                 Some(t) => t,
                 None => {
@@ -456,6 +346,135 @@ impl Plan {
         plan.tasks = tasks;
         Ok(plan)
     }
+}
+
+/// Checks the dataset spec (rates, feature dtypes and widths, unique keys, camera encoders)
+/// and returns each feature's dtype.
+fn check_spec(root: &Path, spec: &DatasetSpec) -> Result<Vec<Dt>, SampleError> {
+    let info = root.join("meta/info.json");
+    if spec.fps == 0 {
+        return Err(invalid(&info, "fps must be positive".into()));
+    }
+    if spec.chunks_size == 0 {
+        return Err(invalid(&info, "chunks_size must be positive".into()));
+    }
+    if spec.version == LeRobotVersion::V30 && spec.episodes_per_file == 0 {
+        return Err(invalid(&info, "episodes_per_file must be positive".into()));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for key in DEFAULT_COLUMNS {
+        seen.insert(key.to_string());
+    }
+    let mut dts = Vec::with_capacity(spec.features.len());
+    for f in &spec.features {
+        let dt = Dt::parse(&f.dtype).ok_or_else(|| {
+            invalid(
+                &info,
+                format!(
+                    "feature '{}': dtype '{}' is not float32, float64, int64 or int32",
+                    f.key, f.dtype
+                ),
+            )
+        })?;
+        if f.width == 0 || f.width > i32::MAX as usize {
+            return Err(invalid(
+                &info,
+                format!("feature '{}': width {} is not usable", f.key, f.width),
+            ));
+        }
+        if f.key.is_empty() || !seen.insert(f.key.clone()) {
+            return Err(invalid(
+                &info,
+                format!(
+                    "feature '{}': empty or used twice (or a default column)",
+                    f.key
+                ),
+            ));
+        }
+        dts.push(dt);
+    }
+    for (ci, c) in spec.cameras.iter().enumerate() {
+        if c.key.is_empty() || c.key.contains(['/', '\\']) || !seen.insert(c.key.clone()) {
+            return Err(invalid(
+                &info,
+                format!(
+                    "camera '{}': empty, holds a path separator, or used twice",
+                    c.key
+                ),
+            ));
+        }
+        let cfg = encode_config(spec, ci);
+        if let Err(m) = cfg.validate() {
+            return Err(invalid(&info, format!("camera '{}': {m}", c.key)));
+        }
+        if !c.codec.available() {
+            return Err(SampleError::new(
+                &info,
+                SampleErrorKind::Media(format!(
+                    "camera '{}': no {} encoder in the system ffmpeg",
+                    c.key,
+                    c.codec.codec_name()
+                )),
+            ));
+        }
+    }
+    Ok(dts)
+}
+
+/// The position in `ep.columns` of each declared feature's column, each present once with
+/// `n` frames of its width, and no undeclared column.
+fn episode_columns(
+    spec: &DatasetSpec,
+    e: usize,
+    ep: &EpisodeData<'_>,
+    n: usize,
+    file: &Path,
+) -> Result<Vec<usize>, SampleError> {
+    let mut cols = Vec::with_capacity(spec.features.len());
+    for f in &spec.features {
+        let mut found = ep
+            .columns
+            .iter()
+            .enumerate()
+            .filter(|(_, (k, _))| *k == f.key);
+        let (pos, (_, values)) = found.next().ok_or_else(|| {
+            invalid(
+                file,
+                format!("episode {e}: feature '{}' has no column", f.key),
+            )
+        })?;
+        if found.next().is_some() {
+            return Err(invalid(
+                file,
+                format!("episode {e}: feature '{}' is given twice", f.key),
+            ));
+        }
+        let want = n.checked_mul(f.width);
+        if want != Some(values.len()) {
+            return Err(invalid(
+                file,
+                format!(
+                    "episode {e}: column '{}' holds {} values, expected {n} frames × width {} = {}",
+                    f.key,
+                    values.len(),
+                    f.width,
+                    want.map_or_else(|| "overflow".to_string(), |w| w.to_string())
+                ),
+            ));
+        }
+        cols.push(pos);
+    }
+    if let Some((k, _)) = ep
+        .columns
+        .iter()
+        .find(|(k, _)| !spec.features.iter().any(|f| f.key == *k))
+    {
+        return Err(invalid(
+            file,
+            format!("episode {e}: column '{k}' is not a declared feature"),
+        ));
+    }
+    Ok(cols)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1529,8 +1548,33 @@ fn write_v30(
         }
     }
 
-    // meta/episodes/chunk-000/file-000.parquet
     let n = episodes.len();
+    write_v30_episodes(root, spec, plan, &ep_files, &ep_video_ts, &ep_stats)?;
+    write_v30_tasks(root, plan)?;
+
+    // meta/stats.json over the whole dataset, then meta/info.json.
+    let global = episode_stats(spec, plan, &indexed, &all_hists);
+    write_atomic(
+        &root.join("meta/stats.json"),
+        stats_json(&global, true).pretty().as_bytes(),
+    )?;
+    write_atomic(
+        &root.join("meta/info.json"),
+        info_json(spec, plan, n).pretty().as_bytes(),
+    )?;
+    Ok(written)
+}
+/// `meta/episodes/chunk-000/file-000.parquet`: per episode its data and video files, its video
+/// spans and its statistics.
+fn write_v30_episodes(
+    root: &Path,
+    spec: &DatasetSpec,
+    plan: &Plan,
+    ep_files: &[(u64, u64)],
+    ep_video_ts: &[Vec<(f64, f64)>],
+    ep_stats: &[Vec<(String, FeatStats)>],
+) -> Result<(), SampleError> {
+    let n = ep_files.len();
     let int_col = |v: Vec<i64>| -> ArrayRef { Arc::new(Int64Array::from(v)) };
     let mut fields: Vec<Field> = Vec::new();
     let mut cols: Vec<ArrayRef> = Vec::new();
@@ -1634,8 +1678,12 @@ fn write_v30(
     let batch =
         RecordBatch::try_new(ep_schema.clone(), cols).map_err(|e| parquet_error(&ep_path, e))?;
     write_parquet(&ep_path, &ep_schema, &[batch])?;
+    Ok(())
+}
 
-    // meta/tasks.parquet, as pandas writes a frame indexed by the task strings.
+/// `meta/tasks.parquet`, as pandas writes a frame indexed by the task strings.
+fn write_v30_tasks(root: &Path, plan: &Plan) -> Result<(), SampleError> {
+    let int_col = |v: Vec<i64>| -> ArrayRef { Arc::new(Int64Array::from(v)) };
     let tasks_path = root.join("meta/tasks.parquet");
     let pandas = J::obj([
         ("index_columns", J::Arr(vec![J::s("__index_level_0__")])),
@@ -1690,18 +1738,7 @@ fn write_v30(
     )
     .map_err(|e| parquet_error(&tasks_path, e))?;
     write_parquet(&tasks_path, &tasks_schema, &[tasks_batch])?;
-
-    // meta/stats.json over the whole dataset, then meta/info.json.
-    let global = episode_stats(spec, plan, &indexed, &all_hists);
-    write_atomic(
-        &root.join("meta/stats.json"),
-        stats_json(&global, true).pretty().as_bytes(),
-    )?;
-    write_atomic(
-        &root.join("meta/info.json"),
-        info_json(spec, plan, n).pretty().as_bytes(),
-    )?;
-    Ok(written)
+    Ok(())
 }
 
 #[cfg(test)]

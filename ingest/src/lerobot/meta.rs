@@ -316,7 +316,29 @@ fn episodes_v3_unguarded(
     file: &str,
     video_keys: &[&str],
 ) -> Result<Vec<EpisodeMetaV3>, InfoError> {
-    use arrow_array::{Float64Array, ListArray};
+    let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
+    let reader = episodes_v3_reader(bytes, file, video_keys)?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| unreadable(e.to_string()))?;
+        let rows = V3Rows {
+            batch: &batch,
+            file,
+        };
+        for r in 0..batch.num_rows() {
+            out.push(rows.episode(r, video_keys)?);
+        }
+    }
+    Ok(out)
+}
+
+/// A reader of the columns of the episodes parquet that [`EpisodeMetaV3`] holds (each camera's
+/// video columns where the file has them).
+fn episodes_v3_reader(
+    bytes: Bytes,
+    file: &str,
+    video_keys: &[&str],
+) -> Result<parquet::arrow::arrow_reader::ParquetRecordBatchReader, InfoError> {
     let unreadable = |m: String| error(file, Reason::UnreadableTable, m);
     let builder = bounded_reader(bytes, file)?;
     let schema = builder.schema().clone();
@@ -355,133 +377,163 @@ fn episodes_v3_unguarded(
         roots.push(i);
     }
     let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), roots);
-    let reader = builder
+    builder
         .with_projection(mask)
         .build()
-        .map_err(|e| unreadable(e.to_string()))?;
-    let mut out = Vec::new();
-    for batch in reader {
-        let batch = batch.map_err(|e| unreadable(e.to_string()))?;
-        let col = |name: &str, t: &DataType| -> Result<Option<arrow_array::ArrayRef>, InfoError> {
-            batch
-                .column_by_name(name)
-                .map(|a| arrow_cast::cast(a, t))
-                .transpose()
-                .map_err(|_| {
-                    error(
-                        file,
-                        Reason::SchemaMismatch,
-                        format!("column '{name}' has the wrong type"),
-                    )
-                })
-        };
-        let int = |name: &str, r: usize| -> Result<i64, InfoError> {
-            let a = col(name, &DataType::Int64)?.ok_or_else(|| {
+        .map_err(|e| unreadable(e.to_string()))
+}
+
+/// The rows of one batch of the episodes parquet.
+struct V3Rows<'a> {
+    batch: &'a arrow_array::RecordBatch,
+    file: &'a str,
+}
+
+impl V3Rows<'_> {
+    /// Column `name` cast to `t`, if the batch has it.
+    fn col(&self, name: &str, t: &DataType) -> Result<Option<arrow_array::ArrayRef>, InfoError> {
+        self.batch
+            .column_by_name(name)
+            .map(|a| arrow_cast::cast(a, t))
+            .transpose()
+            .map_err(|_| {
                 error(
-                    file,
-                    Reason::MissingField,
-                    format!("column '{name}' is absent"),
-                )
-            })?;
-            let a = a
-                .as_any()
-                .downcast_ref::<Int64Array>()
-                .cloned()
-                .unwrap_or_else(|| unreachable!());
-            if a.is_null(r) {
-                return Err(error(
-                    file,
+                    self.file,
                     Reason::SchemaMismatch,
-                    format!("row {r}: '{name}' is null"),
-                ));
-            }
-            Ok(a.value(r))
-        };
-        let uint = |name: &str, r: usize| -> Result<u64, InfoError> {
-            u64::try_from(int(name, r)?).map_err(|_| {
-                error(
-                    file,
-                    Reason::SchemaMismatch,
-                    format!("row {r}: '{name}' is negative"),
+                    format!("column '{name}' has the wrong type"),
                 )
             })
-        };
-        let tasks = batch.column_by_name("tasks").cloned();
-        for r in 0..batch.num_rows() {
-            let mut task_list = Vec::new();
-            if let Some(t) = &tasks
-                && let Some(l) = t.as_any().downcast_ref::<ListArray>()
-                && !l.is_null(r)
-            {
-                let v = arrow_cast::cast(&l.value(r), &DataType::Utf8).map_err(|_| {
-                    error(
-                        file,
-                        Reason::SchemaMismatch,
-                        "'tasks' is not a list of strings".into(),
-                    )
-                })?;
-                if let Some(s) = v.as_any().downcast_ref::<StringArray>() {
-                    task_list.extend(
-                        (0..s.len())
-                            .filter(|&i| !s.is_null(i))
-                            .map(|i| s.value(i).to_string()),
-                    );
-                }
-            }
-            let mut videos = BTreeMap::new();
-            for k in video_keys {
-                let p = |c: &str| format!("videos/{k}/{c}");
-                if batch.column_by_name(&p("from_timestamp")).is_none() {
-                    continue;
-                }
-                let f = |c: &str| -> Result<f64, InfoError> {
-                    let a = col(&p(c), &DataType::Float64)?.unwrap_or_else(|| unreachable!());
-                    let a = a
-                        .as_any()
-                        .downcast_ref::<Float64Array>()
-                        .cloned()
-                        .unwrap_or_else(|| unreachable!());
-                    if a.is_null(r) || !a.value(r).is_finite() {
-                        return Err(error(
-                            file,
-                            Reason::SchemaMismatch,
-                            format!("row {r}: '{}' is null or not finite", p(c)),
-                        ));
-                    }
-                    Ok(a.value(r))
-                };
-                videos.insert(
-                    k.to_string(),
-                    VideoSpan {
-                        chunk_index: uint(&p("chunk_index"), r)?,
-                        file_index: uint(&p("file_index"), r)?,
-                        from_timestamp: f("from_timestamp")?,
-                        to_timestamp: f("to_timestamp")?,
-                    },
+    }
+
+    /// Integer column `name` at row `r`.
+    fn int(&self, name: &str, r: usize) -> Result<i64, InfoError> {
+        let file = self.file;
+        let a = self.col(name, &DataType::Int64)?.ok_or_else(|| {
+            error(
+                file,
+                Reason::MissingField,
+                format!("column '{name}' is absent"),
+            )
+        })?;
+        let a = a
+            .as_any()
+            .downcast_ref::<Int64Array>()
+            .cloned()
+            .unwrap_or_else(|| unreachable!());
+        if a.is_null(r) {
+            return Err(error(
+                file,
+                Reason::SchemaMismatch,
+                format!("row {r}: '{name}' is null"),
+            ));
+        }
+        Ok(a.value(r))
+    }
+
+    /// Non-negative integer column `name` at row `r`.
+    fn uint(&self, name: &str, r: usize) -> Result<u64, InfoError> {
+        u64::try_from(self.int(name, r)?).map_err(|_| {
+            error(
+                self.file,
+                Reason::SchemaMismatch,
+                format!("row {r}: '{name}' is negative"),
+            )
+        })
+    }
+
+    /// The `tasks` list of row `r` (empty without the column or for a null list).
+    fn tasks(&self, r: usize) -> Result<Vec<String>, InfoError> {
+        use arrow_array::ListArray;
+        let mut task_list = Vec::new();
+        if let Some(t) = self.batch.column_by_name("tasks")
+            && let Some(l) = t.as_any().downcast_ref::<ListArray>()
+            && !l.is_null(r)
+        {
+            let v = arrow_cast::cast(&l.value(r), &DataType::Utf8).map_err(|_| {
+                error(
+                    self.file,
+                    Reason::SchemaMismatch,
+                    "'tasks' is not a list of strings".into(),
+                )
+            })?;
+            if let Some(s) = v.as_any().downcast_ref::<StringArray>() {
+                task_list.extend(
+                    (0..s.len())
+                        .filter(|&i| !s.is_null(i))
+                        .map(|i| s.value(i).to_string()),
                 );
             }
-            let from_index = int("dataset_from_index", r)?;
-            let to_index = int("dataset_to_index", r)?;
-            if to_index < from_index {
-                return Err(error(
-                    file,
-                    Reason::InvalidMetadata,
-                    format!(
-                        "row {r}: dataset_to_index {to_index} < dataset_from_index {from_index}"
-                    ),
-                ));
-            }
-            out.push(EpisodeMetaV3 {
-                episode_index: uint("episode_index", r)?,
-                tasks: task_list,
-                length: uint("length", r)?,
-                data_chunk_index: uint("data/chunk_index", r)?,
-                data_file_index: uint("data/file_index", r)?,
-                from_index,
-                to_index,
-                videos,
-            });
         }
+        Ok(task_list)
     }
-    Ok(out)
+
+    /// The video spans of row `r`, for each camera whose columns the file has.
+    fn videos(
+        &self,
+        r: usize,
+        video_keys: &[&str],
+    ) -> Result<BTreeMap<String, VideoSpan>, InfoError> {
+        use arrow_array::Float64Array;
+        let file = self.file;
+        let mut videos = BTreeMap::new();
+        for k in video_keys {
+            let p = |c: &str| format!("videos/{k}/{c}");
+            if self.batch.column_by_name(&p("from_timestamp")).is_none() {
+                continue;
+            }
+            let f = |c: &str| -> Result<f64, InfoError> {
+                let a = self
+                    .col(&p(c), &DataType::Float64)?
+                    .unwrap_or_else(|| unreachable!());
+                let a = a
+                    .as_any()
+                    .downcast_ref::<Float64Array>()
+                    .cloned()
+                    .unwrap_or_else(|| unreachable!());
+                if a.is_null(r) || !a.value(r).is_finite() {
+                    return Err(error(
+                        file,
+                        Reason::SchemaMismatch,
+                        format!("row {r}: '{}' is null or not finite", p(c)),
+                    ));
+                }
+                Ok(a.value(r))
+            };
+            videos.insert(
+                k.to_string(),
+                VideoSpan {
+                    chunk_index: self.uint(&p("chunk_index"), r)?,
+                    file_index: self.uint(&p("file_index"), r)?,
+                    from_timestamp: f("from_timestamp")?,
+                    to_timestamp: f("to_timestamp")?,
+                },
+            );
+        }
+        Ok(videos)
+    }
+
+    /// Row `r` as an episode.
+    fn episode(&self, r: usize, video_keys: &[&str]) -> Result<EpisodeMetaV3, InfoError> {
+        let task_list = self.tasks(r)?;
+        let videos = self.videos(r, video_keys)?;
+        let from_index = self.int("dataset_from_index", r)?;
+        let to_index = self.int("dataset_to_index", r)?;
+        if to_index < from_index {
+            return Err(error(
+                self.file,
+                Reason::InvalidMetadata,
+                format!("row {r}: dataset_to_index {to_index} < dataset_from_index {from_index}"),
+            ));
+        }
+        Ok(EpisodeMetaV3 {
+            episode_index: self.uint("episode_index", r)?,
+            tasks: task_list,
+            length: self.uint("length", r)?,
+            data_chunk_index: self.uint("data/chunk_index", r)?,
+            data_file_index: self.uint("data/file_index", r)?,
+            from_index,
+            to_index,
+            videos,
+        })
+    }
 }
