@@ -125,7 +125,7 @@ fn root_names(root: &Path) -> Vec<Option<String>> {
 fn staged_url(dir: &Path) -> Option<String> {
     let bytes = std::fs::read(dir.join("stage.json")).ok()?;
     let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    if v.get("format")?.as_str()? != crate::stage::STAGE_FORMAT {
+    if v.get("format")?.as_str()? != crate::remote::STAGE_FORMAT {
         return None;
     }
     Some(v.get("url")?.as_str()?.to_string())
@@ -521,7 +521,7 @@ mod tests {
             key.join("stage.json"),
             format!(
                 r#"{{"format": "{}", "objects": {{}}, "url": "s3://bucket/egodex/part1/"}}"#,
-                crate::stage::STAGE_FORMAT
+                crate::remote::STAGE_FORMAT
             ),
         )
         .unwrap();

@@ -25,10 +25,10 @@ pub mod h5;
 pub mod kinematics;
 pub mod lerobot;
 pub mod presets;
+pub mod remote;
 pub mod rosbag;
 pub mod run;
 pub mod source;
-pub mod stage;
 
 pub use run::{IngestError, IngestRequest, IngestSummary, run};
 /// Resampling on timestamps lives in the contract crate (the sample generator computes its

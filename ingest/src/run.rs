@@ -1,4 +1,4 @@
-//! The ingest stage: [`run`] reads the sources config, stages remote roots ([`crate::stage`]),
+//! The ingest stage: [`run`] reads the sources config, stages remote roots ([`crate::remote`]),
 //! builds the sources, runs [`ingest`] and writes the episode manifest (`episodes.parquet`,
 //! `rejects.parquet`, `signals/<episode_id>.parquet`, `index_maps.json`, `wamdata.json`) through
 //! [`ArtifactWriter`].
@@ -28,8 +28,8 @@ use wamdata_manifests::store::{Location, StoreError};
 use wamdata_manifests::table::TableError;
 
 use crate::config::SourcesFile;
+use crate::remote::{StageError, StageReport, default_cache_dir, is_remote_root, stage_root};
 use crate::source::{EpisodeHandle, Source, SourceError, signals_path};
-use crate::stage::{StageError, StageReport, default_cache_dir, is_remote_root, stage_root};
 
 /// What `wamdata ingest` is asked to do: the inputs as the user gave them.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -508,7 +508,7 @@ pub struct IngestSummary {
     pub empty_sources: Vec<EmptySource>,
     /// Remote roots staged into the local cache before reading (absent when none).
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub staged_roots: Vec<crate::stage::StageReport>,
+    pub staged_roots: Vec<crate::remote::StageReport>,
 }
 
 impl IngestRun {

@@ -20,11 +20,12 @@
 //! applies, and objects of an earlier run that this run does not write are left there.
 //!
 //! Remote roots (`root = "s3://…"`, `gs://`, `az://`, `https://`, `file://`) are staged into
-//! `--cache` (default `$XDG_CACHE_HOME/wamdata/stage`) by `wamdata_ingest::stage` (in `wamdata_ingest::run`) before the
+//! `--cache` (default `$XDG_CACHE_HOME/wamdata/stage`) by `wamdata_ingest::remote` before the
 //! sources are built; `wamdata.json` keeps the config as written (the URLs) and lists each staged
 //! root as an input (its URL, total bytes and the BLAKE3 of its listing).
 //!
-//! `--json` prints the `IngestSummary` of `wamdata_ingest::run`.
+//! The work is `wamdata_ingest::run`; this module parses the flags, calls it and renders its
+//! `IngestSummary` (`--json`: the summary as JSON).
 
 use std::path::{Path, PathBuf};
 

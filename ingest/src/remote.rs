@@ -33,20 +33,20 @@ use wamdata_manifests::progress::Progress;
 use wamdata_manifests::store::{Location, StoreError, StoreErrorKind, url_scheme};
 
 /// The format tag of `stage.json`.
-pub const STAGE_FORMAT: &str = "wamdata-stage/1";
+pub(crate) const STAGE_FORMAT: &str = "wamdata-stage/1";
 /// The most objects one root may list.
-pub const MAX_OBJECTS: usize = 10_000_000;
+pub(crate) const MAX_OBJECTS: usize = 10_000_000;
 /// Bytes read per range request while copying an object.
 const CHUNK: u64 = 16 << 20;
 
 /// Whether a `root` as written in `sources.toml` is a URL to stage (plain paths are read in
 /// place).
-pub fn is_remote_root(root: &str) -> bool {
+pub(crate) fn is_remote_root(root: &str) -> bool {
     url_scheme(root).is_some()
 }
 
 /// The default cache directory: `$XDG_CACHE_HOME/wamdata/stage`, else `$HOME/.cache/wamdata/stage`.
-pub fn default_cache_dir() -> Option<PathBuf> {
+pub(crate) fn default_cache_dir() -> Option<PathBuf> {
     let nonempty = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
     nonempty("XDG_CACHE_HOME")
         .map(PathBuf::from)
@@ -235,7 +235,7 @@ fn store_message(e: &StoreError) -> String {
 
 /// Stages the objects under `url` for a source of `kind` named `source` into `cache` (see the
 /// module docs) and returns where the copy is. `progress` counts objects.
-pub fn stage_root(
+pub(crate) fn stage_root(
     source: &str,
     kind: &str,
     url: &str,
