@@ -15,22 +15,22 @@ use crate::source::Field;
 
 /// An episode's part of a bag, in log time (ns): `[start, end)`, `None` for open ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Window {
+pub(crate) struct Window {
     /// First log time inside (inclusive); `None`: from the bag's start.
-    pub start_ns: Option<i64>,
+    pub(crate) start_ns: Option<i64>,
     /// First log time after it (exclusive); `None`: to the bag's end.
-    pub end_ns: Option<i64>,
+    pub(crate) end_ns: Option<i64>,
 }
 
 impl Window {
     /// The whole bag.
-    pub const ALL: Window = Window {
+    pub(crate) const ALL: Window = Window {
         start_ns: None,
         end_ns: None,
     };
 
     /// Whether log time `t` lies inside.
-    pub fn contains(&self, t: i64) -> bool {
+    pub(crate) fn contains(&self, t: i64) -> bool {
         self.start_ns.is_none_or(|s| t >= s) && self.end_ns.is_none_or(|e| t < e)
     }
 }
@@ -38,7 +38,7 @@ impl Window {
 /// The episodes of a bag split on markers: each distinct marker log time starts one, which
 /// runs to the next marker (the last to the bag's end). Messages before the first marker belong
 /// to no episode. No markers: no episode.
-pub fn split_windows(markers_ns: &[i64]) -> Vec<Window> {
+pub(crate) fn split_windows(markers_ns: &[i64]) -> Vec<Window> {
     let mut m = markers_ns.to_vec();
     m.sort_unstable();
     m.dedup();
@@ -54,58 +54,50 @@ pub fn split_windows(markers_ns: &[i64]) -> Vec<Window> {
 /// One sample of a signal: its time on the alignment basis (ns) and its values, the series'
 /// fields concatenated in order.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Sample {
+pub(crate) struct Sample {
     /// Time, ns.
-    pub t_ns: i64,
+    pub(crate) t_ns: i64,
     /// Values of every field of the series, concatenated.
-    pub values: Vec<f64>,
+    pub(crate) values: Vec<f64>,
 }
 
 /// A signal topic's samples and the native fields they make (`<prefix>/<suffix>`, width).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Series {
+pub(crate) struct Series {
     /// Field prefix.
-    pub prefix: String,
+    pub(crate) prefix: String,
     /// The topic (for messages).
-    pub topic: String,
+    pub(crate) topic: String,
     /// `(suffix, width)` of each field, in the order of [`Sample::values`].
-    pub fields: Vec<(String, usize)>,
+    pub(crate) fields: Vec<(String, usize)>,
     /// The samples, in any order.
-    pub samples: Vec<Sample>,
+    pub(crate) samples: Vec<Sample>,
 }
 
 impl Series {
     /// Values per sample.
-    pub fn width(&self) -> usize {
+    pub(crate) fn width(&self) -> usize {
         self.fields.iter().map(|(_, w)| w).sum()
     }
 
-    /// The full native field names.
-    pub fn field_names(&self) -> impl Iterator<Item = String> + '_ {
-        self.fields
-            .iter()
-            .map(|(s, _)| format!("{}/{s}", self.prefix))
-            .chain(std::iter::once(self.skew_field()))
-    }
-
     /// The name of its skew field.
-    pub fn skew_field(&self) -> String {
+    pub(crate) fn skew_field(&self) -> String {
         format!("{}/skew_s", self.prefix)
     }
 }
 
 /// A series aligned to the clock: one row per clock frame.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Aligned {
+pub(crate) struct Aligned {
     /// The native fields (`<prefix>/<suffix>` and `<prefix>/skew_s`).
-    pub fields: Vec<(String, Field)>,
+    pub(crate) fields: Vec<(String, Field)>,
     /// Per clock frame: no sample within the skew bound (the frame's slots get masked).
-    pub missing: Vec<bool>,
+    pub(crate) missing: Vec<bool>,
 }
 
 impl Aligned {
     /// Number of clock frames without a sample within the bound.
-    pub fn missing_count(&self) -> usize {
+    pub(crate) fn missing_count(&self) -> usize {
         self.missing.iter().filter(|&&m| m).count()
     }
 }
@@ -114,7 +106,7 @@ impl Aligned {
 /// sample; samples sorted stably by time first). A frame whose nearest sample is farther than
 /// `max_skew_ns` is missing; it still takes that sample's values (zeros when the series is
 /// empty), and `skew_s` records the distance (infinity → the bound's 1e9 s when empty).
-pub fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
+pub(crate) fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
     let width = series.width();
     let mut samples: Vec<&Sample> = series
         .samples
@@ -171,7 +163,7 @@ pub fn align(series: &Series, ticks_ns: &[i64], max_skew_ns: i64) -> Aligned {
 
 /// The index of the time in `sorted` (non-decreasing) nearest to `t` and its distance, ns; a
 /// tie takes the earlier. `None` when `sorted` is empty.
-pub fn nearest(sorted: &[i64], t: i64) -> Option<(usize, u64)> {
+pub(crate) fn nearest(sorted: &[i64], t: i64) -> Option<(usize, u64)> {
     // the first time at or after t, and the one before it
     let after = sorted.partition_point(|&s| s < t);
     match (after.checked_sub(1), sorted.get(after)) {
@@ -186,18 +178,18 @@ pub fn nearest(sorted: &[i64], t: i64) -> Option<(usize, u64)> {
 
 /// A camera's images aligned to the clock: per clock frame, the image it shows.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FrameMap {
+pub(crate) struct FrameMap {
     /// Per clock frame, the episode-local index of the image with the nearest time.
-    pub index: Vec<usize>,
+    pub(crate) index: Vec<usize>,
     /// Per clock frame, the distance to that image, ns.
-    pub skew_ns: Vec<u64>,
+    pub(crate) skew_ns: Vec<u64>,
     /// Per clock frame: that image is farther than the bound.
-    pub missing: Vec<bool>,
+    pub(crate) missing: Vec<bool>,
 }
 
 impl FrameMap {
     /// Number of clock frames without an image within the bound.
-    pub fn missing_count(&self) -> usize {
+    pub(crate) fn missing_count(&self) -> usize {
         self.missing.iter().filter(|&&m| m).count()
     }
 }
@@ -206,7 +198,11 @@ impl FrameMap {
 /// episode's `i`-th image in log order) to the clock frames `ticks_ns` by nearest time (ties to
 /// the earlier image). A clock frame farther than `max_skew_ns` from every image is missing.
 /// `None` when the camera has no image.
-pub fn align_frames(images_ns: &[i64], ticks_ns: &[i64], max_skew_ns: i64) -> Option<FrameMap> {
+pub(crate) fn align_frames(
+    images_ns: &[i64],
+    ticks_ns: &[i64],
+    max_skew_ns: i64,
+) -> Option<FrameMap> {
     let mut map = FrameMap {
         index: Vec::with_capacity(ticks_ns.len()),
         skew_ns: Vec::with_capacity(ticks_ns.len()),
@@ -223,11 +219,11 @@ pub fn align_frames(images_ns: &[i64], ticks_ns: &[i64], max_skew_ns: i64) -> Op
 
 /// The most ticks a rate clock makes for one episode (≈ 92 hours at 30 Hz), the bound of the
 /// target grid.
-pub const MAX_TICKS: u64 = wamdata_manifests::resample::MAX_TARGET_FRAMES;
+pub(crate) const MAX_TICKS: u64 = wamdata_manifests::resample::MAX_TARGET_FRAMES;
 
 /// Why a rate clock cannot tick over an episode.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum TickError {
+pub(crate) enum TickError {
     /// The last time is not after the first.
     #[error("the last clock time {last_ns} ns is not after the first {first_ns} ns")]
     Backwards {
@@ -245,7 +241,7 @@ pub enum TickError {
 /// at `first_ns + round(k · 1e9 / rate_hz)`, for `k = 0 ..= round((last − first) · rate_hz)`,
 /// so they span the episode to the nearest tick (the last is at most half a period from
 /// `last_ns`) whatever rate is chosen.
-pub fn rate_ticks(first_ns: i64, last_ns: i64, rate_hz: f64) -> Result<Vec<i64>, TickError> {
+pub(crate) fn rate_ticks(first_ns: i64, last_ns: i64, rate_hz: f64) -> Result<Vec<i64>, TickError> {
     if last_ns <= first_ns {
         return Err(TickError::Backwards { first_ns, last_ns });
     }
@@ -266,7 +262,7 @@ pub fn rate_ticks(first_ns: i64, last_ns: i64, rate_hz: f64) -> Result<Vec<i64>,
 /// How close, seconds, a native time must be to a target grid time to be snapped onto it: far
 /// above the nanosecond truncation of bag stamps (and the ≈ 0.4 µs of a stamp made from float
 /// seconds since the epoch), far below any real jitter.
-pub const GRID_SNAP_S: f64 = 1e-5;
+pub(crate) const GRID_SNAP_S: f64 = 1e-5;
 
 /// Snaps each native time (seconds from the episode's first frame, the target grid's origin)
 /// that lies within [`GRID_SNAP_S`] of a target grid time `k / fps` onto it. Bag stamps are
@@ -274,7 +270,7 @@ pub const GRID_SNAP_S: f64 = 1e-5;
 /// nanosecond before the grid time 74 / 15 s, and resampling at 15 fps would end the grid at
 /// frame 73 and drop it. Snapping never reorders: a time is left alone where its snapped value
 /// would not lie strictly between its neighbours.
-pub fn snap_to_grid(times_s: &mut [f64], fps: f64) {
+pub(crate) fn snap_to_grid(times_s: &mut [f64], fps: f64) {
     if !(fps.is_finite() && fps > 0.0 && GRID_SNAP_S < 0.25 / fps) {
         return;
     }
@@ -292,7 +288,7 @@ pub fn snap_to_grid(times_s: &mut [f64], fps: f64) {
 /// Zeroes and unmasks, per target frame, the action and state slots fed by a field that is
 /// missing at the native frame the target frame takes (`missing`: field → per native frame).
 /// Returns how many target frames lost at least one slot.
-pub fn mask_missing(
+pub(crate) fn mask_missing(
     signals: &mut SignalTable,
     index_map: &IndexMap,
     missing: &BTreeMap<String, Vec<bool>>,
@@ -344,7 +340,7 @@ fn clear(values: &mut [f32; ACTION_DIM], mask: &mut SlotMask, slots: &[usize]) {
 /// a topic whose other messages are `all_ns` (sorted): from halfway to the previous message
 /// (1 ms before the first when none) to halfway to the next (1 ms after the last when none).
 /// Readers select a bag camera's frames as the messages with `start_s ≤ log time < end_s`.
-pub fn camera_interval(all_ns: &[i64], frames_ns: &[i64]) -> (f64, f64) {
+pub(crate) fn camera_interval(all_ns: &[i64], frames_ns: &[i64]) -> (f64, f64) {
     const PAD: i64 = 1_000_000;
     let (Some(&first), Some(&last)) = (frames_ns.first(), frames_ns.last()) else {
         return (0.0, 0.0);
@@ -363,12 +359,14 @@ pub fn camera_interval(all_ns: &[i64], frames_ns: &[i64]) -> (f64, f64) {
 }
 
 /// Nanoseconds as seconds.
-pub fn ns_to_s(t: i64) -> f64 {
+pub(crate) fn ns_to_s(t: i64) -> f64 {
     (t / 1_000_000_000) as f64 + (t % 1_000_000_000) as f64 / 1e9
 }
 
-/// Seconds (a camera's `start_s` / `end_s`) as nanoseconds, rounded.
-pub fn s_to_ns(t: f64) -> i64 {
+/// Seconds (a camera's `start_s` / `end_s`) as nanoseconds, rounded (the tests' inverse of
+/// [`ns_to_s`]).
+#[cfg(test)]
+fn s_to_ns(t: f64) -> i64 {
     let whole = t.floor();
     (whole as i64)
         .saturating_mul(1_000_000_000)

@@ -46,7 +46,7 @@
 //!   stamps out of order (`ingest.non_monotonic_timestamps`), a message that does not decode
 //!   (`ingest.schema_mismatch`). The batch goes on.
 
-pub mod align;
+pub(crate) mod align;
 mod bag;
 
 use std::collections::BTreeMap;
