@@ -399,7 +399,7 @@ pub struct LeRobotDatasetConfig {
 
 /// The id of the fully masked map a LeRobot source without an index map gets: one per source
 /// (its datasets share the source's `frame`), so two such sources never declare one id twice.
-pub fn unmapped_map_id(source: &str) -> String {
+pub(crate) fn unmapped_map_id(source: &str) -> String {
     format!("{source}.unmapped.v1")
 }
 
@@ -802,7 +802,7 @@ fn build_egodex(
 }
 
 /// A root relative to the config file's directory (absolute roots and URLs as they are).
-pub fn resolve_root(config_dir: &Path, root: &str) -> PathBuf {
+pub(crate) fn resolve_root(config_dir: &Path, root: &str) -> PathBuf {
     let p = Path::new(root);
     if p.is_absolute() {
         p.to_path_buf()
