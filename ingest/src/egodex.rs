@@ -125,7 +125,7 @@ fn root_names(root: &Path) -> Vec<Option<String>> {
 fn staged_url(dir: &Path) -> Option<String> {
     let bytes = std::fs::read(dir.join("stage.json")).ok()?;
     let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    if v.get("format")?.as_str()? != crate::stage::STAGE_FORMAT {
+    if v.get("format")?.as_str()? != crate::remote::STAGE_FORMAT {
         return None;
     }
     Some(v.get("url")?.as_str()?.to_string())
@@ -324,7 +324,8 @@ fn read_hdf5(
             format!("{n} frames is beyond the bound"),
         ));
     }
-    let all = h5::datasets(&f).map_err(|m| rej("<file>", (Reason::UnreadableTable, m)))?;
+    let all =
+        h5::datasets(&f).map_err(|e| rej("<file>", (Reason::UnreadableTable, e.to_string())))?;
     let mut fields = BTreeMap::new();
     for (name, ds) in &all {
         let (want_tail, is_transform) = if name.starts_with("transforms/") {
@@ -520,7 +521,7 @@ mod tests {
             key.join("stage.json"),
             format!(
                 r#"{{"format": "{}", "objects": {{}}, "url": "s3://bucket/egodex/part1/"}}"#,
-                crate::stage::STAGE_FORMAT
+                crate::remote::STAGE_FORMAT
             ),
         )
         .unwrap();

@@ -150,8 +150,8 @@ pub enum ShardStageError {
     #[error("{0}; pass --episodes")]
     NoLineage(Box<ArtifactIoError>),
     /// `index_maps.json` of the episode manifest is unreadable.
-    #[error("{0}")]
-    IndexMaps(String),
+    #[error(transparent)]
+    IndexMaps(wamdata_manifests::index_map::CatalogError),
     /// `--out` is not a local directory.
     #[error("{out}: the shard set must be written to a local directory in this version")]
     NotLocal {
