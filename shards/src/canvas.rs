@@ -163,7 +163,7 @@ impl CanvasConfig {
     }
 
     /// The layout for an episode with wrist views (`head_wrists`) or without (`single`).
-    pub fn layout_for(&self, has_wrist: bool) -> Layout {
+    pub(crate) fn layout_for(&self, has_wrist: bool) -> Layout {
         let mut all = self.layouts();
         if has_wrist {
             all.remove(1)

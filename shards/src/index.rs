@@ -270,7 +270,7 @@ fn nn(name: &str, dt: DataType) -> Field {
 }
 
 /// The Arrow schema of `index.parquet`.
-pub fn segments_schema() -> SchemaRef {
+pub(crate) fn segments_schema() -> SchemaRef {
     Arc::new(table::versioned_schema(
         SEGMENTS_TABLE,
         vec![

@@ -525,7 +525,7 @@ impl EpochOrder {
     }
 
     /// Windows per source, in ascending source id (sources with no window are absent).
-    pub fn source_windows(&self) -> Vec<(u16, u64)> {
+    pub(crate) fn source_windows(&self) -> Vec<(u16, u64)> {
         self.sources.iter().map(|s| (s.id, s.stream.n)).collect()
     }
 

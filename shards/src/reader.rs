@@ -434,7 +434,7 @@ impl ShardSet {
     }
 
     /// The segment row and the window's index inside it.
-    pub fn locate(&self, w: WindowRef) -> Result<(usize, u64), ShardError> {
+    pub(crate) fn locate(&self, w: WindowRef) -> Result<(usize, u64), ShardError> {
         let range = self
             .by_shard
             .get(w.shard as usize)

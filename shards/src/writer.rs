@@ -495,7 +495,7 @@ fn encode_episode(
 }
 
 /// Phases of the storage order for `codec` under geometry `g`.
-pub fn phases_of(codec: &FrameCodecConfig, g: &ClipGeometry) -> u32 {
+pub(crate) fn phases_of(codec: &FrameCodecConfig, g: &ClipGeometry) -> u32 {
     match codec {
         FrameCodecConfig::Jpeg { .. } => 1,
         FrameCodecConfig::H264 { .. } => g.video_stride.max(1),
@@ -1002,7 +1002,7 @@ fn sweep_temporary(shard_dir: &Path) {
 }
 
 /// `index.json` as written: pretty JSON with a trailing newline.
-pub fn index_json_bytes(index: &ShardSetIndex) -> Vec<u8> {
+pub(crate) fn index_json_bytes(index: &ShardSetIndex) -> Vec<u8> {
     let mut b = serde_json::to_vec_pretty(index).unwrap_or_default();
     b.push(b'\n');
     b

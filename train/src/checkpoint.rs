@@ -220,7 +220,7 @@ pub fn save(
 
 /// The first non-finite element of the tensors (in name order): [`Fault::NonFiniteCheckpoint`]
 /// naming the tensor, the element and `file`, the file that would have held it.
-pub fn check_finite(
+pub(crate) fn check_finite(
     file: &Path,
     tensors: &std::collections::BTreeMap<String, Tensor>,
 ) -> Result<()> {
@@ -293,7 +293,7 @@ pub const TRASH_PREFIX: &str = ".trash-";
 /// at the start and the end of every training invocation, so a kill inside the last save's
 /// prune is cleaned up even when no later save comes. One process trains into a run directory,
 /// so none of them is live.
-pub fn sweep_run(run: &Path) {
+pub(crate) fn sweep_run(run: &Path) {
     sweep(&run.join("checkpoints"));
 }
 
@@ -345,7 +345,7 @@ pub struct Loaded {
 /// deleted by hand, or lost), the newest older `checkpoints/step-…` that is present is used
 /// instead, and `warning` says so; with none, the error names `latest.json` and the missing
 /// checkpoint.
-pub fn resolve_with(path: &Path, warning: &mut dyn FnMut(String)) -> Result<PathBuf> {
+pub(crate) fn resolve_with(path: &Path, warning: &mut dyn FnMut(String)) -> Result<PathBuf> {
     if path.join(RECORD_FILE).is_file() {
         return Ok(path.to_path_buf());
     }
@@ -405,7 +405,7 @@ pub fn load(path: &Path, dev: &Device) -> Result<Loaded> {
 }
 
 /// [`load`], with the warning of a fallback ([`resolve_with`]) passed to `warning`.
-pub fn load_with(path: &Path, dev: &Device, warning: &mut dyn FnMut(String)) -> Result<Loaded> {
+pub(crate) fn load_with(path: &Path, dev: &Device, warning: &mut dyn FnMut(String)) -> Result<Loaded> {
     let dir = resolve_with(path, warning)?;
     let rp = dir.join(RECORD_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| io(&rp, e))?;

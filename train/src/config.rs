@@ -286,7 +286,7 @@ pub fn parse_device(s: &str) -> Result<DeviceSpec, DeviceError> {
 
 /// The candle device of `spec` (a `device` string). `cuda:N` needs a build with the `cuda`
 /// feature of `wamdata-train` and a CUDA device `N`; otherwise the error says which is missing.
-pub fn open_device(spec: &str) -> Result<candle_core::Device, TrainError> {
+pub(crate) fn open_device(spec: &str) -> Result<candle_core::Device, TrainError> {
     match parse_device(spec).map_err(|m| TrainError::new("device", m.to_string()))? {
         DeviceSpec::Cpu => Ok(candle_core::Device::Cpu),
         DeviceSpec::Cuda(n) => {

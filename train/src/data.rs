@@ -244,7 +244,7 @@ pub struct Batcher<'a> {
 
 impl Batcher<'_> {
     /// The world stream's grid for windows of `t` frames of `height × width`.
-    pub fn grid_for(
+    pub(crate) fn grid_for(
         visual: &dyn VisualEncoder,
         cfg: &TrainConfig,
         t: usize,
@@ -278,7 +278,7 @@ impl Batcher<'_> {
     }
 
     /// The clean video tokens `[Nv, token_dim]` of one window.
-    pub fn video_tokens(&self, w: &Window) -> Result<Tensor> {
+    pub(crate) fn video_tokens(&self, w: &Window) -> Result<Tensor> {
         let z = self
             .visual
             .encode(&w.frames, w.n_frames, w.height, w.width)?;

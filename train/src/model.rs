@@ -283,7 +283,7 @@ impl Grid {
         self.rows * self.cols
     }
     /// Video tokens.
-    pub fn n_tokens(&self) -> usize {
+    pub(crate) fn n_tokens(&self) -> usize {
         self.frames * self.per_frame()
     }
 }
@@ -305,7 +305,7 @@ pub struct ModelShape {
 
 /// The visibility mask as an additive bias `[N, N]` (rows: queries, video tokens first):
 /// 0 where a query may see a key, −1e9 where not.
-pub fn visibility(mode: MaskMode, grid: &Grid, n_action: usize) -> Vec<f32> {
+pub(crate) fn visibility(mode: MaskMode, grid: &Grid, n_action: usize) -> Vec<f32> {
     let nv = grid.n_tokens();
     let nf = grid.per_frame();
     let n = nv + n_action;
@@ -333,7 +333,7 @@ pub fn visibility(mode: MaskMode, grid: &Grid, n_action: usize) -> Vec<f32> {
 /// RoPE tables `[N, head_dim]` (cos, sin) for the joint sequence: video tokens 3D over
 /// (frame, row, column) — pairs split into time, height and width sections —, action tokens 1D
 /// over the step. Non-interleaved halves: dimension i pairs with i + head_dim/2.
-pub fn rope_tables(
+pub(crate) fn rope_tables(
     grid: &Grid,
     n_action: usize,
     head_dim: usize,

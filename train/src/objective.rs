@@ -13,12 +13,12 @@ use crate::model::{ModelInput, WamModel};
 use crate::rng::Rng;
 
 /// f_ρ(s) = ρs / (1 + (ρ − 1)s).
-pub fn warp(rho: f64, s: f64) -> f64 {
+pub(crate) fn warp(rho: f64, s: f64) -> f64 {
     rho * s / (1.0 + (rho - 1.0) * s)
 }
 
 /// A training timestep: `1 − f_ρ(u)`.
-pub fn sample_t(rho: f64, u: f64) -> f64 {
+pub(crate) fn sample_t(rho: f64, u: f64) -> f64 {
     1.0 - warp(rho, u)
 }
 
@@ -29,7 +29,7 @@ pub fn weight(c: &ObjectiveConfig, t: f64) -> f64 {
 }
 
 /// The inference schedule: `t_i = 1 − f_ρ(1 − i/N)`, i = 0..=N (from 0 to 1).
-pub fn inference_schedule(rho: f64, n: usize) -> Vec<f64> {
+pub(crate) fn inference_schedule(rho: f64, n: usize) -> Vec<f64> {
     (0..=n)
         .map(|i| 1.0 - warp(rho, 1.0 - i as f64 / n as f64))
         .collect()

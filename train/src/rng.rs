@@ -47,7 +47,7 @@ impl Rng {
     }
 
     /// `n` standard normals as f32.
-    pub fn normals(&mut self, n: usize) -> Vec<f32> {
+    pub(crate) fn normals(&mut self, n: usize) -> Vec<f32> {
         (0..n).map(|_| self.normal() as f32).collect()
     }
 }

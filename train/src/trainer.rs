@@ -241,7 +241,7 @@ fn non_finite_loss(
 
 /// The config of an `--init` run: the checkpoint's record, `text` layered on top, the module
 /// specs (model, encoder, text) protected.
-pub fn layer_init_config(
+pub(crate) fn layer_init_config(
     recorded: &TrainConfig,
     text: Option<&(String, String)>,
 ) -> Result<TrainConfig> {
