@@ -275,6 +275,214 @@ pub(crate) fn layer_init_config(
     Ok(c)
 }
 
+/// How a run starts, resolved: its config and the checkpoint it resumes or starts from.
+struct Resolved {
+    cfg: TrainConfig,
+    resume: Option<checkpoint::Loaded>,
+    init: Option<checkpoint::Loaded>,
+}
+
+/// Resolves `opts.start` against the run directory: a fresh or `--init` run needs one without a
+/// run; a resumed run loads its latest checkpoint (warning through `progress` when `latest.json`
+/// names one that is gone) and checks its config against the shard set.
+fn resolve_start(
+    opts: &TrainOptions,
+    index: &wamdata_shards::index::ShardSetIndex,
+    host: &Device,
+    progress: &dyn Progress,
+) -> Result<Resolved> {
+    let out = &opts.out;
+    let ops = out.display().to_string();
+    let sp = opts.shards.display().to_string();
+    let r = match &opts.start {
+        Start::Fresh(c) => {
+            if out.join(checkpoint::LATEST_FILE).exists() {
+                return Err(TrainError::new(
+                    &ops,
+                    "already holds a run; pass --resume to continue it or choose another --out",
+                ));
+            }
+            Resolved {
+                cfg: c.clone(),
+                resume: None,
+                init: None,
+            }
+        }
+        Start::Resume(c) => {
+            let loaded = checkpoint::load_with(out, host, &mut |w| progress.warn(&w))?;
+            // A kill inside the previous invocation's last prune left its `.trash-…`.
+            checkpoint::sweep_run(out);
+            let rc = resumed_config(&loaded, index, &sp, c.as_ref())?;
+            Resolved {
+                cfg: rc,
+                resume: Some(loaded),
+                init: None,
+            }
+        }
+        Start::Init {
+            checkpoint: ck,
+            config_toml,
+        } => {
+            if out.join(checkpoint::LATEST_FILE).exists() {
+                return Err(TrainError::new(
+                    &ops,
+                    "already holds a run; choose another --out",
+                ));
+            }
+            let loaded = checkpoint::load(ck, host)?;
+            let c = layer_init_config(&loaded.record.config, config_toml.as_ref())?;
+            Resolved {
+                cfg: c,
+                resume: None,
+                init: Some(loaded),
+            }
+        }
+    };
+    Ok(r)
+}
+
+/// The episodes held out of training and the windows left to train on (an error when none is).
+fn training_windows(
+    set: &ShardSet,
+    cfg: &TrainConfig,
+    sp: &str,
+) -> Result<(std::collections::BTreeSet<String>, u64)> {
+    let held = held_out(set.segments(), cfg.data.holdout_fraction);
+    let n_train: u64 = set
+        .segments()
+        .iter()
+        .filter(|s| !held.contains(&s.episode_id))
+        .map(|s| s.n_windows)
+        .sum();
+    if n_train == 0 {
+        return Err(TrainError::new(
+            sp,
+            "no window to train on (all held out or empty)",
+        ));
+    }
+    Ok((held, n_train))
+}
+
+/// Where a run stands when its loop starts: the step, the noise generator, the action means of
+/// the windows seen, the checkpoint its weights came from, and the reader at its position.
+struct Resumed {
+    step: u64,
+    rng: Rng,
+    means: ChunkMeans,
+    init_from: Option<String>,
+    reader: WindowReader,
+}
+
+/// Loads a resumed run's weights, optimiser state and position (or starts at the beginning of
+/// the epoch), and an `--init` run's weights.
+fn restore(
+    r: &Resolved,
+    set: &Arc<ShardSet>,
+    model: &WamModel,
+    opt: &mut AdamW,
+    sp: &str,
+) -> Result<Resumed> {
+    let cfg = &r.cfg;
+    let rcfg = ReaderConfig {
+        seed: cfg.data.order_seed,
+        epoch: 0,
+        threads: cfg.data.threads.max(1),
+        prefetch: cfg.data.prefetch.max(1),
+        rank: None,
+    };
+    let mut state = Resumed {
+        step: 0,
+        rng: Rng::derive(cfg.seed, "noise"),
+        means: ChunkMeans::default(),
+        init_from: None,
+        reader: match &r.resume {
+            Some(l) => WindowReader::resume(set.clone(), rcfg, &l.record.position),
+            None => WindowReader::new(set.clone(), rcfg),
+        }
+        .map_err(|e| TrainError::shards(sp, "cannot start reading the shard set", e))?,
+    };
+    if let Some(l) = &r.resume {
+        let f = l.dir.join(checkpoint::MODEL_FILE).display().to_string();
+        model.params().load(&l.weights, &f)?;
+        let f = l.dir.join(checkpoint::OPTIMIZER_FILE).display().to_string();
+        opt.load(&l.optimizer, l.record.optimizer_t, &f)?;
+        state.rng = l.record.rng;
+        state.step = l.record.step;
+        state.means = l.record.train_action_means.clone();
+        state.init_from = l.record.init_from.clone();
+    }
+    Ok(state)
+}
+
+/// What one optimisation step gives: the loss and its parts, the learning rate, the gradient
+/// norm before clipping and the valid action values of the batch.
+struct Update {
+    loss: f32,
+    loss_video: f32,
+    loss_action: f32,
+    lr: f64,
+    grad_norm: f64,
+    n_action_valid: usize,
+}
+
+/// Everything one optimisation step reads.
+struct Stepper<'a> {
+    model: &'a WamModel,
+    batcher: &'a Batcher<'a>,
+    schedule: &'a Schedule,
+    cfg: &'a TrainConfig,
+    dev: &'a Device,
+    index: &'a wamdata_shards::index::ShardSetIndex,
+    /// The run directory, for the error's place.
+    run: &'a str,
+}
+
+impl Stepper<'_> {
+    /// Step `step + 1` on `windows`: the losses, backward, gradient clipping and the AdamW update.
+    fn update(
+        &self,
+        opt: &mut AdamW,
+        rng: &mut Rng,
+        windows: &[wamdata_shards::Window],
+        step: u64,
+    ) -> Result<Update> {
+        let refs: Vec<&wamdata_shards::Window> = windows.iter().collect();
+        let at = |what: &str| format!("{}: step {}: {what}", self.run, step + 1);
+        let batch = self.batcher.batch(&refs).map_err(|e| e.at(at("batch")))?;
+        let l = losses(self.model, &batch, &self.cfg.objective, rng, self.dev)
+            .map_err(|e| e.at(at("forward and loss")))?;
+        let loss = l
+            .total
+            .to_scalar::<f32>()
+            .map_err(|e| TrainError::from(e).at(at("loss")))?;
+        if !loss.is_finite() {
+            return Err(non_finite_loss(self.run, step + 1, loss, windows, self.index).into());
+        }
+        let grads = l
+            .total
+            .backward()
+            .map_err(|e| TrainError::from(e).at(at("backward")))?;
+        let vars = self.model.params().vars();
+        let gn = AdamW::grad_norm(vars, &grads).map_err(|e| e.at(at("gradient norm")))?;
+        let clip = if gn > self.cfg.optim.clip_norm && gn > 0.0 {
+            self.cfg.optim.clip_norm / gn
+        } else {
+            1.0
+        };
+        let lr = self.schedule.lr_at(step);
+        opt.step(vars, &grads, lr, clip)
+            .map_err(|e| e.at(at("optimizer step")))?;
+        Ok(Update {
+            loss,
+            loss_video: l.video,
+            loss_action: l.action,
+            lr,
+            grad_norm: gn,
+            n_action_valid: batch.n_action_valid,
+        })
+    }
+}
+
 /// Trains (module docs). Writes `config.toml`, `metrics.jsonl` and checkpoints under
 /// `opts.out`.
 pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummary> {
@@ -288,42 +496,11 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
     let index = set.index().clone();
     let out = &opts.out;
     let ops = out.display().to_string();
-    // Resolve the start.
-    let (mut cfg, resume, init) = match &opts.start {
-        Start::Fresh(c) => {
-            if out.join(checkpoint::LATEST_FILE).exists() {
-                return Err(TrainError::new(
-                    &ops,
-                    "already holds a run; pass --resume to continue it or choose another --out",
-                ));
-            }
-            (c.clone(), None, None)
-        }
-        Start::Resume(c) => {
-            let loaded = checkpoint::load_with(out, &host, &mut |w| progress.warn(&w))?;
-            // A kill inside the previous invocation's last prune left its `.trash-…`.
-            checkpoint::sweep_run(out);
-            let rc = resumed_config(&loaded, &index, &sp, c.as_ref())?;
-            (rc, Some(loaded), None)
-        }
-        Start::Init {
-            checkpoint: ck,
-            config_toml,
-        } => {
-            if out.join(checkpoint::LATEST_FILE).exists() {
-                return Err(TrainError::new(
-                    &ops,
-                    "already holds a run; choose another --out",
-                ));
-            }
-            let loaded = checkpoint::load(ck, &host)?;
-            let c = layer_init_config(&loaded.record.config, config_toml.as_ref())?;
-            (c, None, Some(loaded))
-        }
-    };
+    let mut resolved = resolve_start(opts, &index, &host, progress)?;
     if let Some(m) = opts.max_steps {
-        cfg.max_steps = Some(m);
+        resolved.cfg.max_steps = Some(m);
     }
+    let cfg = resolved.cfg.clone();
     cfg.validate("config")?;
     let dev = crate::config::open_device(&cfg.device)?;
     let g = &index.geometry;
@@ -337,50 +514,25 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
         build(&cfg, t, h, w, horizon, &dev).map_err(|e| e.at(format!("{ops}: model build")))?;
     let norm = Normalization::new(&index.stats, &cfg.norm);
     // The epoch: windows not held out.
-    let held = held_out(set.segments(), cfg.data.holdout_fraction);
-    let n_train: u64 = set
-        .segments()
-        .iter()
-        .filter(|s| !held.contains(&s.episode_id))
-        .map(|s| s.n_windows)
-        .sum();
-    if n_train == 0 {
-        return Err(TrainError::new(
-            &sp,
-            "no window to train on (all held out or empty)",
-        ));
-    }
+    let (held, n_train) = training_windows(&set, &cfg, &sp)?;
     let total = n_train.div_ceil(cfg.batch_size as u64);
     let schedule = Schedule::new(&cfg.optim, total);
     let mut opt = AdamW::new(&cfg.optim, model.params().vars())?;
-    let mut rng = Rng::derive(cfg.seed, "noise");
-    let rcfg = ReaderConfig {
-        seed: cfg.data.order_seed,
-        epoch: 0,
-        threads: cfg.data.threads.max(1),
-        prefetch: cfg.data.prefetch.max(1),
-        rank: None,
-    };
-    let mut step = 0u64;
-    let mut init_from = None;
-    let mut means = ChunkMeans::default();
-    let reader = match &resume {
-        Some(l) => {
-            let f = l.dir.join(checkpoint::MODEL_FILE).display().to_string();
-            model.params().load(&l.weights, &f)?;
-            let f = l.dir.join(checkpoint::OPTIMIZER_FILE).display().to_string();
-            opt.load(&l.optimizer, l.record.optimizer_t, &f)?;
-            rng = l.record.rng;
-            step = l.record.step;
-            means = l.record.train_action_means.clone();
-            init_from = l.record.init_from.clone();
-            WindowReader::resume(set.clone(), rcfg, &l.record.position)
-        }
-        None => WindowReader::new(set.clone(), rcfg),
-    }
-    .map_err(|e| TrainError::shards(&sp, "cannot start reading the shard set", e))?;
+    let Resumed {
+        mut step,
+        mut rng,
+        mut means,
+        mut init_from,
+        mut reader,
+    } = restore(&resolved, &set, &model, &mut opt, &sp)?;
     let end = cfg.max_steps.map_or(total, |m| m.min(total));
-    if let Some(l) = &resume {
+    let phase = |step| Phase {
+        name: "train",
+        unit: "steps",
+        total: end,
+        done: step,
+    };
+    if let Some(l) = &resolved.resume {
         if end < step {
             return Err(Fault::ResumeBehind {
                 run: ops,
@@ -392,48 +544,27 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
         if end == step {
             // Nothing left to train (the epoch or --max-steps reached): the run directory is
             // left as it is.
-            progress.start(Phase {
-                name: "train",
-                unit: "steps",
-                total: end,
-                done: step,
-            });
-            return Ok(TrainSummary {
-                run: ops,
-                first_step: step,
-                step,
-                total_steps: total,
-                n_params: model.params().n_values(),
-                n_windows: index.n_windows,
-                n_train_windows: n_train,
-                first_loss: None,
-                last_loss: None,
-                loss_first_tenth: None,
-                loss_last_tenth: None,
-                samples_per_s: 0.0,
-                data_wait_frac: 0.0,
-                seconds: 0.0,
-                checkpoint: Some(l.dir.display().to_string()),
-            });
+            progress.start(phase(step));
+            let run = Tally::new(step);
+            return Ok(run.summary(
+                ops,
+                total,
+                n_train,
+                &model,
+                &index,
+                0.0,
+                Some(l.dir.display().to_string()),
+            ));
         }
     }
-    if let Some(l) = &init {
+    if let Some(l) = &resolved.init {
         let f = l.dir.join(checkpoint::MODEL_FILE).display().to_string();
         model.params().load(&l.weights, &f)?;
         init_from = Some(l.dir.display().to_string());
     }
-    std::fs::create_dir_all(out)
-        .map_err(|e| TrainError::io(&ops, "cannot create the run directory", e))?;
-    let cfg_text = toml::to_string(&cfg)
-        .map_err(|e| TrainError::caused(&ops, ErrorKind::Toml, "cannot encode the config", e))?;
-    checkpoint::write_atomic(&out.join("config.toml"), cfg_text.as_bytes())?;
-    let (mut metrics, mps) = open_metrics(out, resume.is_some(), step)?;
-    progress.start(Phase {
-        name: "train",
-        unit: "steps",
-        total: end,
-        done: step,
-    });
+    write_config(out, &cfg)?;
+    let (mut metrics, mps) = open_metrics(out, resolved.resume.is_some(), step)?;
+    progress.start(phase(step));
     let batcher = Batcher {
         visual: &visual,
         text: &text,
@@ -442,39 +573,28 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
         patch: cfg.model.patch[1],
         device: &dev,
     };
-    let record = |step: u64, pos, rng: Rng, opt_t, means: &ChunkMeans| CheckpointRecord {
-        format: CHECKPOINT_FORMAT.into(),
-        format_version: CHECKPOINT_VERSION,
-        step,
-        config: cfg.clone(),
-        geometry: {
-            let gr = model.shape().grid;
-            [gr.frames, gr.rows, gr.cols, gr.token_dim, horizon]
-        },
-        n_params: model.params().n_values(),
-        shard_set: ShardSetRef {
-            path: sp.clone(),
-            set_digest: index.set_digest.clone(),
-            n_windows: index.n_windows,
-            n_train_windows: n_train,
-        },
-        stats: index.stats.clone(),
-        schedule,
-        optimizer_t: opt_t,
-        position: pos,
-        rng,
-        init_from: init_from.clone(),
-        train_action_means: means.clone(),
-        model_blake3: String::new(),
-        optimizer_blake3: String::new(),
+    let stepper = Stepper {
+        model: &model,
+        batcher: &batcher,
+        schedule: &schedule,
+        cfg: &cfg,
+        dev: &dev,
+        index: &index,
+        run: &ops,
     };
-    let first_step = step;
+    let identity = RunIdentity {
+        cfg: &cfg,
+        model: &model,
+        horizon,
+        shards: &sp,
+        index: &index,
+        n_train,
+        schedule,
+        init_from: init_from.clone(),
+    };
     let started = Instant::now();
-    let mut wait_total = 0f64;
-    let mut samples = 0u64;
-    let mut losses_seen: Vec<f32> = Vec::new();
+    let mut run = Tally::new(step);
     let mut last_ckpt = None;
-    let mut reader = reader;
     while step < end {
         let t0 = Instant::now();
         let (windows, wait) = next_batch(&mut reader, &held, &mut means, cfg.batch_size, &sp)?;
@@ -482,47 +602,23 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
             break;
         }
         let pos = reader.position();
-        let refs: Vec<&wamdata_shards::Window> = windows.iter().collect();
-        let at = |what: &str| format!("{ops}: step {}: {what}", step + 1);
-        let batch = batcher.batch(&refs).map_err(|e| e.at(at("batch")))?;
-        let l = losses(&model, &batch, &cfg.objective, &mut rng, &dev)
-            .map_err(|e| e.at(at("forward and loss")))?;
-        let loss = l
-            .total
-            .to_scalar::<f32>()
-            .map_err(|e| TrainError::from(e).at(at("loss")))?;
-        if !loss.is_finite() {
-            return Err(non_finite_loss(&ops, step + 1, loss, &windows, &index).into());
-        }
-        let grads = l
-            .total
-            .backward()
-            .map_err(|e| TrainError::from(e).at(at("backward")))?;
-        let vars = model.params().vars();
-        let gn = AdamW::grad_norm(vars, &grads).map_err(|e| e.at(at("gradient norm")))?;
-        let clip = if gn > cfg.optim.clip_norm && gn > 0.0 {
-            cfg.optim.clip_norm / gn
-        } else {
-            1.0
-        };
-        let lr = schedule.lr_at(step);
-        opt.step(vars, &grads, lr, clip)
-            .map_err(|e| e.at(at("optimizer step")))?;
+        let u = stepper.update(&mut opt, &mut rng, &windows, step)?;
         step += 1;
         let dt = t0.elapsed().as_secs_f64();
-        wait_total += wait;
-        samples += windows.len() as u64;
-        losses_seen.push(loss);
+        run.step = step;
+        run.wait_total += wait;
+        run.samples += windows.len() as u64;
+        run.losses.push(u.loss);
         let m = StepMetrics {
             step,
             total_steps: total,
-            loss,
-            loss_video: l.video,
-            loss_action: l.action,
-            lr,
-            grad_norm: gn,
+            loss: u.loss,
+            loss_video: u.loss_video,
+            loss_action: u.loss_action,
+            lr: u.lr,
+            grad_norm: u.grad_norm,
             batch: windows.len(),
-            n_action_valid: batch.n_action_valid,
+            n_action_valid: u.n_action_valid,
             samples_per_s: windows.len() as f64 / dt.max(1e-9),
             data_wait_frac: wait / dt.max(1e-9),
             position: pos.index,
@@ -533,7 +629,7 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
         if step.is_multiple_of(cfg.checkpoint_every) || step == end {
             let dir = checkpoint::save(
                 out,
-                record(step, pos, rng, opt.t, &means),
+                identity.record(step, pos, rng, opt.t, &means),
                 &model.params().tensors(),
                 &opt.state(),
                 cfg.keep_checkpoints,
@@ -546,24 +642,123 @@ pub fn train(opts: &TrainOptions, progress: &dyn Progress) -> Result<TrainSummar
         .map_err(|e| TrainError::io(&mps, "cannot sync the metrics", e))?;
     checkpoint::sweep_run(out);
     let secs = started.elapsed().as_secs_f64();
-    let tenth = |first: bool| loss_tenth(&losses_seen, first);
-    Ok(TrainSummary {
-        run: ops,
-        first_step,
-        step,
-        total_steps: total,
-        n_params: model.params().n_values(),
-        n_windows: index.n_windows,
-        n_train_windows: n_train,
-        first_loss: losses_seen.first().copied(),
-        last_loss: losses_seen.last().copied(),
-        loss_first_tenth: tenth(true),
-        loss_last_tenth: tenth(false),
-        samples_per_s: samples as f64 / secs.max(1e-9),
-        data_wait_frac: wait_total / secs.max(1e-9),
-        seconds: secs,
-        checkpoint: last_ckpt,
-    })
+    Ok(run.summary(ops, total, n_train, &model, &index, secs, last_ckpt))
+}
+
+/// Creates the run directory `out` and writes the run's `config.toml` into it.
+fn write_config(out: &Path, cfg: &TrainConfig) -> Result<()> {
+    let ops = out.display().to_string();
+    std::fs::create_dir_all(out)
+        .map_err(|e| TrainError::io(&ops, "cannot create the run directory", e))?;
+    let cfg_text = toml::to_string(cfg)
+        .map_err(|e| TrainError::caused(&ops, ErrorKind::Toml, "cannot encode the config", e))?;
+    checkpoint::write_atomic(&out.join("config.toml"), cfg_text.as_bytes())
+}
+
+/// What every checkpoint of a run records besides its step, position and state.
+struct RunIdentity<'a> {
+    cfg: &'a TrainConfig,
+    model: &'a WamModel,
+    horizon: usize,
+    /// The shard set's path as given.
+    shards: &'a str,
+    index: &'a wamdata_shards::index::ShardSetIndex,
+    n_train: u64,
+    schedule: Schedule,
+    init_from: Option<String>,
+}
+
+impl RunIdentity<'_> {
+    /// The checkpoint record of `step`: the reader at `pos`, the noise generator `rng`, the
+    /// optimiser's step count `opt_t` and the action means of the windows seen.
+    fn record(
+        &self,
+        step: u64,
+        pos: wamdata_shards::Position,
+        rng: Rng,
+        opt_t: u64,
+        means: &ChunkMeans,
+    ) -> CheckpointRecord {
+        CheckpointRecord {
+            format: CHECKPOINT_FORMAT.into(),
+            format_version: CHECKPOINT_VERSION,
+            step,
+            config: self.cfg.clone(),
+            geometry: {
+                let gr = self.model.shape().grid;
+                [gr.frames, gr.rows, gr.cols, gr.token_dim, self.horizon]
+            },
+            n_params: self.model.params().n_values(),
+            shard_set: ShardSetRef {
+                path: self.shards.to_string(),
+                set_digest: self.index.set_digest.clone(),
+                n_windows: self.index.n_windows,
+                n_train_windows: self.n_train,
+            },
+            stats: self.index.stats.clone(),
+            schedule: self.schedule,
+            optimizer_t: opt_t,
+            position: pos,
+            rng,
+            init_from: self.init_from.clone(),
+            train_action_means: means.clone(),
+            model_blake3: String::new(),
+            optimizer_blake3: String::new(),
+        }
+    }
+}
+
+/// What the steps of one invocation add up to.
+struct Tally {
+    first_step: u64,
+    step: u64,
+    wait_total: f64,
+    samples: u64,
+    losses: Vec<f32>,
+}
+
+impl Tally {
+    fn new(step: u64) -> Tally {
+        Tally {
+            first_step: step,
+            step,
+            wait_total: 0.0,
+            samples: 0,
+            losses: Vec::new(),
+        }
+    }
+
+    /// The run's summary after `secs` seconds of steps, its last checkpoint `checkpoint`.
+    #[allow(clippy::too_many_arguments)]
+    fn summary(
+        &self,
+        run: String,
+        total: u64,
+        n_train: u64,
+        model: &WamModel,
+        index: &wamdata_shards::index::ShardSetIndex,
+        secs: f64,
+        checkpoint: Option<String>,
+    ) -> TrainSummary {
+        let tenth = |first: bool| loss_tenth(&self.losses, first);
+        TrainSummary {
+            run,
+            first_step: self.first_step,
+            step: self.step,
+            total_steps: total,
+            n_params: model.params().n_values(),
+            n_windows: index.n_windows,
+            n_train_windows: n_train,
+            first_loss: self.losses.first().copied(),
+            last_loss: self.losses.last().copied(),
+            loss_first_tenth: tenth(true),
+            loss_last_tenth: tenth(false),
+            samples_per_s: self.samples as f64 / secs.max(1e-9),
+            data_wait_frac: self.wait_total / secs.max(1e-9),
+            seconds: secs,
+            checkpoint,
+        }
+    }
 }
 
 /// The config of a resumed run: the recorded one, refused for another shard set or other
