@@ -15,7 +15,10 @@
 //! max_removed_fraction = 0.70
 //! ```
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
+use wamdata_manifests::artifact::{InputDigest, digest};
 use wamdata_manifests::config_check::{self, ConfigError, Range};
 use wamdata_manifests::episode::CameraRole;
 
@@ -134,14 +137,72 @@ pub const RANGES: &[(&str, Range)] = &[
     ("vision.white.min_run", Range::AtLeastOne),
 ];
 
+/// A curate config file that cannot be used: which file, and what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+#[error("{}", describe(file, kind))]
+pub struct ConfigFileError {
+    /// The file, as given.
+    pub file: String,
+    /// What went wrong.
+    pub kind: ConfigFileErrorKind,
+}
+
+/// What is wrong with a curate config file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigFileErrorKind {
+    /// The file cannot be read.
+    #[error("cannot read the curate config: {0}")]
+    Read(#[source] std::io::Error),
+    /// The file is not a curate config (TOML syntax, an unknown key, a value of the wrong type).
+    #[error("{0}")]
+    Parse(#[source] Box<toml::de::Error>),
+    /// A value is out of its documented range, or contradicts another.
+    #[error("{0}")]
+    Invalid(#[source] Box<ConfigError>),
+}
+
+fn describe(file: &str, kind: &ConfigFileErrorKind) -> String {
+    match kind {
+        ConfigFileErrorKind::Read(e) => format!("cannot read the curate config {file}: {e}"),
+        ConfigFileErrorKind::Parse(e) => format!("{file}: {e}"),
+        // names the file, the line and the key itself
+        ConfigFileErrorKind::Invalid(e) => e.to_string(),
+    }
+}
+
 impl CurateConfig {
     /// Parses a `curate.toml` and checks it ([`CurateConfig::validate`]); `source` names it in
     /// errors, with the line of a value out of range.
-    pub fn from_toml_str(text: &str, source: &str) -> Result<CurateConfig, String> {
-        let c: CurateConfig = toml::from_str(text).map_err(|e| format!("{source}: {e}"))?;
+    pub fn from_toml_str(text: &str, source: &str) -> Result<CurateConfig, ConfigFileError> {
+        let err = |kind| ConfigFileError {
+            file: source.to_string(),
+            kind,
+        };
+        let c: CurateConfig =
+            toml::from_str(text).map_err(|e| err(ConfigFileErrorKind::Parse(Box::new(e))))?;
         c.validate(source)
-            .map_err(|e| e.with_line(text).to_string())?;
+            .map_err(|e| err(ConfigFileErrorKind::Invalid(Box::new(e.with_line(text)))))?;
         Ok(c)
+    }
+
+    /// Reads and checks the config file at `path` ([`CurateConfig::from_toml_str`]), with the
+    /// digest that records it as an input of the curated manifest (its file name, size and
+    /// BLAKE3).
+    pub fn read(path: &Path) -> Result<(CurateConfig, InputDigest), ConfigFileError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigFileError {
+            file: file.clone(),
+            kind: ConfigFileErrorKind::Read(e),
+        })?;
+        let config = CurateConfig::from_toml_str(&text, &file)?;
+        let recorded = InputDigest {
+            uri: path
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into()),
+            bytes: text.len() as u64,
+            blake3: digest(text.as_bytes()),
+        };
+        Ok((config, recorded))
     }
 
     /// Checks every numeric setting against its documented range ([`RANGES`]), the camera
@@ -247,7 +308,9 @@ mod tests {
             ),
         ];
         for (text, want) in cases {
-            let e = CurateConfig::from_toml_str(text, "c.toml").unwrap_err();
+            let e = CurateConfig::from_toml_str(text, "c.toml")
+                .unwrap_err()
+                .to_string();
             assert!(e.starts_with(want), "{text}: {e}");
         }
         // every role the vocabulary has is accepted
@@ -257,5 +320,36 @@ mod tests {
             .collect();
         let text = format!("[vision]\nroles = [{}]\n", all.join(", "));
         CurateConfig::from_toml_str(&text, "c.toml").unwrap();
+    }
+
+    #[test]
+    fn a_config_file_is_read_checked_and_recorded_by_name_size_and_digest() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curate.toml");
+        let text = "[episode]\nmin_segment_frames = 65\n";
+        std::fs::write(&path, text).unwrap();
+        let (c, recorded) = CurateConfig::read(&path).unwrap();
+        assert_eq!(c.episode.min_segment_frames, 65);
+        assert_eq!(recorded.uri, "curate.toml");
+        assert_eq!(recorded.bytes, text.len() as u64);
+        assert_eq!(recorded.blake3, digest(text.as_bytes()));
+
+        let missing = dir.path().join("missing.toml");
+        let e = CurateConfig::read(&missing).unwrap_err();
+        assert!(matches!(e.kind, ConfigFileErrorKind::Read(_)), "{e:?}");
+        assert!(
+            e.to_string().starts_with(&format!(
+                "cannot read the curate config {}: ",
+                missing.display()
+            )),
+            "{e}"
+        );
+        std::fs::write(&path, "[episode]\nmax_removed = 0.5\n").unwrap();
+        let e = CurateConfig::read(&path).unwrap_err();
+        assert!(matches!(e.kind, ConfigFileErrorKind::Parse(_)), "{e:?}");
+        assert!(
+            e.to_string().starts_with(&format!("{}: ", path.display())),
+            "{e}"
+        );
     }
 }

@@ -1,7 +1,9 @@
 //! `wamdata curate --in EPISODES --out CURATED [--config curate.toml] [--task-index I
 //! --task-count N] [--decoder-threads N]`: episode manifest → curated manifest (SPEC §4, §8).
 //!
-//! The job, its phases and its resumption are `wamdata_curate::job` (docs/curate.md). A plain
+//! The stage is `wamdata_curate::run`; this command parses its arguments into a
+//! `CurateRequest`, calls it and prints the outcome. The job, its phases and its resumption are
+//! `wamdata_curate::job` (docs/curate.md). A plain
 //! run does everything; a task of a job array does what it can and says what the job waits
 //! for. The progress bar (episodes, frames/s, ETA) goes to stderr. `--json` prints
 //! `{task, n_episodes, n_task_episodes, n_measured, n_cleaned, state, report}` where `state`
@@ -13,12 +15,10 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
-use wamdata_curate::config::CurateConfig;
-use wamdata_curate::job::{self, JobConfig, JobOutcome, JobProgress, JobState, Phase, Task};
-use wamdata_manifests::artifact::{ArtifactKind, InputDigest, digest};
+use wamdata_curate::CurateRequest;
+use wamdata_curate::job::{JobOutcome, JobProgress, JobState, Phase, Task};
 
 use crate::GlobalArgs;
 use crate::output::{self, thousands};
@@ -54,7 +54,6 @@ pub(crate) struct CurateArgs {
 }
 
 pub(crate) fn run(args: CurateArgs, global: &GlobalArgs) -> anyhow::Result<()> {
-    super::refuse_foreign_output(&args.out, ArtifactKind::Curated, args.force)?;
     let task = match (args.task_index, args.task_count) {
         (Some(index), Some(count)) => {
             if index >= count {
@@ -71,22 +70,23 @@ pub(crate) fn run(args: CurateArgs, global: &GlobalArgs) -> anyhow::Result<()> {
         }
         _ => Task::SINGLE,
     };
-    let outcome = write(
-        &args.input,
-        &args.out,
-        args.config.as_deref(),
+    let request = CurateRequest {
+        input: args.input,
+        output: args.out,
+        config: args.config,
         task,
-        usize::from(args.decoder_threads),
-        global.quiet,
-    )?;
+        decoder_threads: usize::from(args.decoder_threads),
+        force: args.force,
+    };
+    let outcome = wamdata_curate::run(&request, &JobBar::new(global.quiet))?;
     if global.json {
         return output::print_json(&outcome);
     }
-    output::print(&render(&outcome, &args.out))?;
+    output::print(&render(&outcome, &request.output))?;
     Ok(())
 }
 
-/// Runs one invocation of the curation job (also used by `wamdata demo`).
+/// Runs one invocation of the curation job (used by `wamdata demo`).
 pub(crate) fn write(
     input: &str,
     out: &str,
@@ -95,45 +95,15 @@ pub(crate) fn write(
     decoder_threads: usize,
     quiet: bool,
 ) -> anyhow::Result<JobOutcome> {
-    let (curate, config_file) = match config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read the curate config {}", path.display()))?;
-            let cfg = CurateConfig::from_toml_str(&text, &path.display().to_string())
-                .map_err(anyhow::Error::msg)?;
-            let digest = InputDigest {
-                uri: path
-                    .file_name()
-                    .map_or_else(String::new, |n| n.to_string_lossy().into()),
-                bytes: text.len() as u64,
-                blake3: digest(text.as_bytes()),
-            };
-            (cfg, Some(digest))
-        }
-        None => (CurateConfig::default(), None),
-    };
-    let cfg = JobConfig {
+    let request = CurateRequest {
         input: input.to_string(),
         output: out.to_string(),
-        curate,
-        config_file,
+        config: config.map(std::path::Path::to_path_buf),
         task,
         decoder_threads,
-        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        force: false,
     };
-    let bar = JobBar::new(quiet);
-    let outcome = job::run(&cfg, &bar)?;
-    // each unreadable episode was warned about by the task that found it; the merge sums up
-    if let Some(r) = &outcome.report
-        && !r.unreadable.is_empty()
-    {
-        tracing::warn!(
-            "{} episodes dropped as curate.unreadable_input (listed in {}/report.md)",
-            r.unreadable.len(),
-            out.trim_end_matches('/')
-        );
-    }
-    Ok(outcome)
+    Ok(wamdata_curate::run(&request, &JobBar::new(quiet))?)
 }
 
 fn render(o: &JobOutcome, out: &str) -> String {
