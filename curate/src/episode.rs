@@ -191,16 +191,31 @@ fn base_row(r: &EpisodeRecord) -> CuratedRecord {
     )
 }
 
+/// A camera whose mapping onto the target frames cannot be made from the signal table (a
+/// malformed `<camera>/frame_index` or `<camera>/skew_s`): the episode is unreadable input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("camera {camera}: {message}")]
+pub struct CameraMappingError {
+    /// The camera's name.
+    pub camera: String,
+    /// What is wrong, naming the field and the target frame
+    /// ([`SignalTable::camera_frames`]).
+    pub message: String,
+}
+
 /// How each camera of `inp` (in its order) maps onto the target frames
 /// ([`SignalTable::camera_frames`] on the camera's name and image count); the error names the
 /// camera, the field and the frame.
-pub fn camera_frames(inp: &EpisodeInputs<'_>) -> Result<Vec<CameraFrames>, String> {
+pub fn camera_frames(inp: &EpisodeInputs<'_>) -> Result<Vec<CameraFrames>, CameraMappingError> {
     inp.cameras
         .iter()
         .map(|c| {
             inp.signals
                 .camera_frames(&c.name, c.expected)
-                .map_err(|e| format!("camera {}: {e}", c.name))
+                .map_err(|message| CameraMappingError {
+                    camera: c.name.clone(),
+                    message,
+                })
         })
         .collect()
 }
@@ -220,9 +235,9 @@ pub fn curate_episode(
     calibration: &Calibration,
     cfg: &CurateConfig,
 ) -> CuratedRecord {
-    try_curate_episode(inp, calibration, cfg).unwrap_or_else(|message| {
+    try_curate_episode(inp, calibration, cfg).unwrap_or_else(|e| {
         tracing::warn!(
-            "episode {}: unreadable input, the episode is dropped: {message}",
+            "episode {}: unreadable input, the episode is dropped: {e}",
             inp.record.episode_id
         );
         unreadable(inp.record)
@@ -235,7 +250,7 @@ pub fn try_curate_episode(
     inp: &EpisodeInputs<'_>,
     calibration: &Calibration,
     cfg: &CurateConfig,
-) -> Result<CuratedRecord, String> {
+) -> Result<CuratedRecord, CameraMappingError> {
     let frames = camera_frames(inp)?;
     Ok(curate_mapped(inp, &frames, calibration, cfg))
 }
@@ -787,6 +802,8 @@ mod tests {
         };
         let cfg = CurateConfig::default();
         let err = try_curate_episode(&inp, &calibration(), &cfg).unwrap_err();
+        assert_eq!(err.camera, CAM);
+        let err = err.to_string();
         assert!(
             err.contains("camera /camera/head/compressed")
                 && err.contains("'/camera/head/compressed/frame_index' at target frame 80 is 40"),

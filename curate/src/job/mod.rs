@@ -87,10 +87,13 @@ use wamdata_manifests::id::EpisodeId;
 use wamdata_manifests::metrics::{METRICS_TABLE, read_metrics, write_metrics};
 use wamdata_manifests::signals::{SignalTable, read_signals};
 use wamdata_manifests::store::{Location, StoreError, StoreErrorKind};
+use wamdata_manifests::table::TableError;
 
 use crate::config::CurateConfig;
-use crate::episode::{self, EpisodeInputs, try_curate_episode};
-use crate::measure::{MeasureConfig, measure_camera, measures_from_tables, read_hands};
+use crate::episode::{self, CameraMappingError, EpisodeInputs, try_curate_episode};
+use crate::measure::{
+    MeasureConfig, MeasureError, measure_camera, measures_from_tables, read_hands,
+};
 use crate::signal::calibrate::{Calibration, CalibrationPartial};
 use report::{CurationReport, REPORT_JSON_FILE, REPORT_MD_FILE, UnreadableEpisode};
 
@@ -222,30 +225,151 @@ pub struct JobOutcome {
 }
 
 /// A fatal error of the job (an output that cannot be written, an input table that cannot be
-/// read, another job in the output). Per-episode read failures are not errors: they are
-/// `curate.unreadable_input` drops.
+/// read, another job in the output): the file, the episode when it is about one, and what went
+/// wrong. Per-episode read failures are not errors: they are `curate.unreadable_input` drops.
 #[derive(Debug, thiserror::Error)]
-#[error("{file}: {message}")]
+#[error("{file}: {}{kind}", episode_prefix(.episode.as_deref()))]
 pub struct JobError {
     /// The file (path or URL).
     pub file: String,
-    /// What went wrong, naming the episode and field where there is one.
-    pub message: String,
+    /// The episode the error is about, if any.
+    pub episode: Option<String>,
+    /// What went wrong.
+    pub kind: JobErrorKind,
 }
 
-impl From<StoreError> for JobError {
-    fn from(e: StoreError) -> Self {
+fn episode_prefix(episode: Option<&str>) -> String {
+    episode.map_or_else(String::new, |e| format!("episode {e}: "))
+}
+
+/// What went wrong in the job.
+#[derive(Debug, thiserror::Error)]
+pub enum JobErrorKind {
+    /// The task is not one of the job array's.
+    #[error("task index {index} is not below the task count {count}")]
+    Task {
+        /// The task's index.
+        index: u32,
+        /// The job array's task count.
+        count: u32,
+    },
+    /// A read, write or listing of the store failed.
+    #[error("{0}")]
+    Store(#[source] StoreErrorKind),
+    /// The input's `wamdata.json` refuses the episode table, or the curated manifest cannot be
+    /// written.
+    #[error("{0}")]
+    Artifact(#[source] Box<ArtifactIoError>),
+    /// A table cannot be read or written.
+    #[error("{0}")]
+    Table(#[source] Box<TableError>),
+    /// A file of the job's state is not the JSON it should be.
+    #[error("invalid JSON: {0}")]
+    Json(#[source] serde_json::Error),
+    /// The resolved config cannot be serialised (for `_job/job.json` and `wamdata.json`).
+    #[error("cannot serialise the config: {0}")]
+    Config(#[source] serde_json::Error),
+    /// The output directory holds a job of other inputs, another config or another version.
+    #[error(
+        "this output directory holds a curation job of {what}: give a fresh --out, or delete \
+         the directory to start over"
+    )]
+    OtherJob {
+        /// What differs (`another episode table`, `another wamdata version`, `another curate
+        /// config`).
+        what: &'static str,
+    },
+    /// `calibration.json` exists, but an episode of the task has no measurement.
+    #[error(
+        "no measurement although calibration.json exists: the output directory was changed by \
+         hand; start over in a fresh --out"
+    )]
+    NotMeasured,
+    /// An episode's result does not hold exactly one row of that episode.
+    #[error("expected one row of this episode")]
+    WrongResult,
+    /// A curated row that breaks the table's invariants (a bug).
+    #[error("invalid curated row: {0}")]
+    InvalidRow(String),
+    /// `inputs = kept + trimmed + dropped` does not hold (a bug).
+    #[error(
+        "the accounting invariant (inputs = kept + trimmed + dropped) does not hold: this is a \
+         bug, please report it"
+    )]
+    Accounting,
+}
+
+impl JobError {
+    fn new(file: &str, kind: JobErrorKind) -> JobError {
         JobError {
-            file: e.uri.clone(),
-            message: e.kind.to_string(),
+            file: file.to_string(),
+            episode: None,
+            kind,
+        }
+    }
+
+    fn of_episode(file: &str, episode: &EpisodeId, kind: JobErrorKind) -> JobError {
+        JobError {
+            file: file.to_string(),
+            episode: Some(episode.to_string()),
+            kind,
         }
     }
 }
 
-fn fail(file: &str, message: impl Into<String>) -> JobError {
-    JobError {
-        file: file.to_string(),
-        message: message.into(),
+impl From<StoreError> for JobError {
+    fn from(e: StoreError) -> Self {
+        JobError::new(&e.uri, JobErrorKind::Store(e.kind))
+    }
+}
+
+/// Why an episode's inputs cannot be read: the episode is dropped as `curate.unreadable_input`
+/// and the message goes to its marker, its result note and the report.
+#[derive(Debug, thiserror::Error)]
+enum Unreadable {
+    /// The signal table cannot be read.
+    #[error("signals: {0}")]
+    SignalsStore(#[source] StoreError),
+    /// The signal table is not one.
+    #[error("signals: {0}")]
+    SignalsTable(#[source] TableError),
+    /// A camera, or the hand confidences, cannot be measured (the message names the episode).
+    #[error("{0}")]
+    Measure(#[source] MeasureError),
+    /// A stored metrics table cannot be read.
+    #[error("{0}")]
+    MetricsStore(#[source] StoreError),
+    /// A stored metrics table is not one.
+    #[error("{0}")]
+    MetricsTable(#[source] TableError),
+    /// A camera's mapping onto the target frames cannot be made from the signal table.
+    #[error("signals {signals_uri}: {source}")]
+    CameraMapping {
+        /// The episode's signal table (relative to the episode manifest).
+        signals_uri: String,
+        /// The camera and the field.
+        #[source]
+        source: CameraMappingError,
+    },
+    /// The message phase 1 recorded in the episode's marker.
+    #[error("{0}")]
+    Recorded(String),
+}
+
+impl Unreadable {
+    /// The message phase 1 records: every message is prefixed with the episode (a camera's
+    /// names it a second time; the stored texts are kept as they are).
+    fn measured_message(&self, id: &EpisodeId) -> String {
+        format!("episode {id}: {self}")
+    }
+
+    /// The message phase 3 records: prefixed with the episode unless it names it already.
+    fn cleaned_message(&self, id: &EpisodeId) -> String {
+        match self {
+            Unreadable::Recorded(m) => m.clone(),
+            Unreadable::Measure(e) => e.to_string(),
+            e => format!("episode {id}: {e}"),
+        }
     }
 }
 
@@ -338,7 +462,7 @@ fn to_json<T: Serialize>(v: &T) -> Vec<u8> {
 }
 
 fn from_json<T: serde::de::DeserializeOwned>(bytes: &[u8], file: &str) -> Result<T, JobError> {
-    serde_json::from_slice(bytes).map_err(|e| fail(file, format!("invalid JSON: {e}")))
+    serde_json::from_slice(bytes).map_err(|e| JobError::new(file, JobErrorKind::Json(e)))
 }
 
 /// Writes a final output that a concurrent merge may be writing too: a failed write whose file
@@ -358,12 +482,12 @@ fn write_final(loc: &Location, bytes: Vec<u8>) -> Result<(), JobError> {
 pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, JobError> {
     let task = cfg.task;
     if task.count == 0 || task.index >= task.count {
-        return Err(fail(
+        return Err(JobError::new(
             &cfg.output,
-            format!(
-                "task index {} is not below the task count {}",
-                task.index, task.count
-            ),
+            JobErrorKind::Task {
+                index: task.index,
+                count: task.count,
+            },
         ));
     }
     let layout = Layout {
@@ -374,13 +498,13 @@ pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, Jo
     // checked against the episode manifest's wamdata.json (a mixed directory is refused)
     let episodes_bytes = read_checked(&layout.input, EPISODES_FILE).map_err(|e| match e {
         ArtifactIoError::Store(e) => JobError::from(e),
-        e => fail(&cfg.input, e.to_string()),
+        e => JobError::new(&cfg.input, JobErrorKind::Artifact(Box::new(e))),
     })?;
     let mut episodes = read_episodes(episodes_bytes.clone(), episodes_loc.uri())
-        .map_err(|e| fail(episodes_loc.uri(), e.to_string()))?;
+        .map_err(|e| JobError::new(episodes_loc.uri(), JobErrorKind::Table(Box::new(e))))?;
     episodes.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
     let config_json = serde_json::to_value(&cfg.curate)
-        .map_err(|e| fail(&cfg.output, format!("cannot serialise the config: {e}")))?;
+        .map_err(|e| JobError::new(&cfg.output, JobErrorKind::Config(e)))?;
     check_identity(&layout, &cfg.tool_version, &episodes_bytes, &config_json)?;
 
     let mine: Vec<&EpisodeRecord> = episodes
@@ -516,25 +640,20 @@ fn check_identity(
                 } else {
                     "another curate config"
                 };
-                Err(fail(
-                    loc.uri(),
-                    format!(
-                        "this output directory holds a curation job of {what}: give a fresh --out, or delete the directory to start over"
-                    ),
-                ))
+                Err(JobError::new(loc.uri(), JobErrorKind::OtherJob { what }))
             }
         }
     }
 }
 
-/// Reads an episode's signal table; the error message names the file.
-fn read_episode_signals(layout: &Layout, rec: &EpisodeRecord) -> Result<SignalTable, String> {
+/// Reads an episode's signal table; the error names the file.
+fn read_episode_signals(layout: &Layout, rec: &EpisodeRecord) -> Result<SignalTable, Unreadable> {
     let loc = layout
         .input
         .join(&rec.signals_uri)
-        .map_err(|e| format!("signals: {e}"))?;
-    let bytes = loc.read().map_err(|e| format!("signals: {e}"))?;
-    read_signals(bytes, loc.uri()).map_err(|e| format!("signals: {e}"))
+        .map_err(Unreadable::SignalsStore)?;
+    let bytes = loc.read().map_err(Unreadable::SignalsStore)?;
+    read_signals(bytes, loc.uri()).map_err(Unreadable::SignalsTable)
 }
 
 /// Phase 1 of the task's episodes: the task's partial calibration and the number of episodes
@@ -596,15 +715,15 @@ fn measure_one(
     mcfg: &MeasureConfig,
     marker: &Location,
 ) -> Result<Option<SignalTable>, JobError> {
-    let read = || -> Result<(SignalTable, Vec<crate::episode::CameraMeasure>), String> {
+    let read = || -> Result<(SignalTable, Vec<crate::episode::CameraMeasure>), Unreadable> {
         let signals = read_episode_signals(layout, rec)?;
         let cameras = rec
             .cameras
             .par_iter()
             .map(|c| measure_camera(rec, c, mcfg))
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| e.to_string())?;
-        read_hands(rec).map_err(|e| e.to_string())?;
+            .map_err(Unreadable::Measure)?;
+        read_hands(rec).map_err(Unreadable::Measure)?;
         Ok((signals, cameras))
     };
     let (m, signals) = match read() {
@@ -616,8 +735,9 @@ fn measure_one(
                 .enumerate()
             {
                 let rel = metrics_path(&rec.episode_id, k, &cam.name);
-                let bytes = write_metrics(&table, &rel)
-                    .map_err(|e| fail(&rel, format!("episode {}: {e}", rec.episode_id.as_str())))?;
+                let bytes = write_metrics(&table, &rel).map_err(|e| {
+                    JobError::of_episode(&rel, &rec.episode_id, JobErrorKind::Table(Box::new(e)))
+                })?;
                 files.push(
                     OutputFile::of(&rel, &bytes).table(METRICS_TABLE, table.frames.len() as u64),
                 );
@@ -631,8 +751,8 @@ fn measure_one(
                 Some(signals),
             )
         }
-        Err(message) => {
-            let message = format!("episode {}: {message}", rec.episode_id);
+        Err(e) => {
+            let message = e.measured_message(&rec.episode_id);
             tracing::warn!("unreadable input, the episode is dropped: {message}");
             (
                 Measured {
@@ -658,45 +778,41 @@ fn clean_episode(
     let m: Measured = match read_opt(&marker)? {
         Some(b) => from_json(&b, marker.uri())?,
         None => {
-            return Err(fail(
+            return Err(JobError::of_episode(
                 marker.uri(),
-                format!(
-                    "episode {} has no measurement although calibration.json exists: the output directory was changed by hand; start over in a fresh --out",
-                    rec.episode_id
-                ),
+                &rec.episode_id,
+                JobErrorKind::NotMeasured,
             ));
         }
     };
-    let curated = || -> Result<CuratedRecord, String> {
+    let curated = || -> Result<CuratedRecord, Unreadable> {
         if let Some(msg) = &m.unreadable {
-            return Err(msg.clone());
+            return Err(Unreadable::Recorded(msg.clone()));
         }
         let signals = read_episode_signals(layout, rec)?;
         let mut tables = Vec::new();
         for f in &m.metrics {
-            let loc = layout.out.join(&f.path).map_err(|e| e.to_string())?;
-            let bytes = loc.read().map_err(|e| e.to_string())?;
-            tables.push(read_metrics(bytes, loc.uri()).map_err(|e| e.to_string())?);
+            let loc = layout.out.join(&f.path).map_err(Unreadable::MetricsStore)?;
+            let bytes = loc.read().map_err(Unreadable::MetricsStore)?;
+            tables.push(read_metrics(bytes, loc.uri()).map_err(Unreadable::MetricsTable)?);
         }
-        let cameras = measures_from_tables(rec, &tables).map_err(|e| e.to_string())?;
-        let hands = read_hands(rec).map_err(|e| e.to_string())?;
+        let cameras = measures_from_tables(rec, &tables).map_err(Unreadable::Measure)?;
+        let hands = read_hands(rec).map_err(Unreadable::Measure)?;
         let inputs = EpisodeInputs {
             record: rec,
             signals: &signals,
             cameras: &cameras,
             hands: hands.as_ref(),
         };
-        try_curate_episode(&inputs, calibration, cfg)
-            .map_err(|e| format!("signals {}: {e}", rec.signals_uri))
+        try_curate_episode(&inputs, calibration, cfg).map_err(|source| Unreadable::CameraMapping {
+            signals_uri: rec.signals_uri.clone(),
+            source,
+        })
     };
     let row = match curated() {
         Ok(row) => row,
-        Err(message) => {
-            let message = if message.starts_with("episode ") {
-                message
-            } else {
-                format!("episode {}: {message}", rec.episode_id)
-            };
+        Err(e) => {
+            let message = e.cleaned_message(&rec.episode_id);
             if m.unreadable.is_none() {
                 tracing::warn!("unreadable input, the episode is dropped: {message}");
             }
@@ -706,13 +822,10 @@ fn clean_episode(
     };
     let loc = layout.result(&rec.episode_id)?;
     row.validate().map_err(|e| {
-        fail(
-            loc.uri(),
-            format!("episode {}: invalid curated row: {e}", rec.episode_id),
-        )
+        JobError::of_episode(loc.uri(), &rec.episode_id, JobErrorKind::InvalidRow(e))
     })?;
     let bytes = write_curated(std::slice::from_ref(&row), loc.uri())
-        .map_err(|e| fail(loc.uri(), e.to_string()))?;
+        .map_err(|e| JobError::new(loc.uri(), JobErrorKind::Table(Box::new(e))))?;
     loc.write(bytes)?;
     Ok(())
 }
@@ -754,15 +867,13 @@ fn merge(
         .par_iter()
         .map(|rec| -> Result<_, JobError> {
             let loc = layout.result(&rec.episode_id)?;
-            let mut rows =
-                read_curated(loc.read()?, loc.uri()).map_err(|e| fail(loc.uri(), e.to_string()))?;
+            let mut rows = read_curated(loc.read()?, loc.uri())
+                .map_err(|e| JobError::new(loc.uri(), JobErrorKind::Table(Box::new(e))))?;
             if rows.len() != 1 || rows[0].episode_id != rec.episode_id {
-                return Err(fail(
+                return Err(JobError::of_episode(
                     loc.uri(),
-                    format!(
-                        "episode {}: expected one row of this episode",
-                        rec.episode_id
-                    ),
+                    &rec.episode_id,
+                    JobErrorKind::WrongResult,
                 ));
             }
             let row = rows.remove(0);
@@ -799,14 +910,11 @@ fn merge(
     }
     let report = CurationReport::build(&records, unreadable);
     if !report.accounting_ok {
-        return Err(fail(
-            &cfg.output,
-            "the accounting invariant (inputs = kept + trimmed + dropped) does not hold: this is a bug, please report it",
-        ));
+        return Err(JobError::new(&cfg.output, JobErrorKind::Accounting));
     }
 
-    let curated_bytes =
-        write_curated(&records, CURATED_FILE).map_err(|e| fail(layout.out.uri(), e.to_string()))?;
+    let curated_bytes = write_curated(&records, CURATED_FILE)
+        .map_err(|e| JobError::new(layout.out.uri(), JobErrorKind::Table(Box::new(e))))?;
     let mut manifest = ArtifactManifest::new(
         ArtifactKind::Curated,
         "curate",
@@ -822,7 +930,8 @@ fn merge(
         manifest.inputs.push(c.clone());
     }
     // written in place beside `_job/` (resumable); the CLI refused a foreign --out before the job
-    let artifact_err = |e: ArtifactIoError| fail(layout.out.uri(), e.to_string());
+    let artifact_err =
+        |e: ArtifactIoError| JobError::new(layout.out.uri(), JobErrorKind::Artifact(Box::new(e)));
     let w = ArtifactWriter::create(&layout.out, manifest, Staging::InPlace, true)
         .map_err(artifact_err)?;
     for m in metrics {
