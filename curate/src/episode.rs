@@ -580,10 +580,13 @@ fn subtract(removals: Vec<Removal>, reason: Reason, explained: &[bool]) -> Vec<R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use wamdata_manifests::episode::CameraRef;
+
+    mod decision;
     use crate::vision::decode::StreamMetrics;
     use crate::vision::metrics::FrameMetrics;
     use wamdata_manifests::EpisodeId;
-    use wamdata_manifests::episode::{CameraRef, StreamRef};
+    use wamdata_manifests::episode::StreamRef;
     use wamdata_manifests::signals::NativeColumn;
     use wamdata_manifests::{ACTION_DIM, SlotMask};
 
