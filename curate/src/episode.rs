@@ -41,7 +41,9 @@ use crate::signal::integrity::AlignedCamera;
 use crate::signal::kinematics::Kinematics;
 use crate::vision::decode::StreamMetrics;
 use crate::vision::egocentric::HandConfidences;
-use crate::vision::rules::{Finding, VisionRule, to_target_grid};
+use crate::vision::rules::{
+    Finding, FrozenFrames, VisionRule, VisionRules, still_contrast, still_rule, to_target_grid,
+};
 
 /// Evidence (value 1) of a robot episode whose signal rules ran (SPEC §4 signal level).
 pub const EVIDENCE_SIGNAL_RAN: &str = "signal.rules_ran";
@@ -255,6 +257,68 @@ pub fn try_curate_episode(
     Ok(curate_mapped(inp, &frames, calibration, cfg))
 }
 
+/// An episode dropped by a step of the decision: the reason, and the removals behind it (the
+/// undecodable camera's frames, the frozen camera's runs, or everything removed so far).
+struct EpisodeDrop {
+    reason: Reason,
+    removed: Vec<Removal>,
+}
+
+impl EpisodeDrop {
+    /// A drop with no removal behind it (the language, integrity).
+    fn bare(reason: Reason) -> EpisodeDrop {
+        EpisodeDrop {
+            reason,
+            removed: Vec::new(),
+        }
+    }
+}
+
+/// A removal of `range` for `reason`, found on `camera` (`None`: on the signals).
+fn removal(range: FrameRange, reason: Reason, camera: Option<&str>) -> Removal {
+    Removal {
+        range,
+        reason,
+        camera: camera.map(str::to_string),
+    }
+}
+
+/// What the picture rules found on every camera of an episode, on the target grid.
+struct VisionFindings {
+    /// The head camera's frozen runs (`curate.mostly_frozen`).
+    head_frozen: Vec<FrameRange>,
+    /// Every camera's frozen runs (the cross-check).
+    frozen_by_camera: Vec<(String, Vec<FrameRange>)>,
+    /// Every camera's visually static runs; `None`: the camera cannot tell a still scene from
+    /// slow motion (the cross-check).
+    static_by_camera: Vec<(String, Option<Vec<FrameRange>>)>,
+    /// The removals of the cameras whose role the picture rules apply to (`[vision] roles`).
+    removals: Vec<Removal>,
+}
+
+/// What the picture rules found on one camera, on the target grid.
+struct CameraFindings {
+    /// Frozen runs.
+    frozen: Vec<FrameRange>,
+    /// Visually static runs, when the camera can tell.
+    still: Option<Vec<FrameRange>>,
+    /// Every finding, as removals on this camera.
+    removals: Vec<Removal>,
+}
+
+/// One episode's decision in the making: its inputs, and the evidence and removals the steps
+/// have recorded so far.
+struct Decision<'a> {
+    inp: &'a EpisodeInputs<'a>,
+    /// Each camera's mapping onto the target frames, in the cameras' order.
+    frames: &'a [CameraFrames],
+    cfg: &'a CurateConfig,
+    /// The native frame per target frame (the hand confidences are per native frame).
+    grid: Vec<usize>,
+    evidence: Vec<Evidence>,
+    removed: Vec<Removal>,
+}
+
 /// [`try_curate_episode`] with the cameras' mappings made.
 fn curate_mapped(
     inp: &EpisodeInputs<'_>,
@@ -262,55 +326,138 @@ fn curate_mapped(
     calibration: &Calibration,
     cfg: &CurateConfig,
 ) -> CuratedRecord {
-    let rec = inp.record;
-    let n = rec.num_target_frames;
-    let row = base_row(rec);
-    // native frame per target frame (the hand confidences are per native frame)
-    let grid: Vec<usize> = inp
-        .signals
-        .native_index
-        .iter()
-        .map(|&i| i as usize)
-        .collect();
-    let mut evidence: Vec<Evidence> = Vec::new();
-    let mut removed: Vec<Removal> = Vec::new();
-    let rules = cfg.vision.build();
+    let mut d = Decision {
+        inp,
+        frames,
+        cfg,
+        grid: inp
+            .signals
+            .native_index
+            .iter()
+            .map(|&i| i as usize)
+            .collect(),
+        evidence: Vec::new(),
+        removed: Vec::new(),
+    };
+    let decided = d.decide(calibration);
+    let row = base_row(inp.record);
+    match decided {
+        Ok(segments) => {
+            let mut row = row;
+            row.outcome = if d.removed.is_empty() {
+                Outcome::Kept
+            } else {
+                Outcome::Trimmed
+            };
+            row.segments = segments;
+            row.removed = d.removed;
+            row.evidence = d.evidence;
+            row
+        }
+        Err(drop) => dropped(row, drop.reason, drop.removed, d.evidence),
+    }
+}
 
-    // --- vision, every camera ---------------------------------------------------------------
-    let mut head_frozen: Vec<FrameRange> = Vec::new();
-    let mut frozen_by_camera: Vec<(String, Vec<FrameRange>)> = Vec::new();
-    // `None`: the camera cannot tell a still scene from slow motion (crosscheck).
-    let mut static_by_camera: Vec<(String, Option<Vec<FrameRange>>)> = Vec::new();
-    let mut vision_removals: Vec<Removal> = Vec::new();
-    for (cam, map) in inp.cameras.iter().zip(frames) {
+impl Decision<'_> {
+    /// How the rules interact (see the module docs): the steps in the SPEC's order, the first
+    /// drop ending the episode; the kept segments otherwise.
+    fn decide(&mut self, calibration: &Calibration) -> Result<Vec<FrameRange>, EpisodeDrop> {
+        let rec = self.inp.record;
+        // vision, every camera: an undecodable camera drops the episode
+        let mut vision = self.vision()?;
+        // egocentric: an invalid instruction drops the episode, hands out of view are removed
+        if rec.source_type == SourceType::Human {
+            self.egocentric()?;
+        }
+        // signal level, robot sources whose state maps an end-effector pose
+        if rec.source_type != SourceType::Human {
+            let kin = Kinematics::of_state(self.inp.signals);
+            let robot = !kin.arms.is_empty();
+            // which way the signal level went, for the report (`signal_rules` per sub-dataset)
+            self.evidence.push(Evidence {
+                name: if robot {
+                    EVIDENCE_SIGNAL_RAN
+                } else {
+                    EVIDENCE_SIGNAL_SKIPPED_NO_POSE
+                }
+                .into(),
+                value: 1.0,
+            });
+            if robot {
+                self.signal_level(&kin, calibration, &mut vision)?;
+            }
+        }
+        self.removed.append(&mut vision.removals);
+        self.removed.sort_by(|a, b| {
+            (a.range.start, a.range.end, a.reason.code()).cmp(&(
+                b.range.start,
+                b.range.end,
+                b.reason.code(),
+            ))
+        });
+        let lost = self.deletion(&vision.head_frozen)?;
+        self.segments(&lost)
+    }
+
+    /// The picture rules on every camera ([`Decision::camera`]).
+    fn vision(&mut self) -> Result<VisionFindings, EpisodeDrop> {
+        let rules = self.cfg.vision.build();
+        let mut v = VisionFindings {
+            head_frozen: Vec::new(),
+            frozen_by_camera: Vec::new(),
+            static_by_camera: Vec::new(),
+            removals: Vec::new(),
+        };
+        for (cam, map) in self.inp.cameras.iter().zip(self.frames) {
+            let found = self.camera(cam, map, &rules)?;
+            v.static_by_camera.push((cam.name.clone(), found.still));
+            if cam.role == CameraRole::Head {
+                v.head_frozen = found.frozen.clone();
+            }
+            v.frozen_by_camera.push((cam.name.clone(), found.frozen));
+            if self.cfg.vision.roles.iter().any(|r| r == cam.role.code()) {
+                v.removals.extend(found.removals);
+            }
+        }
+        Ok(v)
+    }
+
+    /// The picture rules on one camera's own images, carried to the target frames through its
+    /// mapping; a decode failure drops the episode (`vision.undecodable`, its frame recorded).
+    fn camera(
+        &mut self,
+        cam: &CameraMeasure,
+        map: &CameraFrames,
+        rules: &VisionRules,
+    ) -> Result<CameraFindings, EpisodeDrop> {
         let m = &cam.metrics;
+        let cfg = self.cfg;
         // the camera's image per target frame
         let cam_grid: Vec<usize> = match map {
-            CameraFrames::Native => grid.clone(),
+            CameraFrames::Native => self.grid.clone(),
             CameraFrames::Own { image, .. } => image.iter().map(|&i| i as usize).collect(),
         };
         let native = rules.detect(&m.frames, m.failure.as_ref(), 0, cam.expected);
         let target = to_target_grid(&native, &cam_grid);
+        let on_camera = |f: &Finding| removal(f.range, f.reason, Some(&cam.name));
         if target.iter().any(|f| f.reason == Reason::Undecodable) {
             let at = m.failure.as_ref().map_or(0, |f| f.frame);
-            evidence.push(Evidence {
+            self.evidence.push(Evidence {
                 name: format!("vision.undecodable.{}.native_frame", cam.name),
                 value: at as f64,
             });
-            let lost: Vec<Removal> = target
-                .iter()
-                .filter(|f| f.reason == Reason::Undecodable)
-                .map(|f| Removal {
-                    range: f.range,
-                    reason: f.reason,
-                    camera: Some(cam.name.clone()),
-                })
-                .collect();
-            return dropped(row, Reason::Undecodable, lost, evidence);
+            return Err(EpisodeDrop {
+                reason: Reason::Undecodable,
+                removed: target
+                    .iter()
+                    .filter(|f| f.reason == Reason::Undecodable)
+                    .map(on_camera)
+                    .collect(),
+            });
         }
         // Frozen (the rule: noise-floor runs holding exact repeats) and visually static (the
         // same runs without the exact-repeat test: a still scene, for the cross-check).
-        let runs_on_grid = |rule: &crate::vision::rules::FrozenFrames| -> Vec<FrameRange> {
+        let runs_on_grid = |rule: &FrozenFrames| -> Vec<FrameRange> {
             let native: Vec<Finding> = rule
                 .detect(&m.frames)
                 .into_iter()
@@ -324,45 +471,37 @@ fn curate_mapped(
                 .map(|f| f.range)
                 .collect()
         };
-        let frozen_target = runs_on_grid(&cfg.vision.frozen);
-        let still_rule = crate::vision::rules::still_rule(&cfg.vision.frozen, &m.frames);
-        let contrast = crate::vision::rules::still_contrast(&m.frames);
+        let frozen = runs_on_grid(&cfg.vision.frozen);
+        let contrast = still_contrast(&m.frames);
         if let Some(c) = contrast {
-            evidence.push(Evidence {
+            self.evidence.push(Evidence {
                 name: format!("crosscheck.{}.still_contrast", cam.name),
                 value: c as f64,
             });
         }
         let informative = contrast.is_some_and(|c| c <= cfg.signal.crosscheck.max_still_contrast);
-        static_by_camera.push((
-            cam.name.clone(),
-            informative.then(|| runs_on_grid(&still_rule)),
-        ));
-        if cam.role == CameraRole::Head {
-            head_frozen = frozen_target.clone();
-        }
-        frozen_by_camera.push((cam.name.clone(), frozen_target));
-        if cfg.vision.roles.iter().any(|r| r == cam.role.code()) {
-            vision_removals.extend(target.into_iter().map(|f| Removal {
-                range: f.range,
-                reason: f.reason,
-                camera: Some(cam.name.clone()),
-            }));
-        }
+        let still = informative.then(|| runs_on_grid(&still_rule(&cfg.vision.frozen, &m.frames)));
+        Ok(CameraFindings {
+            frozen,
+            still,
+            removals: target.iter().map(on_camera).collect(),
+        })
     }
 
-    // --- egocentric ----------------------------------------------------------------------------
-    if rec.source_type == SourceType::Human {
-        if cfg.egocentric.language.check(&rec.language).is_some() {
-            evidence.push(Evidence {
+    /// The egocentric rules: `vision.invalid_language` drops the episode; the frames where the
+    /// hands are out of view are removed.
+    fn egocentric(&mut self) -> Result<(), EpisodeDrop> {
+        let rec = self.inp.record;
+        let ego = &self.cfg.egocentric;
+        if ego.language.check(&rec.language).is_some() {
+            self.evidence.push(Evidence {
                 name: "language.characters".into(),
                 value: rec.language.chars().count() as f64,
             });
-            return dropped(row, Reason::InvalidLanguage, Vec::new(), evidence);
+            return Err(EpisodeDrop::bare(Reason::InvalidLanguage));
         }
-        if let Some(h) = inp.hands {
-            let native: Vec<Finding> = cfg
-                .egocentric
+        if let Some(h) = self.inp.hands {
+            let native: Vec<Finding> = ego
                 .hands
                 .detect(h)
                 .into_iter()
@@ -371,45 +510,108 @@ fn curate_mapped(
                     reason: Reason::HandsOutOfView,
                 })
                 .collect();
-            removed.extend(to_target_grid(&native, &grid).into_iter().map(|f| Removal {
-                range: f.range,
-                reason: f.reason,
-                camera: None,
-            }));
+            let target = to_target_grid(&native, &self.grid);
+            self.removed
+                .extend(target.iter().map(|f| removal(f.range, f.reason, None)));
         }
+        Ok(())
     }
 
-    // --- signal level, robot sources ----------------------------------------------------------
-    let kin = Kinematics::of_state(inp.signals);
-    let robot = rec.source_type != SourceType::Human && !kin.arms.is_empty();
-    if rec.source_type != SourceType::Human {
-        // which way the signal level went, for the report (`signal_rules` per sub-dataset)
-        evidence.push(Evidence {
-            name: if robot {
-                EVIDENCE_SIGNAL_RAN
-            } else {
-                EVIDENCE_SIGNAL_SKIPPED_NO_POSE
-            }
-            .into(),
-            value: 1.0,
+    /// The signal level of a robot episode (SPEC §4 steps 1–3, [`crate::signal`]): integrity,
+    /// then the idle trim and the outliers, then the visual cross-check, which drops a camera
+    /// frozen while the arm moves, withdraws from `vision` the frozen pictures the robot's own
+    /// stillness or jitter explains, and trims the jitter (outliers inside it are the
+    /// jitter's).
+    fn signal_level(
+        &mut self,
+        kin: &Kinematics,
+        calibration: &Calibration,
+        vision: &mut VisionFindings,
+    ) -> Result<(), EpisodeDrop> {
+        let rec = self.inp.record;
+        let sc = &self.cfg.signal;
+        self.integrity()?;
+        let th = calibration.robot(&rec.embodiment, &sc.idle);
+        self.evidence.push(Evidence {
+            name: "idle.threshold_translation_m".into(),
+            value: th.translation_m,
         });
-    }
-    if robot {
-        let sc = &cfg.signal;
-        if let Some(r) = sc.integrity.tracking(inp.signals, &mut evidence) {
-            return dropped(row, r, Vec::new(), evidence);
+        let (head, tail) = sc.idle.detect(kin, &th, &mut self.evidence);
+        for (r, reason) in [(head, Reason::IdleHead), (tail, Reason::IdleTail)] {
+            if let Some(range) = r {
+                self.removed.push(removal(range, reason, None));
+            }
         }
-        let pts: Vec<Option<Vec<f64>>> = inp
+        let cc = sc.crosscheck.check(
+            kin,
+            &th,
+            &sc.idle,
+            &vision.frozen_by_camera,
+            &vision.static_by_camera,
+            &mut self.evidence,
+        );
+        for f in sc.outliers.detect(kin, &mut self.evidence) {
+            let in_jitter = cc
+                .jitter
+                .iter()
+                .any(|j| f.range.start < j.end && j.start < f.range.end);
+            if !in_jitter {
+                self.removed.push(removal(f.range, f.reason, None));
+            }
+        }
+        if let Some(camera) = cc.frozen_camera {
+            // the frozen camera's frozen runs, named, as the removal behind the drop
+            let runs = vision
+                .frozen_by_camera
+                .iter()
+                .find(|(name, _)| *name == camera)
+                .map(|(_, r)| r.clone())
+                .unwrap_or_default();
+            return Err(EpisodeDrop {
+                reason: Reason::FrozenCamera,
+                removed: runs
+                    .into_iter()
+                    .map(|range| removal(range, Reason::FrozenCamera, Some(&camera)))
+                    .collect(),
+            });
+        }
+        let mut explained = vec![false; rec.num_target_frames as usize];
+        for r in cc.still.iter().chain(&cc.jitter) {
+            mark(&mut explained, *r);
+        }
+        vision.removals = subtract(
+            std::mem::take(&mut vision.removals),
+            Reason::FrozenFrames,
+            &explained,
+        );
+        for range in cc.jitter {
+            self.removed
+                .push(removal(range, Reason::SensorJitter, None));
+        }
+        Ok(())
+    }
+
+    /// `IntegrityCheck` (SPEC §4 step 1): the state must track the action
+    /// (`signal.untracked_state`), the video and signal clocks must agree (`signal.misaligned`).
+    fn integrity(&mut self) -> Result<(), EpisodeDrop> {
+        let (rec, signals) = (self.inp.record, self.inp.signals);
+        let integrity = &self.cfg.signal.integrity;
+        if let Some(r) = integrity.tracking(signals, &mut self.evidence) {
+            return Err(EpisodeDrop::bare(r));
+        }
+        let pts: Vec<Option<Vec<f64>>> = self
+            .inp
             .cameras
             .iter()
             .map(|c| {
                 (!c.image_sequence).then(|| c.metrics.frames.iter().map(|f| f.pts_s).collect())
             })
             .collect();
-        let aligned: Vec<AlignedCamera<'_>> = inp
+        let aligned: Vec<AlignedCamera<'_>> = self
+            .inp
             .cameras
             .iter()
-            .zip(frames)
+            .zip(self.frames)
             .zip(&pts)
             .map(|((c, map), pts)| AlignedCamera {
                 frames: map,
@@ -418,138 +620,64 @@ fn curate_mapped(
                 own_period_s: own_period_s(rec, c),
             })
             .collect();
-        let mis = sc
-            .integrity
-            .misaligned_frames(inp.signals, &aligned, rec.native_fps);
-        if let Some(r) = sc.integrity.alignment(&mis, &mut evidence) {
-            return dropped(row, r, Vec::new(), evidence);
+        let mis = integrity.misaligned_frames(signals, &aligned, rec.native_fps);
+        match integrity.alignment(&mis, &mut self.evidence) {
+            Some(r) => Err(EpisodeDrop::bare(r)),
+            None => Ok(()),
         }
-        let th = calibration.robot(&rec.embodiment, &sc.idle);
-        evidence.push(Evidence {
-            name: "idle.threshold_translation_m".into(),
-            value: th.translation_m,
+    }
+
+    /// `EpisodeDeletion` (SPEC §4 step 4) on the head camera's frozen frames and the frames
+    /// removed so far ([`EpisodeRules::deletion`]); the per-frame lost flags when it keeps the
+    /// episode.
+    fn deletion(&mut self, head_frozen: &[FrameRange]) -> Result<Vec<bool>, EpisodeDrop> {
+        let n = self.inp.record.num_target_frames;
+        let nf = n.max(1) as f64;
+        let frozen_frac = frames_in(head_frozen) as f64 / nf;
+        self.evidence.push(Evidence {
+            name: "episode.head_frozen_fraction".into(),
+            value: frozen_frac,
         });
-        let (head, tail) = sc.idle.detect(&kin, &th, &mut evidence);
-        for (r, reason) in [(head, Reason::IdleHead), (tail, Reason::IdleTail)] {
-            if let Some(range) = r {
-                removed.push(Removal {
-                    range,
-                    reason,
-                    camera: None,
-                });
-            }
+        let mut lost = vec![false; n as usize];
+        for r in &self.removed {
+            mark(&mut lost, r.range);
         }
-        let cc = sc.crosscheck.check(
-            &kin,
-            &th,
-            &sc.idle,
-            &frozen_by_camera,
-            &static_by_camera,
-            &mut evidence,
-        );
-        // Outliers inside sensor jitter are the jitter's.
-        for f in sc.outliers.detect(&kin, &mut evidence) {
-            if cc
-                .jitter
-                .iter()
-                .any(|j| f.range.start < j.end && j.start < f.range.end)
-            {
-                continue;
-            }
-            removed.push(Removal {
-                range: f.range,
-                reason: f.reason,
-                camera: None,
-            });
+        let lost_frac = lost.iter().filter(|&&l| l).count() as f64 / nf;
+        self.evidence.push(Evidence {
+            name: "episode.removed_fraction".into(),
+            value: lost_frac,
+        });
+        match self.cfg.episode.deletion(frozen_frac, lost_frac) {
+            Some(reason) => Err(self.drop_all(reason)),
+            None => Ok(lost),
         }
-        if let Some(camera) = cc.frozen_camera {
-            // the frozen camera's frozen runs, named, as the removal behind the drop
-            let runs = frozen_by_camera
-                .iter()
-                .find(|(name, _)| *name == camera)
-                .map(|(_, r)| r.clone())
-                .unwrap_or_default();
-            let lost = runs
-                .into_iter()
-                .map(|range| Removal {
-                    range,
-                    reason: Reason::FrozenCamera,
-                    camera: Some(camera.clone()),
-                })
-                .collect();
-            return dropped(row, Reason::FrozenCamera, lost, evidence);
-        }
-        // Withdraw frozen findings the robot's own stillness or jitter explains.
-        let mut explained = vec![false; n as usize];
-        for r in cc.still.iter().chain(&cc.jitter) {
-            mark(&mut explained, *r);
-        }
-        vision_removals = subtract(vision_removals, Reason::FrozenFrames, &explained);
-        for range in cc.jitter {
-            removed.push(Removal {
-                range,
-                reason: Reason::SensorJitter,
-                camera: None,
-            });
-        }
-    }
-    removed.extend(vision_removals);
-    removed.sort_by(|a, b| {
-        (a.range.start, a.range.end, a.reason.code()).cmp(&(
-            b.range.start,
-            b.range.end,
-            b.reason.code(),
-        ))
-    });
-
-    // --- deletion (step 4) ------------------------------------------------------------------
-    let nf = n.max(1) as f64;
-    let frozen_frac = frames_in(&head_frozen) as f64 / nf;
-    evidence.push(Evidence {
-        name: "episode.head_frozen_fraction".into(),
-        value: frozen_frac,
-    });
-    let mut lost = vec![false; n as usize];
-    for r in &removed {
-        mark(&mut lost, r.range);
-    }
-    let lost_frac = lost.iter().filter(|&&l| l).count() as f64 / nf;
-    evidence.push(Evidence {
-        name: "episode.removed_fraction".into(),
-        value: lost_frac,
-    });
-    let er = &cfg.episode;
-    if let Some(reason) = er.deletion(frozen_frac, lost_frac) {
-        return dropped(row, reason, removed, evidence);
     }
 
-    // --- segments ---------------------------------------------------------------------------
-    let kept: Vec<bool> = lost.iter().map(|l| !l).collect();
-    let mut segments = Vec::new();
-    for s in runs_of(&kept) {
-        if s.len() < er.min_segment_frames {
-            removed.push(Removal {
-                range: s,
-                reason: Reason::SegmentTooShort,
-                camera: None,
-            });
-        } else {
-            segments.push(s);
+    /// The segments: the maximal runs of kept frames; a run shorter than `min_segment_frames`
+    /// is removed (`curate.segment_too_short`), and an episode left without one is dropped.
+    fn segments(&mut self, lost: &[bool]) -> Result<Vec<FrameRange>, EpisodeDrop> {
+        let kept: Vec<bool> = lost.iter().map(|l| !l).collect();
+        let mut segments = Vec::new();
+        for s in runs_of(&kept) {
+            if s.len() < self.cfg.episode.min_segment_frames {
+                self.removed.push(removal(s, Reason::SegmentTooShort, None));
+            } else {
+                segments.push(s);
+            }
+        }
+        if segments.is_empty() {
+            return Err(self.drop_all(Reason::SegmentTooShort));
+        }
+        Ok(segments)
+    }
+
+    /// A drop with everything removed so far behind it.
+    fn drop_all(&mut self, reason: Reason) -> EpisodeDrop {
+        EpisodeDrop {
+            reason,
+            removed: std::mem::take(&mut self.removed),
         }
     }
-    if segments.is_empty() {
-        return dropped(row, Reason::SegmentTooShort, removed, evidence);
-    }
-    let mut row = row;
-    row.outcome = if removed.is_empty() {
-        Outcome::Kept
-    } else {
-        Outcome::Trimmed
-    };
-    row.segments = segments;
-    row.removed = removed;
-    row.evidence = evidence;
-    row
 }
 
 /// Removes the frames flagged in `explained` from the removals of `reason`.
