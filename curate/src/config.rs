@@ -55,7 +55,7 @@ pub struct CurateConfig {
 /// frames are integers ≥ 1 (≥ 0 where 0 turns the step off), fractions and quantiles in [0, 1],
 /// picture means in [0, 255], every other threshold a finite number ≥ 0 or > 0. A field
 /// without an entry fails `every_numeric_setting_has_a_documented_range`.
-pub const RANGES: &[(&str, Range)] = &[
+pub(crate) const RANGES: &[(&str, Range)] = &[
     ("egocentric.hands.min_confidence", Range::Fraction),
     ("egocentric.hands.min_hands", Range::Between(0.0, 2.0)),
     ("egocentric.hands.min_joint_fraction", Range::Fraction),
@@ -205,7 +205,7 @@ impl CurateConfig {
         Ok((config, recorded))
     }
 
-    /// Checks every numeric setting against its documented range ([`RANGES`]), the camera
+    /// Checks every numeric setting against its documented range (`RANGES`), the camera
     /// roles of `[vision] roles` against the role vocabulary (a misspelt role would turn the
     /// picture rules off without a word), and the settings that bound each other.
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {

@@ -23,7 +23,7 @@
 //! **Cameras with their own images.** Every rule runs on a camera's own frames (a frozen run is
 //! found on the images themselves, never on a sequence where each image is repeated). A
 //! camera's findings are then carried to the target frames through its [`CameraFrames`], made
-//! once per camera from the signal table ([`camera_frames`]): the identity through
+//! once per camera from the signal table (`camera_frames`): the identity through
 //! `native_index` (image *i* = native frame *i*), or, where the table has the native field
 //! `<camera>/frame_index` (a ROS bag clocked on a signal topic or a rate), target frame *k*
 //! takes image `frame_index[k]`. A table whose field is malformed makes the episode
@@ -136,7 +136,7 @@ fn mark(flags: &mut [bool], r: FrameRange) {
 }
 
 /// Maximal runs of `true`.
-pub fn runs_of(flags: &[bool]) -> Vec<FrameRange> {
+pub(crate) fn runs_of(flags: &[bool]) -> Vec<FrameRange> {
     let mut out = Vec::new();
     let mut start = None;
     for (i, &f) in flags.iter().chain(std::iter::once(&false)).enumerate() {
@@ -172,7 +172,7 @@ fn dropped(
 
 /// The row of an episode whose inputs could not be read (`curate.unreadable_input`): nothing
 /// is lost silently, the episode is accounted for as dropped.
-pub fn unreadable(record: &EpisodeRecord) -> CuratedRecord {
+pub(crate) fn unreadable(record: &EpisodeRecord) -> CuratedRecord {
     dropped(
         base_row(record),
         Reason::UnreadableInput,
@@ -197,18 +197,20 @@ fn base_row(r: &EpisodeRecord) -> CuratedRecord {
 /// malformed `<camera>/frame_index` or `<camera>/skew_s`): the episode is unreadable input.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("camera {camera}: {message}")]
-pub struct CameraMappingError {
+pub(crate) struct CameraMappingError {
     /// The camera's name.
-    pub camera: String,
+    pub(crate) camera: String,
     /// What is wrong, naming the field and the target frame
     /// ([`SignalTable::camera_frames`]).
-    pub message: String,
+    pub(crate) message: String,
 }
 
 /// How each camera of `inp` (in its order) maps onto the target frames
 /// ([`SignalTable::camera_frames`] on the camera's name and image count); the error names the
 /// camera, the field and the frame.
-pub fn camera_frames(inp: &EpisodeInputs<'_>) -> Result<Vec<CameraFrames>, CameraMappingError> {
+pub(crate) fn camera_frames(
+    inp: &EpisodeInputs<'_>,
+) -> Result<Vec<CameraFrames>, CameraMappingError> {
     inp.cameras
         .iter()
         .map(|c| {
@@ -230,8 +232,8 @@ fn own_period_s(rec: &EpisodeRecord, cam: &CameraMeasure) -> f64 {
 }
 
 /// Curates one episode (see the module docs); an episode whose camera mapping cannot be made
-/// ([`camera_frames`]) is dropped as `curate.unreadable_input`, its message logged. The batch
-/// job uses [`try_curate_episode`] to keep that message.
+/// (`camera_frames`) is dropped as `curate.unreadable_input`, its message logged. The batch
+/// job uses `try_curate_episode` to keep that message.
 pub fn curate_episode(
     inp: &EpisodeInputs<'_>,
     calibration: &Calibration,
@@ -248,7 +250,7 @@ pub fn curate_episode(
 
 /// Curates one episode (see the module docs); `Err` (naming the camera, the field and the
 /// frame) when a camera's mapping onto the target frames cannot be made from the signal table.
-pub fn try_curate_episode(
+pub(crate) fn try_curate_episode(
     inp: &EpisodeInputs<'_>,
     calibration: &Calibration,
     cfg: &CurateConfig,

@@ -62,7 +62,7 @@ pub enum CurateError {
 
 /// Runs one invocation of the curation job: refuses an output holding another artifact (unless
 /// `force`), reads and checks the config file and records its digest as an input, then runs
-/// [`job::run`]. Once merged, a job that dropped unreadable episodes says so in a warning.
+/// the job (`job::run`). Once merged, a job that dropped unreadable episodes says so in a warning.
 pub fn run(request: &CurateRequest, progress: &dyn JobProgress) -> Result<JobOutcome, CurateError> {
     let out = Location::parse(&request.output).map_err(ArtifactIoError::from)?;
     check_output(&out, ArtifactKind::Curated, request.force)?;

@@ -22,10 +22,10 @@
 //!    per-robot `IdleTrim` thresholds) is written.
 //! 3. **Clean** (once `calibration.json` exists): each of the task's episodes without a result
 //!    is curated from its stored metrics, signals and hand confidences
-//!    ([`episode::try_curate_episode`]; a malformed camera mapping is unreadable input); the
+//!    (`episode::try_curate_episode`; a malformed camera mapping is unreadable input); the
 //!    result is `_job/results/<episode_id>.parquet` (a one-row curated table), preceded by
 //!    `_job/results/<episode_id>.unreadable.txt` for an episode whose inputs could not be read
-//!    ([`episode::unreadable`], `curate.unreadable_input`).
+//!    (`episode::unreadable`, `curate.unreadable_input`).
 //! 4. **Merge**: when every episode of the episode table has a result, `curated.parquet`,
 //!    `report.json`, `report.md` and `wamdata.json` are written. Any invocation that finds
 //!    everything ready merges (the same bytes each time).
@@ -100,11 +100,11 @@ use report::{CurationReport, REPORT_JSON_FILE, REPORT_MD_FILE, UnreadableEpisode
 /// The calibration file of a curated manifest.
 pub const CALIBRATION_FILE: &str = "calibration.json";
 /// The directory of the job's resumption state.
-pub const JOB_DIR: &str = "_job";
+pub(crate) const JOB_DIR: &str = "_job";
 /// The directory of the per-episode metrics tables.
-pub const METRICS_DIR: &str = "metrics";
+pub(crate) const METRICS_DIR: &str = "metrics";
 /// The `format` of `_job/job.json`.
-pub const JOB_FORMAT: &str = "wamdata-curate-job/1";
+pub(crate) const JOB_FORMAT: &str = "wamdata-curate-job/1";
 
 /// One task of a job array.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -127,21 +127,21 @@ impl Task {
 
 /// Everything one invocation needs.
 #[derive(Debug, Clone)]
-pub struct JobConfig {
+pub(crate) struct JobConfig {
     /// The episode-manifest directory, as the user gave it (recorded in `wamdata.json`).
-    pub input: String,
+    pub(crate) input: String,
     /// The curated-manifest directory to write.
-    pub output: String,
+    pub(crate) output: String,
     /// The resolved curate config.
-    pub curate: CurateConfig,
+    pub(crate) curate: CurateConfig,
     /// The config file, when one was given (recorded as an input).
-    pub config_file: Option<InputDigest>,
+    pub(crate) config_file: Option<InputDigest>,
     /// This invocation's task.
-    pub task: Task,
+    pub(crate) task: Task,
     /// FFmpeg threads per decoded stream.
-    pub decoder_threads: usize,
+    pub(crate) decoder_threads: usize,
     /// The tool's version, for `wamdata.json`.
-    pub tool_version: String,
+    pub(crate) tool_version: String,
 }
 
 /// A phase of the job, for progress reports.
@@ -479,7 +479,7 @@ fn write_final(loc: &Location, bytes: Vec<u8>) -> Result<(), JobError> {
 }
 
 /// Runs one invocation of the job (see the module docs).
-pub fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, JobError> {
+pub(crate) fn run(cfg: &JobConfig, progress: &dyn JobProgress) -> Result<JobOutcome, JobError> {
     let task = cfg.task;
     if task.count == 0 || task.index >= task.count {
         return Err(JobError::new(

@@ -24,7 +24,7 @@ pub const REPORT_FORMAT: &str = "wamdata-curation-report/1";
 /// File name of the JSON report.
 pub const REPORT_JSON_FILE: &str = "report.json";
 /// File name of the Markdown report.
-pub const REPORT_MD_FILE: &str = "report.md";
+pub(crate) const REPORT_MD_FILE: &str = "report.md";
 
 /// Frames (and their hours at the target fps) of one reason.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -203,7 +203,10 @@ impl GroupReport {
 impl CurationReport {
     /// The report of `records` (any order; they are grouped in sorted order) and the
     /// unreadable episodes' messages.
-    pub fn build(records: &[CuratedRecord], unreadable: Vec<UnreadableEpisode>) -> CurationReport {
+    pub(crate) fn build(
+        records: &[CuratedRecord],
+        unreadable: Vec<UnreadableEpisode>,
+    ) -> CurationReport {
         let mut sorted: Vec<&CuratedRecord> = records.iter().collect();
         sorted.sort_by(|a, b| a.episode_id.cmp(&b.episode_id));
         let mut total = GroupReport::new("total", "(all)");
@@ -237,7 +240,7 @@ impl CurationReport {
     }
 
     /// `report.json`: pretty, sorted keys, trailing newline.
-    pub fn to_json_bytes(&self) -> Vec<u8> {
+    pub(crate) fn to_json_bytes(&self) -> Vec<u8> {
         let value = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
         let mut out = serde_json::to_vec_pretty(&value).unwrap_or_default();
         out.push(b'\n');
@@ -245,7 +248,7 @@ impl CurationReport {
     }
 
     /// `report.md`: the tables, aligned, with thousands separators.
-    pub fn to_markdown(&self) -> String {
+    pub(crate) fn to_markdown(&self) -> String {
         let mut md = String::from("# Curation report\n\n");
         let t = &self.total;
         md.push_str(&format!(
@@ -366,7 +369,7 @@ impl CurationReport {
     }
 
     /// The outcome table of `report.md`.
-    pub fn outcome_table(&self) -> String {
+    fn outcome_table(&self) -> String {
         let (headers, rows, right) = self.outcome_rows();
         table(TableStyle::Markdown, &headers, &rows, &right)
     }
