@@ -1,4 +1,5 @@
-//! One module per subcommand.
+//! One module per subcommand: each parses its arguments, calls its stage crate's `run` (or
+//! the library function of a command that writes no artifact) and renders the summary.
 
 pub(crate) mod card;
 pub(crate) mod curate;
@@ -11,18 +12,3 @@ pub(crate) mod schema;
 pub(crate) mod shard;
 pub(crate) mod stats;
 pub(crate) mod train;
-
-use wamdata_manifests::artifact::ArtifactKind;
-use wamdata_manifests::artifact_io::check_output;
-use wamdata_manifests::store::Location;
-
-/// Refuses `--out` when its `wamdata.json` says it holds another stage's artifact (a kind other
-/// than `kind`) or cannot be read, unless `force` (`wamdata_manifests::artifact_io`): `curate`
-/// and `shard` check before any work, so a refusal costs nothing.
-pub(crate) fn refuse_foreign_output(
-    out: &str,
-    kind: ArtifactKind,
-    force: bool,
-) -> anyhow::Result<()> {
-    Ok(check_output(&Location::parse(out)?, kind, force)?)
-}
