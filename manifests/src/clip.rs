@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::table::InvalidRecord;
+
 /// The clip geometry, recorded with every plan and shard set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -42,21 +44,23 @@ impl ClipGeometry {
     }
 
     /// Checks that every stride is positive and the action chunk fits inside the span.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidRecord> {
         if self.frames == 0
             || self.video_stride == 0
             || self.window_stride == 0
             || self.action_horizon == 0
             || self.action_stride == 0
         {
-            return Err("clip geometry values must all be at least 1".into());
+            return Err(InvalidRecord::from(
+                "clip geometry values must all be at least 1".to_string(),
+            ));
         }
         let action_span = u64::from(self.action_horizon - 1) * u64::from(self.action_stride) + 1;
         if action_span > self.span() {
-            return Err(format!(
+            return Err(InvalidRecord::from(format!(
                 "the action chunk spans {action_span} frames, more than the clip's {}",
                 self.span()
-            ));
+            )));
         }
         Ok(())
     }

@@ -1,7 +1,8 @@
 //! Checking the values of a config file against their documented ranges and vocabularies: the
-//! one way every stage's TOML (train, curate, the mixture recipe) says that a value is out of
-//! range, naming the file, the line (when the file writes the key), the key, the value and the
-//! range or the valid choices.
+//! one way the stages' TOML files (train.toml, curate.toml) say that a value is out of range,
+//! naming the file, the line (when the file writes the key), the key, the value and the range or
+//! the valid choices. (The mixture recipe validates its few values in
+//! `wamdata_mixture::Recipe::validate`.)
 //!
 //! A stage lists its settings as `(key, value, Range)` — or walks its resolved config with
 //! [`numeric_leaves`] and looks each key up in a table of ranges, so a new field without a

@@ -161,8 +161,8 @@ pub enum RecipeError {
     #[error("budget.value must be a positive number, got {0}")]
     Budget(f64),
     /// The clip geometry is invalid (`ClipGeometry::validate`'s message).
-    #[error("{0}")]
-    Geometry(String),
+    #[error(transparent)]
+    Geometry(wamdata_manifests::table::InvalidRecord),
 }
 
 impl Recipe {

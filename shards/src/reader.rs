@@ -1,5 +1,6 @@
 //! Reading a shard set: [`ShardSet`] opens the index and reads any one window (decoding only
-//! that window's `T` JPEGs), [`WindowReader`] streams decoded windows in the epoch order with
+//! that window's `T` frames: the H.264 packets of its phase stream from the key frame before
+//! it, or its `T` JPEGs in a JPEG shard set), [`WindowReader`] streams decoded windows in the epoch order with
 //! prefetch threads and gives the [`Position`] to resume from.
 
 use std::fs::File;

@@ -1,6 +1,6 @@
 //! One pass over a whole epoch that proves it visits every window exactly once (a one-bit-per-
 //! window bitmap, the only allocation that grows with the set) and measures the shuffle quality
-//! the spec asks for. Used by the tests, the benchmark, and (later) `wamdata shard verify --order`.
+//! the spec asks for. Used by the tests, the benchmark, and `wamdata shard verify --order`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
