@@ -18,7 +18,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use wamdata_manifests::artifact::{InputDigest, digest};
+use wamdata_manifests::artifact::InputDigest;
 use wamdata_manifests::config_check::{self, ConfigError, Range};
 use wamdata_manifests::episode::CameraRole;
 
@@ -195,13 +195,7 @@ impl CurateConfig {
             kind: ConfigFileErrorKind::Read(e),
         })?;
         let config = CurateConfig::from_toml_str(&text, &file)?;
-        let recorded = InputDigest {
-            uri: path
-                .file_name()
-                .map_or_else(String::new, |n| n.to_string_lossy().into()),
-            bytes: text.len() as u64,
-            blake3: digest(text.as_bytes()),
-        };
+        let recorded = InputDigest::of_config_file(path, &text);
         Ok((config, recorded))
     }
 
@@ -332,7 +326,10 @@ mod tests {
         assert_eq!(c.episode.min_segment_frames, 65);
         assert_eq!(recorded.uri, "curate.toml");
         assert_eq!(recorded.bytes, text.len() as u64);
-        assert_eq!(recorded.blake3, digest(text.as_bytes()));
+        assert_eq!(
+            recorded.blake3,
+            wamdata_manifests::artifact::digest(text.as_bytes())
+        );
 
         let missing = dir.path().join("missing.toml");
         let e = CurateConfig::read(&missing).unwrap_err();

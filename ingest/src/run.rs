@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest};
 use wamdata_manifests::artifact_io::{ArtifactIoError, ArtifactWriter, Staging};
 use wamdata_manifests::episode::{
     EPISODES_FILE, EPISODES_TABLE, EpisodeRecord, SubTask, SubTasks, write_episodes_with_sub_tasks,
@@ -139,13 +139,7 @@ pub fn run(request: &IngestRequest, progress: &dyn Progress) -> Result<IngestSum
         env!("CARGO_PKG_VERSION"),
         serde_json::to_value(&file).map_err(IngestError::RecordConfig)?,
     );
-    manifest.inputs = vec![InputDigest {
-        uri: config
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into()),
-        bytes: text.len() as u64,
-        blake3: digest(text.as_bytes()),
-    }];
+    manifest.inputs = vec![InputDigest::of_config_file(config, &text)];
     let mut target = ArtifactWriter::create(&out, manifest, Staging::Swap, request.force)?;
 
     let (sources, staged) = build_sources(&file, &config_dir, request, progress)?;

@@ -66,6 +66,27 @@ pub struct InputDigest {
     pub blake3: String,
 }
 
+impl InputDigest {
+    /// The digest of the input `uri` whose content is `bytes`.
+    pub fn of(uri: impl Into<String>, bytes: &[u8]) -> InputDigest {
+        InputDigest {
+            uri: uri.into(),
+            bytes: bytes.len() as u64,
+            blake3: digest(bytes),
+        }
+    }
+
+    /// The digest of a config file (`sources.toml`, `curate.toml`, a recipe) whose text is
+    /// `text`, recorded under its file name: the artifact does not depend on where the config
+    /// was read from.
+    pub fn of_config_file(path: &std::path::Path, text: &str) -> InputDigest {
+        let name = path
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into());
+        InputDigest::of(name, text.as_bytes())
+    }
+}
+
 /// A file the artifact holds.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

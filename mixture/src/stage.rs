@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest, digest};
+use wamdata_manifests::artifact::{ArtifactKind, ArtifactManifest, InputDigest};
 use wamdata_manifests::artifact_io::{
     ArtifactIoError, ArtifactWriter, Staging, check_output, read_checked,
 };
@@ -101,11 +101,7 @@ pub fn run(request: &MixRequest, _progress: &dyn Progress) -> Result<MixSummary,
     let curated_bytes = read_checked(&input_dir, CURATED_FILE)?;
     let rows = read_curated(curated_bytes.clone(), input.uri())?;
     // The curated directory as given: `wamdata shard` follows it to the episode manifest.
-    let mut inputs = vec![InputDigest {
-        uri: request.input.clone(),
-        bytes: curated_bytes.len() as u64,
-        blake3: digest(&curated_bytes),
-    }];
+    let mut inputs = vec![InputDigest::of(request.input.clone(), &curated_bytes)];
     let mut recipe = match &request.recipe {
         Some(path) => {
             let file = path.display().to_string();
@@ -113,13 +109,7 @@ pub fn run(request: &MixRequest, _progress: &dyn Progress) -> Result<MixSummary,
                 file: file.clone(),
                 source,
             })?;
-            inputs.push(InputDigest {
-                uri: path
-                    .file_name()
-                    .map_or_else(String::new, |n| n.to_string_lossy().into()),
-                bytes: text.len() as u64,
-                blake3: digest(text.as_bytes()),
-            });
+            inputs.push(InputDigest::of_config_file(path, &text));
             Recipe::from_toml_str(&text).map_err(|source| MixError::Recipe { file, source })?
         }
         None => Recipe::default(),

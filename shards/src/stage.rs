@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 use wamdata_manifests::artifact::{
-    ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile, digest,
+    ARTIFACT_FILE, ArtifactKind, ArtifactManifest, InputDigest, OutputFile,
 };
 use wamdata_manifests::artifact_io::{
     Artifact, ArtifactIoError, ArtifactWriter, Staging, check_output, read_checked,
@@ -301,19 +301,14 @@ pub fn run(
         serde_json::json!({ "shard": cfg, "geometry": plan.summary.geometry }),
     );
     manifest.inputs = vec![
-        InputDigest {
-            uri: request.plan.clone(),
-            bytes: plan.bytes.len() as u64,
-            blake3: digest(&plan.bytes),
-        },
-        InputDigest {
-            uri: request
+        InputDigest::of(request.plan.clone(), &plan.bytes),
+        InputDigest::of(
+            request
                 .episodes
                 .clone()
                 .unwrap_or_else(|| episodes_dir.uri().to_string()),
-            bytes: ep_bytes.len() as u64,
-            blake3: digest(&ep_bytes),
-        },
+            &ep_bytes,
+        ),
     ];
     record_outputs(&out_loc, &out_dir, manifest, &s)?;
     let seconds = t0.elapsed().as_secs_f64();
