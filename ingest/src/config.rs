@@ -802,6 +802,23 @@ fn build_egodex(
 }
 
 /// A root relative to the config file's directory (absolute roots and URLs as they are).
+impl SourceConfig {
+    /// The sub-dataset the episodes of a LeRobot source's dataset `dataset_path` (as its
+    /// `[[source.dataset]]` entry writes it) are ingested under: the source's fixed
+    /// `sub_dataset` name, else the dataset's name as the reader gives it (its path below the
+    /// root, the root folder's name for `.`); `None` for a source of another kind. What
+    /// `wamdata predict --sources` needs to find a dataset's own index map.
+    pub fn lerobot_sub_dataset(&self, config_dir: &Path, dataset_path: &str) -> Option<String> {
+        let SourceConfig::Lerobot(_) = self else {
+            return None;
+        };
+        let c = self.common();
+        let root = resolve_root(config_dir, &c.root);
+        let natural = crate::lerobot::source::dataset_name(&root, dataset_path);
+        Some(crate::source::sub_dataset(&c, &natural))
+    }
+}
+
 pub(crate) fn resolve_root(config_dir: &Path, root: &str) -> PathBuf {
     let p = Path::new(root);
     if p.is_absolute() {

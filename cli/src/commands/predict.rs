@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
-use wamdata_ingest::config::{IndexMapRef, SourceConfig, SourcesFile, SubDatasetRule};
+use wamdata_ingest::config::{IndexMapRef, SourceConfig, SourcesFile};
 use wamdata_ingest::kinematics::ik::{ChunkIk, IkOptions, IkSolution, IkSolver};
 use wamdata_ingest::kinematics::{ArmKinematics, Pose, resolve_urdf_paths};
 use wamdata_manifests::action_space::{ACTION_DIM, Part, part_start};
@@ -114,10 +114,6 @@ pub(crate) fn index_maps(path: &Path) -> anyhow::Result<IndexMaps> {
         let common = src.common();
         let name = common.name.as_str();
         let at = format!("{file}: source '{name}'");
-        let fixed = match &common.sub_dataset {
-            SubDatasetRule::Fixed(s) => Some(s.clone()),
-            _ => None,
-        };
         let default = match src {
             SourceConfig::Lerobot(c) => c.index_map.as_ref(),
             SourceConfig::Agibot(c) => Some(&c.index_map),
@@ -131,13 +127,10 @@ pub(crate) fn index_maps(path: &Path) -> anyhow::Result<IndexMaps> {
         if let SourceConfig::Lerobot(c) = src {
             for d in &c.dataset {
                 let Some(m) = &d.index_map else { continue };
-                let sub = match &fixed {
-                    Some(s) => s.clone(),
-                    None => Path::new(&d.path)
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_else(|| d.path.clone()),
-                };
+                // the name ingest gives the dataset's episodes (its path below the root)
+                let sub = src
+                    .lerobot_sub_dataset(config_dir, &d.path)
+                    .unwrap_or_else(|| d.path.clone());
                 let at = format!("{at}, dataset '{}'", d.path);
                 maps.insert_dataset(name, &sub, build_map(m, &at, config_dir)?)
                     .with_context(|| at.clone())?;
@@ -568,10 +561,13 @@ cameras = { head = "exterior_image_1_left" }
         std::fs::write(&f, SOURCES).unwrap();
         let maps = index_maps(&f).unwrap();
         let id = |s: &str, d: &str| maps.get(s, d).map(|m| m.id().to_string());
+        // the name ingest gives a nested dataset's episodes: its path below the root (the file
+        // name alone, as this function once derived it, matched no ingested episode)
         assert_eq!(
-            id("robocoin", "Cobot_Magic_stack_cups").as_deref(),
+            id("robocoin", "sets/Cobot_Magic_stack_cups").as_deref(),
             Some("robocoin.eef_sim_pose.v1")
         );
+        assert_eq!(id("robocoin", "Cobot_Magic_stack_cups"), None);
         assert_eq!(
             id("robocoin", "Other").as_deref(),
             Some("robocoin.other.test")
@@ -580,7 +576,7 @@ cameras = { head = "exterior_image_1_left" }
         assert_eq!(id("droid", "droid").as_deref(), Some("droid.rlds.v1"));
         // RoboCOIN: left arm xyz + extrinsic xyz Euler, gripper closure flipped back to the
         // open scale (1 = open).
-        let map = maps.get("robocoin", "Cobot_Magic_stack_cups").unwrap();
+        let map = maps.get("robocoin", "sets/Cobot_Magic_stack_cups").unwrap();
         let euler_l = [0.1, 0.2, -0.3];
         let euler_r = [-1.0, 0.4, 2.0];
         let rot = |e: [f64; 3]| {
@@ -598,7 +594,7 @@ cameras = { head = "exterior_image_1_left" }
         let mask: Vec<f32> = (0..ACTION_DIM)
             .map(|s| if map.action().mask().get(s) { 1.0 } else { 0.0 })
             .collect();
-        let c = to_native(map, "robocoin/Cobot_Magic_stack_cups", &[row], &mask).unwrap();
+        let c = to_native(map, "robocoin/sets/Cobot_Magic_stack_cups", &[row], &mask).unwrap();
         let pose = &c.steps[0]["eef_sim_pose_action"];
         let want = [
             0.3, 0.2, 0.1, euler_l[0], euler_l[1], euler_l[2], 0.4, -0.2, 0.15, euler_r[0],

@@ -158,14 +158,7 @@ impl LeRobotSource {
                         .map_err(|e| fail(&cfg.path, e.to_string()))?,
                 )
             };
-            let name = if rel.is_empty() || rel == "." {
-                std::fs::canonicalize(&root)
-                    .ok()
-                    .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-                    .unwrap_or_else(|| "dataset".into())
-            } else {
-                rel.to_string()
-            };
+            let name = dataset_name(&root, &cfg.path);
             let info_path = dir.join("meta/info.json");
             let info_file = info_path.display().to_string();
             let bytes = read_small(&info_path).map_err(|e| {
@@ -680,6 +673,21 @@ impl LeRobotSource {
             }
         }
         Ok((p, v, start_s, end_s))
+    }
+}
+
+/// The name a dataset of a LeRobot source gets (before the source's `sub_dataset` rule): its
+/// path below the source's root (`path` as `[[source.dataset]]` writes it, trailing `/` left
+/// out), or for the root itself (`.` or empty) the root folder's own name.
+pub(crate) fn dataset_name(root: &Path, path: &str) -> String {
+    let rel = path.trim_end_matches('/');
+    if rel.is_empty() || rel == "." {
+        std::fs::canonicalize(root)
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "dataset".into())
+    } else {
+        rel.to_string()
     }
 }
 
