@@ -55,7 +55,24 @@ pyo3::create_exception!(
      index.json, index.parquet) and what is wrong with it."
 );
 
-fn err(m: impl std::fmt::Display) -> PyErr {
+/// A `ShardError` exception from an error and its causes (`file: what: cause`), as the CLI
+/// prints them; a cause whose text the message already holds is not repeated.
+fn err<E: std::error::Error>(e: E) -> PyErr {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let t = c.to_string();
+        if !text.contains(&t) {
+            text.push_str(": ");
+            text.push_str(&t);
+        }
+        cause = c.source();
+    }
+    ShardError::new_err(text)
+}
+
+/// A `ShardError` exception from a message.
+fn msg(m: impl std::fmt::Display) -> PyErr {
     ShardError::new_err(m.to_string())
 }
 
@@ -70,7 +87,7 @@ fn panic_text(p: &(dyn Any + Send)) -> String {
 fn guard<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(r) => r,
-        Err(p) => Err(err(format!(
+        Err(p) => Err(msg(format!(
             "internal error in the wamdata extension (a Rust panic, caught): {}",
             panic_text(p.as_ref())
         ))),
@@ -83,7 +100,7 @@ fn local_root(path_or_url: &str) -> PyResult<PathBuf> {
         return Ok(PathBuf::from(rest));
     }
     if let Some((scheme, _)) = path_or_url.split_once("://") {
-        return Err(err(format!(
+        return Err(msg(format!(
             "{path_or_url}: the {scheme}:// scheme is not supported by this build (shard sets \
              are read from local paths and file:// URLs; object stores come with the \
              object-store reader)"
@@ -274,7 +291,7 @@ impl PyShardSet {
                         uri,
                     })
                 })
-                .map_err(err)?;
+                .map_err(msg)?;
             Ok(PyShardSet {
                 shared: Arc::new(shared),
             })
@@ -307,14 +324,14 @@ impl PyShardSet {
             let shared = self.shared.clone();
             let item = py
                 .detach(move || shared.read(k, None, normalize))
-                .map_err(err)?;
+                .map_err(msg)?;
             window_dict(py, item, normalize)
         })
     }
 
     /// `(shard, local)` of flat index `k`.
     fn window_ref(&self, k: u64) -> PyResult<(u32, u64)> {
-        let w = self.shared.window_ref(k).map_err(err)?;
+        let w = self.shared.window_ref(k).map_err(msg)?;
         Ok((w.shard, w.local))
     }
 
@@ -401,9 +418,9 @@ impl PyShardSet {
         guard(|| {
             let (v, _) = slot_values(&actions)?;
             let dataset = format!("{source}/{sub_dataset}");
-            let maps = self.shared.maps.as_ref().map_err(err)?;
+            let maps = self.shared.maps.as_ref().map_err(msg)?;
             let map = maps.get(source, sub_dataset).ok_or_else(|| {
-                err(format!(
+                msg(format!(
                     "{}: index.json records no index map for {dataset}",
                     self.shared.uri
                 ))
@@ -461,7 +478,7 @@ impl PyShardSet {
                 }
                 Ok((k, t0.elapsed().as_secs_f64()))
             })
-            .map_err(err)
+            .map_err(msg)
         })
     }
 
@@ -474,7 +491,7 @@ impl PyShardSet {
         guard(|| {
             let shared = self.shared.clone();
             py.detach(move || decode_rate(&shared, max_frames))
-                .map_err(err)
+                .map_err(msg)
         })
     }
 }
@@ -594,7 +611,7 @@ impl PyOrder {
     /// The position a resume record names, checked against this order (set, seed, epoch).
     fn check_position(&self, json: &str) -> PyResult<u64> {
         let p: Position =
-            serde_json::from_str(json).map_err(|e| err(format!("not a wamdata position: {e}")))?;
+            serde_json::from_str(json).map_err(|e| msg(format!("not a wamdata position: {e}")))?;
         self.order.check_position(&p).map_err(err)
     }
 }
@@ -776,8 +793,8 @@ impl PyStream {
             let n = rx.len();
             *self.rx.get_mut().unwrap_or_else(|e| e.into_inner()) = rx;
             let item = match got {
-                Ok(item) => item.map_err(err)?,
-                Err(_) => return Err(err("a decoding thread stopped without a result")),
+                Ok(item) => item.map_err(msg)?,
+                Err(_) => return Err(msg("a decoding thread stopped without a result")),
             };
             self.turn = (self.turn + 1) % n;
             self.next += 1;
