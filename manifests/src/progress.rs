@@ -98,7 +98,12 @@ mod tests {
         p.finish();
         assert_eq!(
             *log.0.lock().unwrap(),
-            ["start measure 0/2 episodes", "advance 1", "frames 33", "finish"]
+            [
+                "start measure 0/2 episodes",
+                "advance 1",
+                "frames 33",
+                "finish"
+            ]
         );
     }
 }

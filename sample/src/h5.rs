@@ -596,11 +596,10 @@ fn scalar_attr<T: H5Type>(loc: &Location, name: &str, value: &T) -> Result<(), A
 
 /// A Rust string as an HDF5 variable-length UTF-8 string.
 fn to_vlen(s: &str) -> Result<VarLenUnicode, AttrError> {
-    s.parse::<VarLenUnicode>()
-        .map_err(|error| AttrError::Text {
-            text: s.to_string(),
-            error,
-        })
+    s.parse::<VarLenUnicode>().map_err(|error| AttrError::Text {
+        text: s.to_string(),
+        error,
+    })
 }
 
 #[cfg(test)]

@@ -405,7 +405,11 @@ pub fn load(path: &Path, dev: &Device) -> Result<Loaded> {
 }
 
 /// [`load`], with the warning of a fallback ([`resolve_with`]) passed to `warning`.
-pub(crate) fn load_with(path: &Path, dev: &Device, warning: &mut dyn FnMut(String)) -> Result<Loaded> {
+pub(crate) fn load_with(
+    path: &Path,
+    dev: &Device,
+    warning: &mut dyn FnMut(String),
+) -> Result<Loaded> {
     let dir = resolve_with(path, warning)?;
     let rp = dir.join(RECORD_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| io(&rp, e))?;
